@@ -1,0 +1,1 @@
+//! Configuration: the ROS parameter file, validation and `-p` overrides.

@@ -1,0 +1,17 @@
+//! # sff_twin
+//!
+//! A real-time digital twin of a single flexible-link, flexible-joint (SFF) manipulator: a
+//! motor drives a hub through a torsional spring, an Euler–Bernoulli link clamped to the hub
+//! carries a payload, and centrifugal tension stiffens the link when the arm spins.
+//!
+//! Module map:
+//! - [`model`]: the pure physics (parameters, exact and FEM natural frequencies, the reduced
+//!   modal model and its integrator). No I/O.
+//! - [`config`]: the ROS-parameter-file configuration, its validation and `-p` overrides.
+//! - [`error`]: the crate's error type.
+
+pub mod config;
+pub mod error;
+pub mod model;
+
+pub use error::{Error, Result};

@@ -1,0 +1,11 @@
+//! Pure physics of the SFF arm: parameters, exact and FEM natural frequencies, and the
+//! reduced nonlinear modal model the twin advances. No ROS, no async runtime, no CLI, no
+//! wall clock in here: time comes in as arguments.
+
+mod error;
+mod params;
+mod spectrum;
+
+pub use error::ModelError;
+pub use params::{ArmParams, Boundary, Centrifugal};
+pub use spectrum::{Method, Spectrum};

@@ -1,0 +1,198 @@
+//! Physical parameters of the SFF arm and their validation (MODEL.md §1).
+
+use crate::model::ModelError;
+
+/// Physical description of the single flexible-link, flexible-joint arm (SI units).
+///
+/// Symbols follow MODEL.md §1. Build one with [`ArmParams::default`] (the project's default
+/// arm: a 1 m × 40 mm × 3 mm aluminium strip on a small geared motor) and call
+/// [`ArmParams::validate`] before use.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArmParams {
+    /// Link length `L` in m (default `1.0`).
+    pub link_length: f64,
+    /// Flexural rigidity `EI` in N·m² (default `6.21`).
+    pub flexural_rigidity: f64,
+    /// Mass per unit length `ρ` in kg/m (default `0.324`).
+    pub mass_per_length: f64,
+    /// Hub radius `R` in m (default `0.05`).
+    pub hub_radius: f64,
+    /// Hub inertia `Jh` in kg·m² (default `2.0e-3`).
+    pub hub_inertia: f64,
+    /// Motor rotor inertia `Jm` in kg·m² (default `1.6e-2`).
+    pub motor_inertia: f64,
+    /// Joint (torsional spring) stiffness `k` in N·m/rad (default `50.0`).
+    pub joint_stiffness: f64,
+    /// Payload mass `mp` in kg (default `0.5`).
+    pub payload_mass: f64,
+    /// Payload inertia about the tip `Jp` in kg·m² (default `5.0e-4`).
+    pub payload_inertia: f64,
+}
+
+impl Default for ArmParams {
+    fn default() -> Self {
+        Self {
+            link_length: 1.0,
+            flexural_rigidity: 6.21,
+            mass_per_length: 0.324,
+            hub_radius: 0.05,
+            hub_inertia: 2.0e-3,
+            motor_inertia: 1.6e-2,
+            joint_stiffness: 50.0,
+            payload_mass: 0.5,
+            payload_inertia: 5.0e-4,
+        }
+    }
+}
+
+/// Checks that `value` is finite and `> 0`, naming `field` otherwise.
+pub(crate) fn positive(field: &'static str, value: f64) -> Result<(), ModelError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(ModelError::InvalidParameter { name: field, range: "finite, > 0", value })
+    }
+}
+
+/// Checks that `value` is finite and `>= 0`, naming `field` otherwise.
+pub(crate) fn non_negative(field: &'static str, value: f64) -> Result<(), ModelError> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(())
+    } else {
+        Err(ModelError::InvalidParameter { name: field, range: "finite, >= 0", value })
+    }
+}
+
+impl ArmParams {
+    /// Checks every value against its physical range; NaN and ±inf never pass.
+    ///
+    /// # Errors
+    /// [`ModelError::InvalidParameter`] naming the first offending parameter (by its
+    /// configuration name), the allowed range and the value.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        positive("link.length", self.link_length)?;
+        positive("link.flexural_rigidity", self.flexural_rigidity)?;
+        positive("link.mass_per_length", self.mass_per_length)?;
+        non_negative("hub.radius", self.hub_radius)?;
+        non_negative("hub.inertia", self.hub_inertia)?;
+        positive("motor.inertia", self.motor_inertia)?;
+        positive("joint.stiffness", self.joint_stiffness)?;
+        non_negative("payload.mass", self.payload_mass)?;
+        non_negative("payload.inertia", self.payload_inertia)?;
+        Ok(())
+    }
+
+    /// Centrifugal tension per unit `θ̇²` at arc length `s` (MODEL.md §2):
+    /// $\hat P(s) = \rho [R(L-s) + (L^2-s^2)/2] + m_p (R+L)$, in N·s².
+    pub fn tension_per_speed_sq(&self, s: f64) -> f64 {
+        let (r, l, rho) = (self.hub_radius, self.link_length, self.mass_per_length);
+        rho * (r * (l - s) + 0.5 * (l * l - s * s)) + self.payload_mass * (r + l)
+    }
+}
+
+/// Which drive-side boundary condition a frequency answer is for (MODEL.md §4.2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Boundary {
+    /// The paper's SFF arm: motor free (torque driven); one rigid-body mode.
+    FreeMotor,
+    /// Motor angle held by a stiff servo: the hub sits on the spring to a frame turning at Ω.
+    LockedMotor,
+    /// The paper's §4 case: hub held, a rotating cantilever with tip mass.
+    LockedHub,
+    /// `k → ∞`: motor and hub move as one (the SFR arm); one rigid-body mode.
+    RigidJoint,
+}
+
+impl Boundary {
+    /// All four boundaries, in the order of the CLI and the service constants.
+    pub const ALL: [Boundary; 4] = [
+        Boundary::FreeMotor,
+        Boundary::LockedMotor,
+        Boundary::LockedHub,
+        Boundary::RigidJoint,
+    ];
+
+    /// The CLI / JSON name (`free-motor`, `locked-motor`, `locked-hub`, `rigid-joint`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Boundary::FreeMotor => "free-motor",
+            Boundary::LockedMotor => "locked-motor",
+            Boundary::LockedHub => "locked-hub",
+            Boundary::RigidJoint => "rigid-joint",
+        }
+    }
+
+    /// Parses a CLI / JSON name.
+    ///
+    /// # Errors
+    /// [`ModelError::UnknownBoundary`] for any other text.
+    pub fn from_name(name: &str) -> Result<Self, ModelError> {
+        Self::ALL
+            .into_iter()
+            .find(|b| b.name() == name)
+            .ok_or_else(|| ModelError::UnknownBoundary { given: name.to_string() })
+    }
+
+    /// Whether this boundary leaves a rigid-body (zero-frequency) mode.
+    pub fn has_rigid_body_mode(self) -> bool {
+        matches!(self, Boundary::FreeMotor | Boundary::RigidJoint)
+    }
+}
+
+impl std::fmt::Display for Boundary {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Centrifugal model of the rotating link (MODEL.md §2, the switch `ε`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Centrifugal {
+    /// `ε = 0`: stiffening only, the paper's model.
+    Stiffening,
+    /// `ε = 1`: stiffening plus in-plane softening, what the twin's dynamics follow.
+    StiffeningSoftening,
+}
+
+impl Centrifugal {
+    /// From the `model.softening` flag.
+    pub fn from_softening(softening: bool) -> Self {
+        if softening { Centrifugal::StiffeningSoftening } else { Centrifugal::Stiffening }
+    }
+
+    /// Whether the softening term is included.
+    pub fn softening(self) -> bool {
+        self == Centrifugal::StiffeningSoftening
+    }
+
+    /// The name used in answers: `"stiffening"` or `"stiffening+softening"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Centrifugal::Stiffening => "stiffening",
+            Centrifugal::StiffeningSoftening => "stiffening+softening",
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_is_valid_and_nan_is_not() {
+        assert!(ArmParams::default().validate().is_ok());
+        let bad = ArmParams { hub_radius: f64::NAN, ..ArmParams::default() };
+        let err = bad.validate().unwrap_err().to_string();
+        assert!(err.contains("hub.radius"), "{err}");
+        let bad = ArmParams { joint_stiffness: 0.0, ..ArmParams::default() };
+        assert!(bad.validate().unwrap_err().to_string().contains("joint.stiffness"));
+    }
+
+    #[test]
+    fn boundary_names_round_trip() {
+        for b in Boundary::ALL {
+            assert_eq!(Boundary::from_name(b.name()).unwrap(), b);
+        }
+        assert!(Boundary::from_name("clamped").is_err());
+    }
+}
