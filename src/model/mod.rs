@@ -7,5 +7,5 @@ mod params;
 mod spectrum;
 
 pub use error::ModelError;
-pub use params::{ArmParams, Boundary, Centrifugal};
+pub use params::{ArmParams, Boundary, Centrifugal, Damping, ServoGains};
 pub use spectrum::{Method, Spectrum};

@@ -50,7 +50,11 @@ pub(crate) fn positive(field: &'static str, value: f64) -> Result<(), ModelError
     if value.is_finite() && value > 0.0 {
         Ok(())
     } else {
-        Err(ModelError::InvalidParameter { name: field, range: "finite, > 0", value })
+        Err(ModelError::InvalidParameter {
+            name: field,
+            range: "finite, > 0",
+            value,
+        })
     }
 }
 
@@ -59,7 +63,11 @@ pub(crate) fn non_negative(field: &'static str, value: f64) -> Result<(), ModelE
     if value.is_finite() && value >= 0.0 {
         Ok(())
     } else {
-        Err(ModelError::InvalidParameter { name: field, range: "finite, >= 0", value })
+        Err(ModelError::InvalidParameter {
+            name: field,
+            range: "finite, >= 0",
+            value,
+        })
     }
 }
 
@@ -87,6 +95,71 @@ impl ArmParams {
     pub fn tension_per_speed_sq(&self, s: f64) -> f64 {
         let (r, l, rho) = (self.hub_radius, self.link_length, self.mass_per_length);
         rho * (r * (l - s) + 0.5 * (l * l - s * s)) + self.payload_mass * (r + l)
+    }
+}
+
+/// Optional dissipation (MODEL.md §1, beyond the paper); all zero by default.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Damping {
+    /// Modal damping ratio `ζ` of every flexible mode, dimensionless (default `0.0`).
+    pub link_damping_ratio: f64,
+    /// Joint damping `c`, parallel to the spring, in N·m·s/rad (default `0.0`).
+    pub joint_damping: f64,
+    /// Motor viscous friction `bm` in N·m·s/rad (default `0.0`).
+    pub motor_friction: f64,
+}
+
+impl Damping {
+    /// Checks every value is finite and `>= 0` (over-damped modes, `ζ > 1`, are allowed).
+    ///
+    /// # Errors
+    /// [`ModelError::InvalidParameter`] naming the offending parameter.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        non_negative("link.damping_ratio", self.link_damping_ratio)?;
+        non_negative("joint.damping", self.joint_damping)?;
+        non_negative("motor.friction", self.motor_friction)?;
+        Ok(())
+    }
+
+    /// Whether every dissipation term is zero (the conservative model).
+    pub fn is_zero(&self) -> bool {
+        self.link_damping_ratio == 0.0 && self.joint_damping == 0.0 && self.motor_friction == 0.0
+    }
+}
+
+/// Gains of the optional PI speed servo on the motor speed (MODEL.md §5 extension).
+///
+/// `τ = sat(kp (Ω* − θ̇m) + ki ∫(Ω* − θ̇m) dt, ±torque_limit)`, with anti-windup.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ServoGains {
+    /// Proportional gain in N·m·s/rad (default `0.5`).
+    pub kp: f64,
+    /// Integral gain in N·m/rad (default `2.0`).
+    pub ki: f64,
+    /// Torque saturation in N·m (default `5.0`).
+    pub torque_limit: f64,
+}
+
+impl Default for ServoGains {
+    fn default() -> Self {
+        Self {
+            kp: 0.5,
+            ki: 2.0,
+            torque_limit: 5.0,
+        }
+    }
+}
+
+impl ServoGains {
+    /// Checks the gains are finite and `>= 0` and the limit finite and `> 0`.
+    ///
+    /// # Errors
+    /// [`ModelError::InvalidParameter`] naming the offending parameter.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        non_negative("servo.kp", self.kp)?;
+        non_negative("servo.ki", self.ki)?;
+        positive("servo.torque_limit", self.torque_limit)?;
+        Ok(())
     }
 }
 
@@ -130,7 +203,9 @@ impl Boundary {
         Self::ALL
             .into_iter()
             .find(|b| b.name() == name)
-            .ok_or_else(|| ModelError::UnknownBoundary { given: name.to_string() })
+            .ok_or_else(|| ModelError::UnknownBoundary {
+                given: name.to_string(),
+            })
     }
 
     /// Whether this boundary leaves a rigid-body (zero-frequency) mode.
@@ -157,7 +232,11 @@ pub enum Centrifugal {
 impl Centrifugal {
     /// From the `model.softening` flag.
     pub fn from_softening(softening: bool) -> Self {
-        if softening { Centrifugal::StiffeningSoftening } else { Centrifugal::Stiffening }
+        if softening {
+            Centrifugal::StiffeningSoftening
+        } else {
+            Centrifugal::Stiffening
+        }
     }
 
     /// Whether the softening term is included.
@@ -181,11 +260,22 @@ mod tests {
     #[test]
     fn default_is_valid_and_nan_is_not() {
         assert!(ArmParams::default().validate().is_ok());
-        let bad = ArmParams { hub_radius: f64::NAN, ..ArmParams::default() };
+        let bad = ArmParams {
+            hub_radius: f64::NAN,
+            ..ArmParams::default()
+        };
         let err = bad.validate().unwrap_err().to_string();
         assert!(err.contains("hub.radius"), "{err}");
-        let bad = ArmParams { joint_stiffness: 0.0, ..ArmParams::default() };
-        assert!(bad.validate().unwrap_err().to_string().contains("joint.stiffness"));
+        let bad = ArmParams {
+            joint_stiffness: 0.0,
+            ..ArmParams::default()
+        };
+        assert!(
+            bad.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("joint.stiffness")
+        );
     }
 
     #[test]
