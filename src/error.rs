@@ -12,8 +12,8 @@ pub enum Error {
     #[error(transparent)]
     Model(#[from] ModelError),
     /// A configuration value or file is invalid.
-    #[error("{0}")]
-    Config(String),
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
     /// A command-line argument is invalid.
     #[error("{0}")]
     Usage(String),

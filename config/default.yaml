@@ -1,0 +1,51 @@
+# sff_twin: default configuration (ROS 2 parameter file; `ros2 param load` accepts it).
+#
+# The default arm: a 1 m x 40 mm x 3 mm aluminium strip (E = 69 GPa, 2700 kg/m^3:
+# EI = 69e9 * 0.04 * 0.003^3 / 12 = 6.21 N m^2, rho = 2700 * 0.04 * 0.003 = 0.324 kg/m)
+# clamped to a small hub, driven through a torsional spring by a small geared motor
+# (reflected rotor inertia 1.6e-2 kg m^2), carrying a 0.5 kg payload.
+# Units are SI (REP-103). Embedded in the binary: this file is the default.
+sff_twin:
+  ros__parameters:
+    link:
+      length: 1.0              # L [m], > 0
+      flexural_rigidity: 6.21  # EI [N m^2], > 0
+      mass_per_length: 0.324   # rho [kg/m], > 0
+      damping_ratio: 0.0       # modal damping ratio of every flexible mode [-], >= 0 (live)
+    hub:
+      radius: 0.05             # R [m], >= 0: the link root sits R from the axis
+      inertia: 2.0e-3          # Jh [kg m^2], >= 0
+    motor:
+      inertia: 1.6e-2          # Jm [kg m^2], > 0
+      friction: 0.0            # viscous friction bm [N m s/rad], >= 0 (live)
+    joint:
+      stiffness: 50.0          # k [N m/rad], > 0
+      damping: 0.0             # c, parallel to k [N m s/rad], >= 0 (live)
+    payload:
+      mass: 0.5                # mp [kg], >= 0 (live: pick and place)
+      inertia: 5.0e-4          # Jp about the tip [kg m^2], >= 0 (live)
+    model:
+      elements: 40             # FEM link elements, 1..400
+      modes: 4                 # flexible modes kept by the reduced model, 1..20
+      softening: false         # in-plane centrifugal softening in frequency answers
+    servo:
+      kp: 0.5                  # speed servo P gain [N m s/rad], >= 0 (live)
+      ki: 2.0                  # speed servo I gain [N m/rad], >= 0 (live)
+      torque_limit: 5.0        # speed servo saturation [N m], > 0 (live)
+    sim:
+      physics_rate_hz: 1000.0  # physics step rate [Hz], 100..20000
+      publish_rate_hz: 200.0   # state publication rate [Hz], 1..1000, <= physics rate
+      clock_mode: realtime     # realtime | fast
+      real_time_factor: 1.0    # sim seconds per wall second, 0..1000 (0 in fast mode: unthrottled) (live)
+      publish_clock: false     # publish /clock even at 1x real time
+    command:
+      timeout_s: 0.5           # deadman timeout [s], >= 0, 0 disables (live)
+      torque_limit: 5.0        # torque commands saturate to +-this [N m], > 0 (live)
+      reliability: reliable    # reliable | best_effort (command subscriptions)
+    names:
+      motor_joint: motor_joint # JointState name of the motor
+      hub_joint: hub_joint     # JointState name of the hub
+      base_frame: base_link    # frame id of the base (inertial) frame
+      link_frame: link         # frame id of the link (hub) frame
+    frequencies:
+      republish_step: 0.1      # re-publish natural_frequencies after this hub-speed change [rad/s] (live)
