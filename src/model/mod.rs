@@ -3,9 +3,11 @@
 //! wall clock in here: time comes in as arguments.
 
 mod error;
+mod exact;
 mod params;
 mod spectrum;
 
 pub use error::ModelError;
+pub use exact::{ExactMode, MAX_EXACT_MODES, exact_modes, exact_spectrum};
 pub use params::{ArmParams, Boundary, Centrifugal, Damping, ServoGains};
 pub use spectrum::{Method, Spectrum};
