@@ -407,3 +407,138 @@ proptest! {
         }
     }
 }
+
+/// Independent Hermite-cubic FEM of MODEL.md §4.2 at Ω = 0 with `n` link elements: the
+/// flexible frequencies in Hz (rigid-body mode dropped), from `K x = ω² M x`.
+fn fem_frequencies_hz(arm: &ArmParams, boundary: Boundary, n: usize) -> Vec<f64> {
+    use nalgebra::DMatrix;
+    let (l, ei, rho, r) = (
+        arm.link_length,
+        arm.flexural_rigidity,
+        arm.mass_per_length,
+        arm.hub_radius,
+    );
+    let h = l / n as f64;
+    let ke = [
+        [12.0, 6.0 * h, -12.0, 6.0 * h],
+        [6.0 * h, 4.0 * h * h, -6.0 * h, 2.0 * h * h],
+        [-12.0, -6.0 * h, 12.0, -6.0 * h],
+        [6.0 * h, 2.0 * h * h, -6.0 * h, 4.0 * h * h],
+    ];
+    let me = [
+        [156.0, 22.0 * h, 54.0, -13.0 * h],
+        [22.0 * h, 4.0 * h * h, 13.0 * h, -3.0 * h * h],
+        [54.0, 13.0 * h, 156.0, -22.0 * h],
+        [-13.0 * h, -3.0 * h * h, -22.0 * h, 4.0 * h * h],
+    ];
+    // q = [θm, θ, η] with η the 2n nodal (w, w') of nodes 1..=n (root node clamped).
+    let dim = 2 + 2 * n;
+    let mut m = DMatrix::<f64>::zeros(dim, dim);
+    let mut k = DMatrix::<f64>::zeros(dim, dim);
+    for e in 0..n {
+        let s0 = e as f64 * h;
+        // The linear field R + s is exact in the Hermite basis: b_e = M_e [R+s0, 1, R+s1, 1].
+        let lin = [r + s0, 1.0, r + s0 + h, 1.0];
+        let dof = |a: usize| (2 * e + a).checked_sub(2).map(|d| d + 2);
+        for a in 0..4 {
+            let ba: f64 = (0..4).map(|c| rho * h / 420.0 * me[a][c] * lin[c]).sum();
+            if let Some(i) = dof(a) {
+                m[(1, i)] += ba;
+                m[(i, 1)] += ba;
+                for c in 0..4 {
+                    if let Some(j) = dof(c) {
+                        m[(i, j)] += rho * h / 420.0 * me[a][c];
+                        k[(i, j)] += ei / h.powi(3) * ke[a][c];
+                    }
+                }
+            }
+        }
+    }
+    let (tw, ts) = (dim - 2, dim - 1);
+    m[(tw, tw)] += arm.payload_mass;
+    m[(ts, ts)] += arm.payload_inertia;
+    m[(1, tw)] += arm.payload_mass * (r + l);
+    m[(tw, 1)] += arm.payload_mass * (r + l);
+    m[(1, ts)] += arm.payload_inertia;
+    m[(ts, 1)] += arm.payload_inertia;
+    m[(1, 1)] = arm.hub_inertia
+        + rho * ((r + l).powi(3) - r.powi(3)) / 3.0
+        + arm.payload_mass * (r + l).powi(2)
+        + arm.payload_inertia;
+    m[(0, 0)] = arm.motor_inertia;
+    let kj = arm.joint_stiffness;
+    k[(0, 0)] = kj;
+    k[(1, 1)] = kj;
+    k[(0, 1)] = -kj;
+    k[(1, 0)] = -kj;
+    // Boundary: which coordinates are kept; the rigid joint merges θm into θ.
+    let (m, k) = match boundary {
+        Boundary::FreeMotor => (m, k),
+        Boundary::LockedMotor => (
+            m.remove_row(0).remove_column(0),
+            k.remove_row(0).remove_column(0),
+        ),
+        Boundary::LockedHub => (
+            m.remove_rows(0, 2).remove_columns(0, 2),
+            k.remove_rows(0, 2).remove_columns(0, 2),
+        ),
+        Boundary::RigidJoint => {
+            let mut m = m.remove_row(0).remove_column(0);
+            m[(0, 0)] += arm.motor_inertia;
+            (
+                m,
+                k.remove_rows(0, 2)
+                    .remove_columns(0, 2)
+                    .insert_row(0, 0.0)
+                    .insert_column(0, 0.0),
+            )
+        }
+    };
+    let chol = m.cholesky().unwrap();
+    let linv = chol.l().try_inverse().unwrap();
+    let a = &linv * k * linv.transpose();
+    let a = (&a + a.transpose()) * 0.5;
+    let mut w2: Vec<f64> = a.symmetric_eigenvalues().iter().copied().collect();
+    w2.sort_by(f64::total_cmp);
+    let skip = usize::from(boundary.has_rigid_body_mode());
+    w2.iter()
+        .skip(skip)
+        .map(|v| v.sqrt() / (2.0 * std::f64::consts::PI))
+        .collect()
+}
+
+/// Accuracy floor of [`fem_frequencies_hz`] (measured: the N = 64/128 meshes stop improving
+/// below it for the lowest modes).
+const FEM_FLOOR: f64 = 1e-9;
+
+#[test]
+fn exact_roots_are_the_limit_of_an_independent_fem() {
+    // MODEL.md §4.2: at Ω = 0 the FEM frequencies converge to the §4.1 roots like N⁻⁴.
+    let arm = ArmParams::default();
+    for boundary in Boundary::ALL {
+        let exact = exact_spectrum(&arm, boundary, Centrifugal::Stiffening, 5)
+            .unwrap()
+            .frequencies_hz;
+        let coarse = fem_frequencies_hz(&arm, boundary, 16);
+        let fine = fem_frequencies_hz(&arm, boundary, 32);
+        for i in 0..5 {
+            let e16 = (coarse[i] - exact[i]) / exact[i];
+            let e32 = (fine[i] - exact[i]) / exact[i];
+            // FEM is an upper bound (Rayleigh–Ritz) and halving h divides the error by ~16.
+            // This dense FEM solve (explicit Cholesky inverse) has an accuracy floor of
+            // ~1e-9 relative for the lowest modes, so the order is checked above it only.
+            assert!(
+                e32 > -FEM_FLOOR && e16 > e32,
+                "{boundary} mode {i}: {e16:e} {e32:e}"
+            );
+            assert!(e32 < 1e-5, "{boundary} mode {i}: {e32:e}");
+            if e32 > 10.0 * FEM_FLOOR {
+                let ratio = e16 / e32;
+                assert!(
+                    (12.0..20.0).contains(&ratio),
+                    "{boundary} mode {i}: ratio {ratio}"
+                );
+            }
+        }
+    }
+}

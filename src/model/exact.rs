@@ -546,7 +546,8 @@ fn lu_determinant(h: &mut [[f64; 6]; 6], n: usize) -> f64 {
 }
 
 /// Number of negative eigenvalues of the symmetric top-left `n×n` block of `d` (destroyed):
-/// symmetric scaling (a congruence, so the inertia is kept) then cyclic Jacobi rotations.
+/// symmetric scaling (a congruence, so the inertia is kept) then cyclic Jacobi rotations
+/// until the Gershgorin discs separate from 0.
 fn negative_eigenvalues(d: &mut [[f64; 4]; 4], n: usize) -> usize {
     let mut s = [1.0; 4];
     for i in 0..n {
@@ -561,18 +562,24 @@ fn negative_eigenvalues(d: &mut [[f64; 4]; 4], n: usize) -> usize {
         }
     }
     for _sweep in 0..50 {
+        // Stop as soon as no Gershgorin disc contains 0: the discs left of 0 then hold
+        // exactly the negative eigenvalues, so the diagonal signs give the inertia.
+        let mut separated = true;
         let mut off = 0.0;
         let mut total = 0.0;
         for i in 0..n {
+            let mut radius = 0.0;
             for j in 0..n {
                 let v = d[i][j] * d[i][j];
                 total += v;
                 if i != j {
                     off += v;
+                    radius += d[i][j].abs();
                 }
             }
+            separated &= d[i][i].abs() > radius;
         }
-        if off <= 1e-32 * total {
+        if separated || off <= 1e-30 * total {
             break;
         }
         for p in 0..n {
@@ -990,6 +997,36 @@ mod tests {
         assert_eq!(p.count_below(1.88), 1);
         assert_eq!(p.count_below(4.69), 1);
         assert_eq!(p.count_below(4.70), 2);
+    }
+
+    /// A heavy hub nearly decouples the motor-on-spring mode (`ω² ≈ k/Jm`) from the link;
+    /// tuned onto the second locked-hub mode, the two free-motor roots veer within a tiny
+    /// gap that a sign-change scan on a grid of step 1e-3 in λ steps over.
+    #[test]
+    fn count_resolves_a_veering_pair_a_grid_misses() {
+        let base = ArmParams {
+            hub_inertia: 1e6,
+            ..ArmParams::default()
+        };
+        let locked = exact_modes(&base, Boundary::LockedHub, 2).unwrap();
+        let w = locked[1].omega_rad_s;
+        let arm = ArmParams {
+            joint_stiffness: base.motor_inertia * w * w,
+            ..base
+        };
+        let modes = exact_modes(&arm, Boundary::FreeMotor, 4).unwrap();
+        let (a, b) = (modes[1].lambda, modes[2].lambda);
+        // Measured gap: 2.3e-8 in λ (6e-9 relative).
+        assert!(b > a && (b - a) < 1e-7 * a, "pair {a} {b}");
+        assert!(((a - locked[1].lambda) / a).abs() < 1e-3);
+        // Both are genuine: the motor moves in one sense against the link, then the other.
+        let p = Problem::new(&arm, Boundary::FreeMotor);
+        assert_eq!(p.count_below(0.5 * (a + b)), 2 + p.rigid_modes());
+        // A plain grid around the pair sees no sign change at all.
+        let basis = Basis::Exponential;
+        let lo = (a * 1e3).floor() / 1e3;
+        let (f0, f1) = (p.determinant(lo, basis), p.determinant(lo + 1e-3, basis));
+        assert_eq!(f0 < 0.0, f1 < 0.0, "{f0} {f1}");
     }
 
     #[test]
