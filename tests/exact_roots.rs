@@ -382,7 +382,7 @@ fn any_arm() -> impl Strategy<Value = ArmParams> {
 
 proptest! {
     #![proptest_config(ProptestConfig {
-        cases: 256,
+        cases: 512,
         rng_seed: proptest::test_runner::RngSeed::Fixed(0x5ff_7a1e),
         failure_persistence: None,
         ..ProptestConfig::default()
@@ -392,7 +392,7 @@ proptest! {
     fn any_valid_arm_gives_finite_positive_ascending_roots(
         arm in any_arm(),
         b in 0usize..4,
-        count in 1usize..12,
+        count in 1usize..=MAX_EXACT_MODES,
     ) {
         let boundary = Boundary::ALL[b];
         let modes = exact_modes(&arm, boundary, count).unwrap();

@@ -25,8 +25,8 @@
 //! Keeping the motor angle as an unknown (row 3m) is the same as multiplying MODEL.md's row (3)
 //! by `(k − Jm ω²)`: eliminating `ϑm` gives `det H₆ = det H₅·(κ − jm λ⁴)`, so the determinant
 //! has no pole at `ω² = k/Jm`. The boundaries: motor locked (`Jm → ∞`) drops `ϑm` and row
-//! (3m), leaving `jh λ⁴ − κ` on `ϑ` in row (3); rigid joint (`k → ∞`) sets `ϑm = ϑ` and sums
-//! (3) and (3m), leaving `(jh + jm) λ⁴`; hub locked (`Θ = 0`) keeps rows (1), (2), (4), (5).
+//! (3m), leaving `jh λ⁴ − κ` on `ϑ` in row (3); rigid joint (`k → ∞`) sets `ϑm = ϑ` and takes
+//! (3) − (3m), which drops the spring torque and leaves `(jh + jm) λ⁴`; hub locked (`Θ = 0`) keeps rows (1), (2), (4), (5).
 //!
 //! Two bases keep every entry bounded and well conditioned:
 //! - `λ < 2`: the scaled Krylov–Duncan functions `φ₁ = S(λx)`, `φ₂ = T(λx)/λ`, `φ₃ = U(λx)/λ²`,
@@ -44,12 +44,13 @@
 //! mode veering past a link mode when `k/Jm` sits near a link frequency) are not missed. The
 //! arm is an exact dynamic-stiffness problem, so the Wittrick–Williams algorithm counts the
 //! natural frequencies below any trial `λ` exactly:
-//! `J(λ) = J₀(λ) + s{D(λ)}`, where `D` is the assembled dynamic stiffness on the
-//! discrete degrees of freedom `[ϑm, ϑ, u(1), u_x(1)]` (the beam's exact 4×4 dynamic stiffness,
-//! its root tied to the hub by `u(0) = rϑ`, `u_x(0) = ϑ`, plus `κ`, `−jh λ⁴`, `−jm λ⁴`, `−μ λ⁴`,
-//! `−jp λ⁴`), `s{D}` its number of negative eigenvalues and
-//! `J₀ = i − (1 − (−1)ⁱ sgn(1 − cos λ cosh λ))/2`, `i = ⌊λ/π⌋`, the number of clamped–clamped
-//! beam frequencies below `λ` (Wittrick & Williams, Q. J. Mech. Appl. Math. 24, 1971;
+//! `J(λ) = J₀(λ) + s{D(λ)}`, where `D` is the assembled dynamic stiffness on the discrete
+//! degrees of freedom `[ϑm, ϑ, u(a), u_x(a), u(1), u_x(1)]` (the link as two exact beam
+//! members split at `x = a`, the first one's root tied to the hub by `u(0) = rϑ`,
+//! `u_x(0) = ϑ`, plus `κ`, `−jh λ⁴`, `−jm λ⁴`, `−μ λ⁴`, `−jp λ⁴`), `s{D}` its number of
+//! negative eigenvalues and `J₀` the number of clamped–clamped member frequencies below
+//! `λ`, each `i − (1 − (−1)ⁱ sgn(1 − cos z cosh z))/2`, `i = ⌊z/π⌋`, at the member's
+//! `z = aλ` or `(1 − a)λ` (Wittrick & Williams, Q. J. Mech. Appl. Math. 24, 1971;
 //! Williams & Wittrick, Int. J. Mech. Sci. 12, 1970). Bisection on `J` isolates every root in
 //! a bracket holding exactly one; Brent's method on `det H` (continuous, no poles, one sign
 //! change in that bracket) then refines it to ~1e-13 relative. Equal roots (a count jump of
@@ -69,6 +70,14 @@ pub const MAX_EXACT_MODES: usize = 50;
 
 /// Below this `λ` the Krylov–Duncan basis is used, above it the exponential one.
 const LAMBDA_SWITCH: f64 = 2.0;
+
+/// The link is counted as two exact members, `[0, a]` and `[a, 1]`, with `a = (√5 − 1)/2`.
+/// The counting function's poles sit at the members' clamped–clamped frequencies
+/// `λ ≈ (m + ½)π/a`, `(m + ½)π/(1 − a)`; with one member they would be `≈ (n + ½)π`, which
+/// the roots of a cantilever-like arm approach like `e^{−λ}`, so a root and a pole would
+/// become indistinguishable beyond `λ ≈ 30`. The golden split keeps every pole away from
+/// all the asymptotic root families `(n + c)π`, `c ∈ {0, ¼, ½, ¾}`.
+const MEMBER_SPLIT: f64 = 0.618_033_988_749_894_8;
 
 /// Relative width of a bracket at which root isolation and refinement stop.
 const ROOT_REL_TOL: f64 = 1e-13;
@@ -281,83 +290,93 @@ impl Problem {
 
     /// The Wittrick–Williams count `J(λ)`: natural frequencies (rigid-body modes included)
     /// strictly below `λ`.
-    fn count_below(&self, lambda: f64) -> usize {
+    ///
+    /// # Errors
+    /// [`ModelError::NoConvergence`] if the dynamic stiffness stays non-finite (it is only
+    /// singular exactly on a clamped–clamped beam frequency, which a nudge of 1e-12 leaves).
+    fn count_below(&self, lambda: f64) -> Result<usize, ModelError> {
         let mut lam = lambda;
         for _ in 0..4 {
             if let Some(j) = self.try_count_below(lam) {
-                return j;
+                return Ok(j);
             }
             // Exactly on a clamped–clamped pole of the beam stiffness: step off it.
             lam *= 1.0 + 1e-12;
         }
-        self.try_count_below(lam).unwrap_or(0)
+        Err(ModelError::NoConvergence {
+            what: "Wittrick-Williams count (non-finite dynamic stiffness)",
+        })
     }
 
+    /// A trial point near `lambda` inside `(lo, hi)` that keeps clear of the clamped–clamped
+    /// poles, with its count `J`. Right at such a pole `J₀` and `s{D}` jump by ±1 at points
+    /// that rounding can set apart, so `J` may be off by one in a sliver ~1e-15 wide there;
+    /// bisection of a bracket like `[0, 25π]` lands exactly on `12.5π ≈` a pole. Stepping a
+    /// relative 1e-9 aside (the count is then read where it was taken) removes the sliver.
+    fn probe(&self, lambda: f64, lo: f64, hi: f64) -> Result<(f64, usize), ModelError> {
+        let candidates = [lambda, lambda * (1.0 + 1e-9), lambda * (1.0 - 1e-9)];
+        let chosen = candidates
+            .into_iter()
+            .find(|&l| l > lo && l < hi && !near_clamped_clamped_pole(l))
+            .unwrap_or(lambda);
+        Ok((chosen, self.count_below(chosen)?))
+    }
     fn try_count_below(&self, lambda: f64) -> Option<usize> {
-        let db = beam_dynamic_stiffness(lambda)?;
+        let (a, b) = (MEMBER_SPLIT, 1.0 - MEMBER_SPLIT);
+        let d1 = member_dynamic_stiffness(lambda, a)?;
+        let d2 = member_dynamic_stiffness(lambda, b)?;
         let l4 = lambda.powi(4);
-        let mut d = [[0.0; 4]; 4];
-        let n;
-        // Root rows/columns of the beam stiffness mapped onto ϑ through t = [r, 1].
-        let t = [self.r, 1.0];
-        let root_root = (0..2)
-            .map(|i| (0..2).map(|j| t[i] * db[i][j] * t[j]).sum::<f64>())
-            .sum::<f64>();
-        let root_tip = |c: usize| (0..2).map(|i| t[i] * db[i][c]).sum::<f64>();
-        let tip = |i: usize, j: usize| {
-            let lumped = if i != j {
-                0.0
-            } else if i == 2 {
-                self.mu * l4
-            } else {
-                self.jp * l4
-            };
-            db[i][j] - lumped
+        // Global unknowns: [ϑm, ϑ] as the boundary keeps them, then u(a), u_x(a), u(1), u_x(1).
+        let off = match self.boundary {
+            Boundary::FreeMotor => 2,
+            Boundary::LockedMotor | Boundary::RigidJoint => 1,
+            Boundary::LockedHub => 0,
         };
-        match self.boundary {
-            Boundary::LockedHub => {
-                n = 2;
-                for i in 0..2 {
-                    for j in 0..2 {
-                        d[i][j] = tip(i + 2, j + 2);
-                    }
+        let n = off + 4;
+        let mut d = [[0.0; 6]; 6];
+        for i in 0..4 {
+            for j in 0..4 {
+                d[off + i][off + j] += d2[i][j];
+            }
+        }
+        for i in 0..2 {
+            for j in 0..2 {
+                d[off + i][off + j] += d1[2 + i][2 + j];
+            }
+        }
+        if off > 0 {
+            // Root of member 1 tied to the hub: [u(0), u_x(0)] = [r, 1] ϑ.
+            let t = [self.r, 1.0];
+            let th = off - 1;
+            for i in 0..2 {
+                for j in 0..2 {
+                    d[th][th] += t[i] * d1[i][j] * t[j];
                 }
             }
+            for c in 0..2 {
+                let v = t[0] * d1[0][2 + c] + t[1] * d1[1][2 + c];
+                d[th][off + c] += v;
+                d[off + c][th] += v;
+            }
+        }
+        match self.boundary {
             Boundary::FreeMotor => {
-                n = 4;
                 d[0][0] = self.kappa - self.jm * l4;
                 d[0][1] = -self.kappa;
                 d[1][0] = -self.kappa;
-                d[1][1] = self.kappa - self.jh * l4 + root_root;
-                for c in 0..2 {
-                    d[1][c + 2] = root_tip(c + 2);
-                    d[c + 2][1] = d[1][c + 2];
-                    for e in 0..2 {
-                        d[c + 2][e + 2] = tip(c + 2, e + 2);
-                    }
-                }
+                d[1][1] += self.kappa - self.jh * l4;
             }
-            Boundary::LockedMotor | Boundary::RigidJoint => {
-                n = 3;
-                d[0][0] = root_root
-                    + if self.boundary == Boundary::LockedMotor {
-                        self.kappa - self.jh * l4
-                    } else {
-                        -(self.jh + self.jm) * l4
-                    };
-                for c in 0..2 {
-                    d[0][c + 1] = root_tip(c + 2);
-                    d[c + 1][0] = d[0][c + 1];
-                    for e in 0..2 {
-                        d[c + 1][e + 1] = tip(c + 2, e + 2);
-                    }
-                }
-            }
+            Boundary::LockedMotor => d[0][0] += self.kappa - self.jh * l4,
+            Boundary::RigidJoint => d[0][0] -= (self.jh + self.jm) * l4,
+            Boundary::LockedHub => {}
         }
+        d[off + 2][off + 2] -= self.mu * l4;
+        d[off + 3][off + 3] -= self.jp * l4;
         if d.iter().flatten().any(|v| !v.is_finite()) {
             return None;
         }
-        Some(clamped_clamped_count(lambda) + negative_eigenvalues(&mut d, n))
+        let j0 = clamped_clamped_count(a * lambda) + clamped_clamped_count(b * lambda);
+        Some(j0 + negative_eigenvalues(&mut d, n))
     }
 
     /// All wanted roots `λ` (flexible modes `0..count`, ascending).
@@ -366,11 +385,11 @@ impl Problem {
         let want_lo = nr + 1;
         let want_hi = nr + count;
         let mut hi = (want_hi as f64 + 1.0) * std::f64::consts::PI;
-        let mut jhi = self.count_below(hi);
+        let mut jhi = self.count_below(hi)?;
         let mut doublings = 0;
         while jhi < want_hi {
             hi *= 2.0;
-            jhi = self.count_below(hi);
+            jhi = self.count_below(hi)?;
             doublings += 1;
             if doublings > 60 {
                 return Err(ModelError::NoConvergence {
@@ -388,7 +407,7 @@ impl Problem {
                 continue;
             }
             if jhi == jlo + 1 && lo > 0.0 {
-                roots[jhi - want_lo] = self.refine(lo, jlo, hi);
+                roots[jhi - want_lo] = self.refine(lo, jlo, hi)?;
                 continue;
             }
             if hi - lo <= ROOT_REL_TOL * hi {
@@ -398,8 +417,8 @@ impl Problem {
                 }
                 continue;
             }
-            let mid = 0.5 * (lo + hi);
-            let jmid = self.count_below(mid).clamp(jlo, jhi);
+            let (mid, jmid) = self.probe(0.5 * (lo + hi), lo, hi)?;
+            let jmid = jmid.clamp(jlo, jhi);
             stack.push((mid, jmid, hi, jhi));
             stack.push((lo, jlo, mid, jmid));
         }
@@ -412,9 +431,9 @@ impl Problem {
     }
 
     /// The single root in `(lo, hi)`, where `J(lo) = jlo` and `J(hi) = jlo + 1`.
-    fn refine(&self, mut lo: f64, jlo: usize, mut hi: f64) -> f64 {
+    fn refine(&self, mut lo: f64, jlo: usize, mut hi: f64) -> Result<f64, ModelError> {
         if lo < LAMBDA_SWITCH && hi > LAMBDA_SWITCH {
-            if self.count_below(LAMBDA_SWITCH) > jlo {
+            if self.count_below(LAMBDA_SWITCH)? > jlo {
                 hi = LAMBDA_SWITCH;
             } else {
                 lo = LAMBDA_SWITCH;
@@ -424,24 +443,24 @@ impl Problem {
         let f = |l: f64| self.determinant(l, basis);
         let (flo, fhi) = (f(lo), f(hi));
         if flo == 0.0 {
-            return lo;
+            return Ok(lo);
         }
         if fhi == 0.0 {
-            return hi;
+            return Ok(hi);
         }
         if flo.is_finite() && fhi.is_finite() && (flo < 0.0) != (fhi < 0.0) {
-            brent(f, lo, hi, flo, fhi)
+            Ok(brent(f, lo, hi, flo, fhi))
         } else {
             // No usable sign change (e.g. rounding right at the root): bisect on the count.
             while hi - lo > ROOT_REL_TOL * hi {
-                let mid = 0.5 * (lo + hi);
-                if self.count_below(mid) > jlo {
+                let (mid, jmid) = self.probe(0.5 * (lo + hi), lo, hi)?;
+                if jmid > jlo {
                     hi = mid;
                 } else {
                     lo = mid;
                 }
             }
-            0.5 * (lo + hi)
+            Ok(0.5 * (lo + hi))
         }
     }
 }
@@ -470,6 +489,21 @@ fn beam_dynamic_stiffness(lambda: f64) -> Option<[[f64; 4]; 4]> {
     Some(sym)
 }
 
+/// Exact dynamic stiffness of a link member of length `a·L` at the link's `λ`, on
+/// `[u(x₀), u_x(x₀), u(x₀+a), u_x(x₀+a)]` in the link's units (`EI/L³`, rotations times `L`):
+/// the unit-length stiffness at `aλ` (units `EI/(aL)³`, rotations times `aL`) rescaled.
+fn member_dynamic_stiffness(lambda: f64, a: f64) -> Option<[[f64; 4]; 4]> {
+    let mut d = beam_dynamic_stiffness(a * lambda)?;
+    let t = [1.0, a, 1.0, a];
+    let a3 = a * a * a;
+    for i in 0..4 {
+        for j in 0..4 {
+            d[i][j] *= t[i] * t[j] / a3;
+        }
+    }
+    Some(d)
+}
+
 /// Number of clamped–clamped beam natural frequencies strictly below `λ` (Wittrick &
 /// Williams 1971): `i − (1 − (−1)ⁱ sgn(1 − cos λ cosh λ))/2`, `i = ⌊λ/π⌋`; the sign is taken
 /// from `1/cosh λ − cos λ`, which does not overflow. The first such frequency is
@@ -483,6 +517,14 @@ fn clamped_clamped_count(lambda: f64) -> usize {
     let parity = if i.is_multiple_of(2) { 1.0 } else { -1.0 };
     let sign = if delta >= 0.0 { 1.0 } else { -1.0 };
     if parity * sign > 0.0 { i } else { i - 1 }
+}
+
+/// Whether `λ` is within ~1e-10 (in `1/cosh − cos` of either member's `aλ`, whose slope
+/// there is ≈ ±1) of a clamped–clamped member frequency, where the count's two parts jump.
+fn near_clamped_clamped_pole(lambda: f64) -> bool {
+    [MEMBER_SPLIT * lambda, (1.0 - MEMBER_SPLIT) * lambda]
+        .into_iter()
+        .any(|z| z >= 4.0 && (1.0 / z.cosh() - z.cos()).abs() < 1e-10)
 }
 
 /// Solves `A X = B` for 4×4 `A`, `B` by LU with partial pivoting; `None` if singular.
@@ -548,8 +590,8 @@ fn lu_determinant(h: &mut [[f64; 6]; 6], n: usize) -> f64 {
 /// Number of negative eigenvalues of the symmetric top-left `n×n` block of `d` (destroyed):
 /// symmetric scaling (a congruence, so the inertia is kept) then cyclic Jacobi rotations
 /// until the Gershgorin discs separate from 0.
-fn negative_eigenvalues(d: &mut [[f64; 4]; 4], n: usize) -> usize {
-    let mut s = [1.0; 4];
+fn negative_eigenvalues(d: &mut [[f64; 6]; 6], n: usize) -> usize {
+    let mut s = [1.0; 6];
     for i in 0..n {
         let m = d[i][..n].iter().fold(0.0_f64, |m, v| m.max(v.abs()));
         if m > 0.0 {
@@ -674,10 +716,11 @@ fn brent(f: impl Fn(f64) -> f64, a: f64, b: f64, fa: f64, fb: f64) -> f64 {
 
 /// One exact natural mode of the non-rotating arm (MODEL.md §4.1), mass-normalised.
 ///
-/// The link's absolute deflection is `u(s) = Σ aₖ φₖ(s/L)` (m per unit modal coordinate);
-/// the hub and motor rotate by `Θ` and `Θm` (rad per unit modal coordinate). The generalised
-/// mass `Jm Θm² + Jh Θ² + ∫₀ᴸ ρu² ds + mp u(L)² + Jp u'(L)²` is 1 kg·m²-consistent unit
-/// (the modal coordinate carries `√(kg)`·m); the sign makes the tip deflection `u(L) ≥ 0`.
+/// The link's absolute deflection is `u(s) = Σ aₖ φₖ(s/L)` in m, the hub and motor rotate
+/// by `Θ` and `Θm` in rad, scaled so that the generalised mass
+/// `Jm Θm² + Jh Θ² + ∫₀ᴸ ρu² ds + mp u(L)² + Jp u'(L)²` is 1 kg·m² (a physical motion is this
+/// shape times a dimensionless modal coordinate). The sign makes the tip deflection
+/// `u(L) ≥ 0` (or the tip slope, if the tip does not move).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ExactMode {
     /// Natural angular frequency `ω` in rad/s.
@@ -993,10 +1036,10 @@ mod tests {
             ..ArmParams::default()
         };
         let p = Problem::new(&arm, Boundary::LockedHub);
-        assert_eq!(p.count_below(1.87), 0);
-        assert_eq!(p.count_below(1.88), 1);
-        assert_eq!(p.count_below(4.69), 1);
-        assert_eq!(p.count_below(4.70), 2);
+        assert_eq!(p.count_below(1.87).unwrap(), 0);
+        assert_eq!(p.count_below(1.88).unwrap(), 1);
+        assert_eq!(p.count_below(4.69).unwrap(), 1);
+        assert_eq!(p.count_below(4.70).unwrap(), 2);
     }
 
     /// A heavy hub nearly decouples the motor-on-spring mode (`ω² ≈ k/Jm`) from the link;
@@ -1021,12 +1064,56 @@ mod tests {
         assert!(((a - locked[1].lambda) / a).abs() < 1e-3);
         // Both are genuine: the motor moves in one sense against the link, then the other.
         let p = Problem::new(&arm, Boundary::FreeMotor);
-        assert_eq!(p.count_below(0.5 * (a + b)), 2 + p.rigid_modes());
+        assert_eq!(p.count_below(0.5 * (a + b)).unwrap(), 2 + p.rigid_modes());
         // A plain grid around the pair sees no sign change at all.
         let basis = Basis::Exponential;
         let lo = (a * 1e3).floor() / 1e3;
         let (f0, f1) = (p.determinant(lo, basis), p.determinant(lo + 1e-3, basis));
         assert_eq!(f0 < 0.0, f1 < 0.0, "{f0} {f1}");
+    }
+
+    /// Bisecting `[0, 25π]` probes `12.5π`, within e^{−39} of a clamped–clamped pole; the
+    /// count there once came out one low and a spurious root 12.5π replaced the true
+    /// 13th root ≈ 38.92 of this lightly tip-loaded cantilever.
+    #[test]
+    fn bisection_does_not_stop_on_a_clamped_clamped_pole() {
+        let arm = ArmParams {
+            link_length: 1.0,
+            flexural_rigidity: 1.0,
+            mass_per_length: 1.0,
+            payload_mass: 0.014_465_899_535_860_726,
+            payload_inertia: 0.0,
+            ..ArmParams::default()
+        };
+        let modes = exact_modes(&arm, Boundary::LockedHub, 24).unwrap();
+        let l = modes[12].lambda;
+        assert!((l - 12.5 * std::f64::consts::PI).abs() > 0.1, "λ₁₃ = {l}");
+        assert!(l > modes[11].lambda + 3.0 && l < modes[13].lambda - 3.0);
+    }
+
+    /// A cantilever's roots approach the clamped–clamped frequencies of the whole link like
+    /// `4e^{−λ}`; counted as a single member, the 8th root (λ ≈ 23.56, 1e-10 from a pole) was
+    /// lost to a spurious one on the pole. Here a 2e-10 tip inertia ratio moves that root
+    /// by ~2e-6 relative, which must be found, with a genuine null vector.
+    #[test]
+    fn roots_next_to_whole_link_poles_are_found() {
+        let arm = ArmParams {
+            link_length: 17.833_161_129_639_01,
+            flexural_rigidity: 1.0,
+            mass_per_length: 0.082_958_710_035_029_79,
+            hub_radius: 0.0,
+            hub_inertia: 0.0,
+            payload_mass: 0.0,
+            payload_inertia: 8.051_621_764_797_554e-8,
+            ..ArmParams::default()
+        };
+        let modes = exact_modes(&arm, Boundary::LockedHub, 9).unwrap();
+        let l = modes[7].lambda;
+        let pole = 7.5 * std::f64::consts::PI;
+        assert!(
+            ((l - pole) / pole).abs() < 1e-5 && (l - pole).abs() > 1e-8,
+            "λ₈ = {l}"
+        );
     }
 
     #[test]
