@@ -23,10 +23,12 @@
 //! ```
 //!
 //! Keeping the motor angle as an unknown (row 3m) is the same as multiplying MODEL.md's row (3)
-//! by `(k − Jm ω²)`: eliminating `ϑm` gives `det H₆ = det H₅·(κ − jm λ⁴)`, so the determinant
-//! has no pole at `ω² = k/Jm`. The boundaries: motor locked (`Jm → ∞`) drops `ϑm` and row
-//! (3m), leaving `jh λ⁴ − κ` on `ϑ` in row (3); rigid joint (`k → ∞`) sets `ϑm = ϑ` and takes
-//! (3) − (3m), which drops the spring torque and leaves `(jh + jm) λ⁴`; hub locked (`Θ = 0`) keeps rows (1), (2), (4), (5).
+//! by `(k − Jm ω²)`: eliminating `ϑm` gives `det H₆ = (κ − jm λ⁴)·det H₅`, with `H₅` holding
+//! MODEL.md's row (3) as written (`J*` with its pole), so `det H₆` has no pole at
+//! `ω² = k/Jm`. The boundaries: motor locked (`Jm → ∞`) drops `ϑm` and row (3m), leaving
+//! `jh λ⁴ − κ` on `ϑ` in row (3); rigid joint (`k → ∞`) sets `ϑm = ϑ` and takes
+//! (3) − (3m), which drops the spring torque and leaves `(jh + jm) λ⁴`; hub locked (`Θ = 0`)
+//! keeps rows (1), (2), (4), (5).
 //!
 //! Two bases keep every entry bounded and well conditioned:
 //! - `λ < 2`: the scaled Krylov–Duncan functions `φ₁ = S(λx)`, `φ₂ = T(λx)/λ`, `φ₃ = U(λx)/λ²`,
