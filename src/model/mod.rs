@@ -2,10 +2,14 @@
 //! reduced nonlinear modal model the twin advances. No ROS, no async runtime, no CLI, no
 //! wall clock in here: time comes in as arguments.
 
+pub mod assembly;
+pub mod beam;
 mod error;
 mod params;
 mod spectrum;
 
+pub use assembly::{FemModel, QuadraturePoint};
+pub use beam::{HermiteElement, ShapeValues};
 pub use error::ModelError;
 pub use params::{ArmParams, Boundary, Centrifugal, Damping, ServoGains};
 pub use spectrum::{Method, Spectrum};
