@@ -5,11 +5,13 @@
 pub mod assembly;
 pub mod beam;
 mod error;
+pub mod modal;
 mod params;
 mod spectrum;
 
 pub use assembly::{FemModel, QuadraturePoint};
 pub use beam::{HermiteElement, ShapeValues};
 pub use error::ModelError;
+pub use modal::{ModalSolution, PencilSolution, SystemMatrices, solve_symmetric_definite};
 pub use params::{ArmParams, Boundary, Centrifugal, Damping, ServoGains};
 pub use spectrum::{Method, Spectrum};
