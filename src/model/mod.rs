@@ -8,6 +8,8 @@ mod error;
 pub mod modal;
 mod params;
 mod spectrum;
+#[doc(hidden)]
+pub mod test_models;
 
 pub use assembly::{FemModel, QuadraturePoint};
 pub use beam::{HermiteElement, ShapeValues};
