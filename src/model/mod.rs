@@ -2,10 +2,20 @@
 //! reduced nonlinear modal model the twin advances. No ROS, no async runtime, no CLI, no
 //! wall clock in here: time comes in as arguments.
 
+pub mod assembly;
+pub mod beam;
 mod error;
+mod exact;
+pub mod modal;
 mod params;
 mod spectrum;
+#[doc(hidden)]
+pub mod test_models;
 
+pub use assembly::{FemModel, QuadraturePoint};
+pub use beam::{HermiteElement, ShapeValues};
 pub use error::ModelError;
+pub use exact::{ExactMode, MAX_EXACT_MODES, exact_modes, exact_spectrum};
+pub use modal::{ModalSolution, PencilSolution, SystemMatrices, solve_symmetric_definite};
 pub use params::{ArmParams, Boundary, Centrifugal, Damping, ServoGains};
 pub use spectrum::{Method, Spectrum};
