@@ -8,8 +8,10 @@
 //! - [`model`]: the pure physics (parameters, exact and FEM natural frequencies, the reduced
 //!   modal model and its integrator). No I/O.
 //! - [`config`]: the ROS-parameter-file configuration, its validation and `-p` overrides.
+//! - [`cli`]: the command line of the `sff_twin` binary.
 //! - [`error`]: the crate's error type.
 
+pub mod cli;
 pub mod config;
 pub mod error;
 pub mod model;

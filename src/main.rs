@@ -1,5 +1,5 @@
-//! The `sff_twin` binary: the ROS 2 node and the offline tools.
+//! The `sff_twin` binary: the ROS 2 node (the default command) and the offline tools.
 
-fn main() -> anyhow::Result<()> {
-    Ok(())
+fn main() -> std::process::ExitCode {
+    sff_twin::cli::main()
 }

@@ -1,0 +1,89 @@
+//! The command line of the `sff_twin` binary: the node (default) and the offline tools.
+//!
+//! Exit status: 0 on success, 2 for invalid input (a parameter, an argument, a request the
+//! model refuses), 1 for anything else. Errors are one line naming what is wrong.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+use crate::config::Config;
+use crate::model::ModelError;
+
+pub mod frequencies;
+
+/// `--config FILE` and `-p name:=value`, shared by every subcommand.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct ConfigArgs {
+    /// ROS 2 parameter file overriding the embedded default (only what it names).
+    #[arg(long, value_name = "FILE", global = true)]
+    pub config: Option<PathBuf>,
+    /// Override one parameter, e.g. `-p payload.mass:=1.0` (repeatable, applied in order).
+    #[arg(short = 'p', long = "param", value_name = "NAME:=VALUE", global = true)]
+    pub params: Vec<String>,
+}
+
+impl ConfigArgs {
+    /// Loads the configuration these arguments describe.
+    ///
+    /// # Errors
+    /// As [`Config::load`].
+    pub fn load(&self) -> crate::Result<Config> {
+        Config::load(self.config.as_deref(), &self.params)
+    }
+}
+
+/// Real-time digital twin of a single flexible-link, flexible-joint arm.
+#[derive(Debug, Parser)]
+#[command(name = "sff_twin", version, about, long_about = None)]
+pub struct Cli {
+    #[command(flatten)]
+    config: ConfigArgs,
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Natural frequencies (exact at rest, FEM with centrifugal stiffening when rotating).
+    Frequencies(frequencies::FrequenciesArgs),
+}
+
+/// Whether an error is the user's input (exit status 2) rather than a failure (1).
+fn is_usage_error(e: &crate::Error) -> bool {
+    match e {
+        crate::Error::Config(_) | crate::Error::Usage(_) => true,
+        crate::Error::Model(m) => matches!(
+            m,
+            ModelError::InvalidParameter { .. }
+                | ModelError::UnknownBoundary { .. }
+                | ModelError::Unsupported(_)
+        ),
+        _ => false,
+    }
+}
+
+/// Parses `std::env::args`, runs the command and maps the outcome to an exit status.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            if is_usage_error(&e) {
+                ExitCode::from(2)
+            } else {
+                ExitCode::FAILURE
+            }
+        }
+    }
+}
+
+fn run(cli: Cli) -> crate::Result<()> {
+    let cfg = cli.config.load()?;
+    match cli.command {
+        Some(Command::Frequencies(args)) => frequencies::run(&cfg, &args),
+        None => Err(crate::Error::Usage("no command given".into())),
+    }
+}
