@@ -453,7 +453,10 @@ impl Problem {
         if flo.is_finite() && fhi.is_finite() && (flo < 0.0) != (fhi < 0.0) {
             Ok(brent(f, lo, hi, flo, fhi))
         } else {
-            // No usable sign change (e.g. rounding right at the root): bisect on the count.
+            // No usable sign change (e.g. rounding right at the root): bisect on the count,
+            // then accept the point only if the determinant really (nearly) vanishes there,
+            // so a count error next to a pole can never pass for a root.
+            let ends = flo.abs().max(fhi.abs());
             while hi - lo > ROOT_REL_TOL * hi {
                 let (mid, jmid) = self.probe(0.5 * (lo + hi), lo, hi)?;
                 if jmid > jlo {
@@ -462,7 +465,14 @@ impl Problem {
                     lo = mid;
                 }
             }
-            Ok(0.5 * (lo + hi))
+            let root = 0.5 * (lo + hi);
+            if f(root).abs() <= 1e-6 * ends {
+                Ok(root)
+            } else {
+                Err(ModelError::NoConvergence {
+                    what: "exact root: the count and the determinant disagree",
+                })
+            }
         }
     }
 }
