@@ -4,8 +4,10 @@
 
 mod error;
 mod params;
+mod reduced;
 mod spectrum;
 
 pub use error::ModelError;
 pub use params::{ArmParams, Boundary, Centrifugal, Damping, ServoGains};
 pub use spectrum::{Method, Spectrum};
+pub use reduced::{DampingForces, EvalWorkspace, ReducedModel, TipState};

@@ -1,0 +1,345 @@
+//! Fixed-step integrator of the reduced model: the 2-stage Gauss–Legendre collocation method
+//! (order 4) on the Hamiltonian form `y = (q, p)`.
+//!
+//! # Why this scheme
+//! - **Momentum**: `θm` and `θ` are cyclic, so `p_θm + p_θ` obeys `ṗ = τ − bm θ̇m` with no
+//!   dependence on the rest of the state. Every Runge–Kutta method keeps linear invariants: the
+//!   update `y₁ = y₀ + h Σ bᵢ F(Yᵢ)` changes `p_θm + p_θ` by exactly `hτ − bm Δθm`, to
+//!   round-off, whatever the accuracy of the stage solve.
+//! - **Energy**: Gauss–Legendre methods are symplectic and keep every quadratic invariant
+//!   exactly (so the linear modal dynamics conserve `E` to round-off); on the nonlinear model the
+//!   energy error stays bounded, `O(h⁴)`, with no drift.
+//! - **Stability and frequency error**: A-stable, so every retained mode is stable at any step;
+//!   the phase error on a mode is `(hω)⁴/720` (`2·atan((hω/2)/(1 − (hω)²/12))` per step),
+//!   3·10⁻⁶ relative for a 40 Hz mode at 1 ms, against ~5·10⁻³ for the implicit midpoint rule.
+//!   The caller sub-steps so that `hω ≤ 0.6` on the highest retained mode (error ≤ 2·10⁻⁴).
+//!
+//! The measured order is 4 (test `dynamics_integrator_order`).
+//!
+//! # Stage solve
+//! Simplified Newton: the iteration matrix `I − h (A ⊗ J₀)` uses the Jacobian `J₀` of the
+//! linearisation at rest (exact for the linear part, including the dissipation), inverted once
+//! in [`Integrator::new`] for each sub-step size. The stage values are predicted by
+//! extrapolating the previous step's collocation polynomial (error `O(h³)`). Iterations stop at
+//! round-off. A step whose iteration fails (non-finite state, no convergence) is retried with
+//! 2, 4, 8 and 16 times as many sub-steps before it is reported as diverged.
+//!
+//! No allocation per step: every buffer is sized in [`Integrator::new`].
+
+use nalgebra::DMatrix;
+
+use crate::model::reduced::{DampingForces, EvalWorkspace, ReducedModel};
+use crate::model::ModelError;
+
+/// `√3/6`.
+const SQRT3_6: f64 = 0.288_675_134_594_812_9;
+/// Gauss–Legendre 2-stage Butcher matrix.
+const A: [[f64; 2]; 2] = [[0.25, 0.25 - SQRT3_6], [0.25 + SQRT3_6, 0.25]];
+/// Nodes `cᵢ`.
+const C: [f64; 2] = [0.5 - SQRT3_6, 0.5 + SQRT3_6];
+/// Number of retry levels (sub-step multipliers 2¹…2⁴).
+const RETRY_LEVELS: usize = 4;
+/// Most Newton iterations per sub-step before the step is retried finer.
+const MAX_ITERATIONS: usize = 60;
+/// Largest `hω` on the highest retained mode the sub-step choice allows.
+pub const MAX_H_OMEGA: f64 = 0.6;
+
+/// What one physics step did, for the energy balance.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StepReport {
+    /// Energy dissipated over the step by the scheme's own quadrature, `h Σ bᵢ D(Yᵢ)`, in J.
+    pub dissipated: f64,
+    /// Number of sub-steps taken.
+    pub substeps: usize,
+    /// Total simplified-Newton iterations.
+    pub iterations: usize,
+}
+
+/// The Gauss–Legendre integrator with its preallocated workspace.
+#[derive(Debug, Clone)]
+pub struct Integrator {
+    dofs: usize,
+    step: f64,
+    base_substeps: usize,
+    /// Inverted iteration matrices, one per retry level, row-major `(4d)²`.
+    newton: Vec<Vec<f64>>,
+    work: EvalWorkspace,
+    y0: Vec<f64>,
+    z: Vec<f64>,
+    f: Vec<f64>,
+    ys: Vec<f64>,
+    res: Vec<f64>,
+    dz: Vec<f64>,
+    prev_z: Vec<f64>,
+    prev_inc: Vec<f64>,
+    predictor_valid: bool,
+}
+
+impl Integrator {
+    /// Builds the integrator for `model` with dissipation `forces` and physics step `step` (s).
+    ///
+    /// # Errors
+    /// [`ModelError::InvalidParameter`] if `step` is not finite and positive;
+    /// [`ModelError::NotPositiveDefinite`] / [`ModelError::NoConvergence`] if the iteration
+    /// matrix cannot be formed.
+    pub fn new(
+        model: &ReducedModel,
+        forces: &DampingForces,
+        step: f64,
+    ) -> Result<Self, ModelError> {
+        if !(step.is_finite() && step > 0.0 && step <= 1.0) {
+            return Err(ModelError::InvalidParameter {
+                name: "sim.physics_rate_hz",
+                range: "finite, >= 1 (physics step <= 1 s)",
+                value: 1.0 / step,
+            });
+        }
+        let f_max = model
+            .retained_frequencies_hz()
+            .iter()
+            .copied()
+            .fold(0.0, f64::max);
+        let h_omega = step * 2.0 * std::f64::consts::PI * f_max;
+        let base_substeps = ((h_omega / MAX_H_OMEGA).ceil() as usize).max(1);
+        let d = model.dofs();
+        let mut me = Self {
+            dofs: d,
+            step,
+            base_substeps,
+            newton: Vec::new(),
+            work: model.workspace(),
+            y0: vec![0.0; 2 * d],
+            z: vec![0.0; 4 * d],
+            f: vec![0.0; 4 * d],
+            ys: vec![0.0; 2 * d],
+            res: vec![0.0; 4 * d],
+            dz: vec![0.0; 4 * d],
+            prev_z: vec![0.0; 4 * d],
+            prev_inc: vec![0.0; 2 * d],
+            predictor_valid: false,
+        };
+        me.rebuild(model, forces)?;
+        Ok(me)
+    }
+
+    /// Re-forms the iteration matrices (after a change of model or damping).
+    ///
+    /// # Errors
+    /// As [`Integrator::new`].
+    pub fn rebuild(
+        &mut self,
+        model: &ReducedModel,
+        forces: &DampingForces,
+    ) -> Result<(), ModelError> {
+        let d = model.dofs();
+        assert_eq!(d, self.dofs, "model size changed; build a new Integrator");
+        let (m0, k0) = model.linearised(0.0);
+        let minv = m0
+            .clone()
+            .cholesky()
+            .ok_or(ModelError::NotPositiveDefinite {
+                what: "mass matrix at rest",
+                pivot: 0,
+            })?
+            .inverse();
+        // Velocity damping matrix Dv: ṗ = … − Dv q̇.
+        let mut dv = DMatrix::<f64>::zeros(d, d);
+        let (c, bm) = (forces.joint, forces.motor);
+        dv[(0, 0)] = c + bm;
+        dv[(0, 1)] = -c;
+        dv[(1, 0)] = -c;
+        dv[(1, 1)] = c;
+        let n = d - 2;
+        if !forces.link.is_empty() {
+            for i in 0..n {
+                for j in 0..n {
+                    dv[(2 + i, 2 + j)] = forces.link[i * n + j];
+                }
+            }
+        }
+        let mut jac = DMatrix::<f64>::zeros(2 * d, 2 * d);
+        jac.view_mut((0, d), (d, d)).copy_from(&minv);
+        jac.view_mut((d, 0), (d, d)).copy_from(&(-&k0));
+        jac.view_mut((d, d), (d, d)).copy_from(&(-(&dv * &minv)));
+        self.newton.clear();
+        for level in 0..=RETRY_LEVELS {
+            let h = self.substep(level);
+            let s = 2 * d;
+            let mut it = DMatrix::<f64>::identity(2 * s, 2 * s);
+            for i in 0..2 {
+                for j in 0..2 {
+                    let block = -h * A[i][j] * &jac;
+                    let mut v = it.view_mut((i * s, j * s), (s, s));
+                    v += block;
+                }
+            }
+            let inv = it.lu().try_inverse().ok_or(ModelError::NoConvergence {
+                what: "Gauss-Legendre iteration matrix",
+            })?;
+            let mut flat = vec![0.0; 4 * s * s];
+            for r in 0..2 * s {
+                for col in 0..2 * s {
+                    flat[r * 2 * s + col] = inv[(r, col)];
+                }
+            }
+            self.newton.push(flat);
+        }
+        self.predictor_valid = false;
+        Ok(())
+    }
+
+    /// The physics step `h` in s.
+    pub fn step_size(&self) -> f64 {
+        self.step
+    }
+
+    /// Sub-steps per physics step in normal operation.
+    pub fn base_substeps(&self) -> usize {
+        self.base_substeps
+    }
+
+    fn substep(&self, level: usize) -> f64 {
+        self.step / (self.base_substeps << level) as f64
+    }
+
+    /// Forgets the stage predictor (after a jump of the state).
+    pub fn invalidate_predictor(&mut self) {
+        self.predictor_valid = false;
+    }
+
+    /// Advances `y = [q, p]` by one physics step with the torque `torque` (N·m) held constant.
+    /// On error `y` is left unchanged.
+    ///
+    /// # Errors
+    /// [`ModelError::Diverged`] (with `t`, the step's start time) if the step fails even at the
+    /// finest retry level.
+    pub fn advance(
+        &mut self,
+        model: &ReducedModel,
+        forces: &DampingForces,
+        y: &mut [f64],
+        torque: f64,
+        t: f64,
+    ) -> Result<StepReport, ModelError> {
+        self.y0.copy_from_slice(y);
+        for level in 0..=RETRY_LEVELS {
+            let count = self.base_substeps << level;
+            let mut report = StepReport {
+                substeps: count,
+                ..StepReport::default()
+            };
+            if level > 0 {
+                y.copy_from_slice(&self.y0);
+                self.predictor_valid = false;
+            }
+            let mut ok = true;
+            for _ in 0..count {
+                match self.substep_gl(model, forces, y, torque, level) {
+                    Some((diss, its)) => {
+                        report.dissipated += diss;
+                        report.iterations += its;
+                    }
+                    None => {
+                        ok = false;
+                        break;
+                    }
+                }
+            }
+            if ok && y.iter().all(|v| v.is_finite()) {
+                if level > 0 {
+                    // The predictor holds the finer step's stages.
+                    self.predictor_valid = false;
+                }
+                return Ok(report);
+            }
+        }
+        y.copy_from_slice(&self.y0);
+        self.predictor_valid = false;
+        Err(ModelError::Diverged { t })
+    }
+
+    /// One Gauss–Legendre sub-step at retry `level`; returns the dissipated energy and the
+    /// iteration count, `None` on failure (then `y` is unchanged).
+    fn substep_gl(
+        &mut self,
+        model: &ReducedModel,
+        forces: &DampingForces,
+        y: &mut [f64],
+        torque: f64,
+        level: usize,
+    ) -> Option<(f64, usize)> {
+        let d = self.dofs;
+        let s = 2 * d;
+        let h = self.substep(level);
+        // Predictor.
+        if self.predictor_valid && level == 0 {
+            let (c1, c2) = (C[0], C[1]);
+            for i in 0..2 {
+                let sg = 1.0 + C[i];
+                let l1 = sg * (sg - c2) / (c1 * (c1 - c2));
+                let l2 = sg * (sg - c1) / (c2 * (c2 - c1));
+                for j in 0..s {
+                    self.z[i * s + j] =
+                        l1 * self.prev_z[j] + l2 * self.prev_z[s + j] - self.prev_inc[j];
+                }
+            }
+        } else {
+            self.z.iter_mut().for_each(|v| *v = 0.0);
+        }
+        let mut diss = [0.0; 2];
+        let mut last_err = f64::INFINITY;
+        let mut converged = false;
+        let mut iterations = 0;
+        while iterations < MAX_ITERATIONS {
+            iterations += 1;
+            for i in 0..2 {
+                for j in 0..s {
+                    self.ys[j] = y[j] + self.z[i * s + j];
+                }
+                let (q, p) = self.ys.split_at(d);
+                let (fq, fp) = self.f[i * s..(i + 1) * s].split_at_mut(d);
+                diss[i] = model
+                    .derivatives(q, p, torque, forces, fq, fp, &mut self.work)?
+                    .dissipated;
+            }
+            for i in 0..2 {
+                for j in 0..s {
+                    self.res[i * s + j] = -self.z[i * s + j]
+                        + h * (A[i][0] * self.f[j] + A[i][1] * self.f[s + j]);
+                }
+            }
+            let newton = &self.newton[level];
+            let mut err: f64 = 0.0;
+            for r in 0..2 * s {
+                let row = &newton[r * 2 * s..(r + 1) * 2 * s];
+                let dzr: f64 = row.iter().zip(&self.res).map(|(a, b)| a * b).sum();
+                self.dz[r] = dzr;
+                let scale = y[r % s].abs() + self.z[r].abs() + f64::MIN_POSITIVE;
+                err = err.max(dzr.abs() / scale);
+            }
+            if !err.is_finite() {
+                return None;
+            }
+            for r in 0..2 * s {
+                self.z[r] += self.dz[r];
+            }
+            if err <= 1e-15 || (iterations >= 3 && err >= 0.5 * last_err && err < 1e-11) {
+                converged = true;
+                break;
+            }
+            last_err = err;
+        }
+        if !converged {
+            return None;
+        }
+        // y₁ = y₀ + h Σ bᵢ F(Yᵢ) (F at the last evaluated stages: keeps p_θm + p_θ exact).
+        for j in 0..s {
+            let inc = 0.5 * h * (self.f[j] + self.f[s + j]);
+            self.prev_inc[j] = inc;
+            y[j] += inc;
+        }
+        self.prev_z.copy_from_slice(&self.z);
+        self.predictor_valid = true;
+        Some((0.5 * h * (diss[0] + diss[1]), iterations))
+    }
+}

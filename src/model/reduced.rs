@@ -1,0 +1,1163 @@
+//! The nonlinear reduced modal model of the arm moving in its plane (MODEL.md §5).
+//!
+//! # Kinematics
+//! A link point at arc length `s` sits at `(R + s − u, w)` in the hub frame, with the
+//! foreshortening `u(s) = ½∫₀ˢ w'² dξ` kept exactly (not truncated). Its inertial velocity in
+//! hub-frame components is `v = (−u̇ − θ̇ w, ẇ + θ̇ (R + s − u))`, and
+//! ```text
+//! T = ½Jm θ̇m² + ½Jh θ̇² + ½∫₀ᴸ ρ |v|² ds + ½ mp |v(L)|² + ½ Jp (θ̇ + ẇ'(L))²
+//! V = ½∫₀ᴸ EI w''² ds + ½ k (θm − θ)²
+//! ```
+//! `T` is a sum of squares, so the mass matrix `M(q)` is positive definite in every state.
+//!
+//! # Generalised coordinates
+//! `q = [θm, θ, z]` with `w(s) = ψ(s)ᵀ z`, where the `n` basis functions `ψᵢ` are the **beam
+//! parts** of the `n` lowest flexible modes of the speed-0 free-motor FEM (MODEL.md §4.2,
+//! Hermite-cubic elements). Why this choice:
+//! - the motor and hub angles stay true coordinates, so the torque acts on `θm` alone, the joint
+//!   spring is exactly `½k(θm − θ)²`, and both angles are cyclic in `T`: the total angular
+//!   momentum `p_θm + p_θ` is a *linear* invariant of the Hamiltonian form, kept to round-off by
+//!   any Runge–Kutta scheme;
+//! - the trial space `span{e_θm, e_θ, ψ₁…ψₙ}` contains the rigid-body mode and every retained
+//!   FEM mode exactly, so the Rayleigh–Ritz linearisation at rest reproduces the retained FEM
+//!   frequencies exactly (a Ritz space that contains an eigenvector returns its eigenvalue);
+//!   the one extra Ritz mode the space holds lies above the retained ones;
+//! - with the basis taken as every FEM beam DOF ([`ReducedModel::with_full_fem_basis`]) the same
+//!   code integrates the full FEM discretisation of the same kinematics: the reference the
+//!   reduced model is checked against.
+//!
+//! With `u = ½ zᵀA(s)z`, `A(s) = ∫₀ˢ ψ'ψ'ᵀ`, the arm's kinetic energy is
+//! `T_arm = ½ [θ̇ żᵀ] M(z) [θ̇ żᵀ]ᵀ` with
+//! ```text
+//! M_θθ = J0 + zᵀ(Mw − G)z + ¼ Q4(z,z,z,z)
+//! M_θz = c + S(·,z,z)            c = ∫ρ(R+s)ψ + mp(R+L)ψ(L) + Jp ψ'(L)
+//! M_zz = Mw + Jp ψ'(L)ψ'(L)ᵀ + Y(z),   Y_ij = Σ Q4_ikjl z_k z_l
+//! ```
+//! and the tensors (all including the payload terms at `s = L`)
+//! `Mw = ∫ρψψᵀ`, `G = ∫ρ(R+s)A` (`= ∫P̂ψ'ψ'ᵀ` by parts), `C3_ijk = ∫ρA_ijψ_k`,
+//! `S_kjm = ½(C3_kjm + C3_kmj) − ½C3_jmk`, `Q4_ijkl = ∫ρA_ijA_kl`, computed once by 6-point
+//! Gauss quadrature per element (exact: the integrands are polynomials of degree ≤ 10 per
+//! element; `A` inside an element by 3-point Gauss, exact for its degree-4 integrand).
+//!
+//! # Equations of motion
+//! Hamiltonian form, `p = M(q) q̇`:
+//! `q̇ = M⁻¹p`, `ṗ = ∂T/∂q|_q̇ − ∂V/∂q + Q`, with the generalised forces `Q`: the torque `τ` on
+//! `θm`, motor friction `−bm θ̇m`, joint damping `∓c(θ̇m − θ̇)` and link damping `−D ż`
+//! (see [`DampingForces`]). About steady rotation `θ̇ = Ω, z = 0` this linearises to
+//! `M0 q̈ + K(Ω) q = 0` with `K_zz(Ω) = Kz + Ω²(G − Mw)`: MODEL.md §4.2 with softening,
+//! projected on the basis.
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::model::{ArmParams, Damping, ModelError};
+
+/// Largest number of link elements accepted.
+pub const MAX_ELEMENTS: usize = 200;
+
+/// 6-point Gauss–Legendre nodes on [−1, 1].
+const GAUSS6_X: [f64; 6] = [
+    -0.932_469_514_203_152,
+    -0.661_209_386_466_264_5,
+    -0.238_619_186_083_196_9,
+    0.238_619_186_083_196_9,
+    0.661_209_386_466_264_5,
+    0.932_469_514_203_152,
+];
+/// 6-point Gauss–Legendre weights.
+const GAUSS6_W: [f64; 6] = [
+    0.171_324_492_379_170_3,
+    0.360_761_573_048_138_6,
+    0.467_913_934_572_691,
+    0.467_913_934_572_691,
+    0.360_761_573_048_138_6,
+    0.171_324_492_379_170_3,
+];
+/// 3-point Gauss–Legendre nodes on [−1, 1].
+const GAUSS3_X: [f64; 3] = [-0.774_596_669_241_483_4, 0.0, 0.774_596_669_241_483_4];
+/// 3-point Gauss–Legendre weights.
+const GAUSS3_W: [f64; 3] = [5.0 / 9.0, 8.0 / 9.0, 5.0 / 9.0];
+
+/// Hermite-cubic shape functions of an element of length `le` at `ξ ∈ [0, 1]`: values, first
+/// and second derivatives with respect to `s`, for the local DOFs `(w₁, w₁', w₂, w₂')`.
+fn hermite(xi: f64, le: f64) -> ([f64; 4], [f64; 4], [f64; 4]) {
+    let (x2, x3) = (xi * xi, xi * xi * xi);
+    let n = [
+        1.0 - 3.0 * x2 + 2.0 * x3,
+        le * (xi - 2.0 * x2 + x3),
+        3.0 * x2 - 2.0 * x3,
+        le * (x3 - x2),
+    ];
+    let d = [
+        (6.0 * x2 - 6.0 * xi) / le,
+        1.0 - 4.0 * xi + 3.0 * x2,
+        (6.0 * xi - 6.0 * x2) / le,
+        3.0 * x2 - 2.0 * xi,
+    ];
+    let dd = [
+        (12.0 * xi - 6.0) / (le * le),
+        (6.0 * xi - 4.0) / le,
+        (6.0 - 12.0 * xi) / (le * le),
+        (6.0 * xi - 2.0) / le,
+    ];
+    (n, d, dd)
+}
+
+/// Global beam-DOF index of local DOF `l` of element `e` (`None` on the clamped root node).
+fn global_dof(e: usize, l: usize) -> Option<usize> {
+    if l < 2 {
+        if e == 0 { None } else { Some(2 * (e - 1) + l) }
+    } else {
+        Some(2 * e + (l - 2))
+    }
+}
+
+/// The linear FEM matrices of MODEL.md §4.2 in `q = [θm, θ, η]`, speed-independent parts.
+#[derive(Debug, Clone)]
+pub(crate) struct FemLinear {
+    /// Mass matrix `M`.
+    pub(crate) mass: DMatrix<f64>,
+    /// Stiffness `K(0)`.
+    pub(crate) stiffness: DMatrix<f64>,
+    /// Geometric stiffness `G = ∫P̂ N'N'ᵀ` on the beam block (η × η).
+    pub(crate) geometric: DMatrix<f64>,
+    /// `Mw`: beam mass plus `mp` on the tip `w` DOF, without `Jp` (η × η).
+    pub(crate) mass_w: DMatrix<f64>,
+}
+
+/// Assembles the §4.2 matrices with `elements` Hermite-cubic elements (4-point Gauss, exact).
+pub(crate) fn fem_linear(arm: &ArmParams, elements: usize) -> FemLinear {
+    let nb = 2 * elements;
+    let dim = nb + 2;
+    let (l, r, rho, ei) = (
+        arm.link_length,
+        arm.hub_radius,
+        arm.mass_per_length,
+        arm.flexural_rigidity,
+    );
+    let le = l / elements as f64;
+    let mut mass = DMatrix::zeros(dim, dim);
+    let mut stiff = DMatrix::zeros(dim, dim);
+    let mut geo = DMatrix::zeros(nb, nb);
+    let mut mw = DMatrix::zeros(nb, nb);
+    for e in 0..elements {
+        let s0 = e as f64 * le;
+        for g in 0..6 {
+            let xi = 0.5 * (1.0 + GAUSS6_X[g]);
+            let wt = 0.5 * le * GAUSS6_W[g];
+            let s = s0 + xi * le;
+            let (n, d, dd) = hermite(xi, le);
+            let p_hat = arm.tension_per_speed_sq(s);
+            for a in 0..4 {
+                let Some(ga) = global_dof(e, a) else { continue };
+                mass[(1, 2 + ga)] += wt * rho * (r + s) * n[a];
+                for b in 0..4 {
+                    let Some(gb) = global_dof(e, b) else { continue };
+                    mw[(ga, gb)] += wt * rho * n[a] * n[b];
+                    stiff[(2 + ga, 2 + gb)] += wt * ei * dd[a] * dd[b];
+                    geo[(ga, gb)] += wt * p_hat * d[a] * d[b];
+                }
+            }
+        }
+    }
+    // Tip: w DOF is nb − 2, w' DOF is nb − 1.
+    let (tw, ts) = (nb - 2, nb - 1);
+    mw[(tw, tw)] += arm.payload_mass;
+    mass[(1, 2 + tw)] += arm.payload_mass * (r + l);
+    mass[(1, 2 + ts)] += arm.payload_inertia;
+    for i in 0..nb {
+        mass[(2 + i, 1)] = mass[(1, 2 + i)];
+        for j in 0..nb {
+            mass[(2 + i, 2 + j)] = mw[(i, j)];
+        }
+    }
+    mass[(2 + ts, 2 + ts)] += arm.payload_inertia;
+    mass[(0, 0)] = arm.motor_inertia;
+    mass[(1, 1)] = j0(arm);
+    let k = arm.joint_stiffness;
+    stiff[(0, 0)] = k;
+    stiff[(1, 1)] = k;
+    stiff[(0, 1)] = -k;
+    stiff[(1, 0)] = -k;
+    FemLinear {
+        mass,
+        stiffness: stiff,
+        geometric: geo,
+        mass_w: mw,
+    }
+}
+
+/// `J0 = Jh + ∫ρ(R+s)² ds + mp(R+L)² + Jp` (MODEL.md §4.2).
+fn j0(arm: &ArmParams) -> f64 {
+    let (l, r) = (arm.link_length, arm.hub_radius);
+    arm.hub_inertia
+        + arm.mass_per_length * ((r + l).powi(3) - r.powi(3)) / 3.0
+        + arm.payload_mass * (r + l) * (r + l)
+        + arm.payload_inertia
+}
+
+/// Solves `K x = ω² M x` (Cholesky of `M`, symmetric eigen-solve, back-substitution).
+/// Returns the eigenvalues ascending and the `M`-normalised vectors as columns.
+pub(crate) fn generalized_eigen(
+    k: &DMatrix<f64>,
+    m: &DMatrix<f64>,
+    what: &'static str,
+) -> Result<(Vec<f64>, DMatrix<f64>), ModelError> {
+    let chol = m.clone().cholesky().ok_or(ModelError::NotPositiveDefinite {
+        what,
+        pivot: first_bad_pivot(m),
+    })?;
+    let lower = chol.l();
+    let linv = lower
+        .clone()
+        .try_inverse()
+        .ok_or(ModelError::NoConvergence { what })?;
+    let mut c = &linv * k * linv.transpose();
+    c = 0.5 * (&c + c.transpose());
+    let eig = c.symmetric_eigen();
+    let mut order: Vec<usize> = (0..eig.eigenvalues.len()).collect();
+    order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
+    let dim = m.nrows();
+    let mut vectors = DMatrix::zeros(dim, dim);
+    let mut values = Vec::with_capacity(dim);
+    let linv_t = linv.transpose();
+    for (col, &i) in order.iter().enumerate() {
+        values.push(eig.eigenvalues[i]);
+        let y = eig.eigenvectors.column(i);
+        let x = &linv_t * y;
+        vectors.set_column(col, &x);
+    }
+    Ok((values, vectors))
+}
+
+/// Index of the first non-positive pivot of a plain Cholesky of `m` (for error messages).
+fn first_bad_pivot(m: &DMatrix<f64>) -> usize {
+    let n = m.nrows();
+    let mut l = DMatrix::<f64>::zeros(n, n);
+    for j in 0..n {
+        let mut d = m[(j, j)];
+        for k in 0..j {
+            d -= l[(j, k)] * l[(j, k)];
+        }
+        if !(d > 0.0) {
+            return j;
+        }
+        l[(j, j)] = d.sqrt();
+        for i in j + 1..n {
+            let mut s = m[(i, j)];
+            for k in 0..j {
+                s -= l[(i, k)] * l[(j, k)];
+            }
+            l[(i, j)] = s / l[(j, j)];
+        }
+    }
+    n
+}
+
+/// In-place Cholesky `a = LLᵀ` of a row-major `n × n` SPD matrix (lower triangle written).
+/// Returns `false` on a non-positive or non-finite pivot.
+#[inline]
+pub(crate) fn cholesky_in_place(a: &mut [f64], n: usize) -> bool {
+    for j in 0..n {
+        let mut d = a[j * n + j];
+        for k in 0..j {
+            d -= a[j * n + k] * a[j * n + k];
+        }
+        if !(d > 0.0 && d.is_finite()) {
+            return false;
+        }
+        let djj = d.sqrt();
+        a[j * n + j] = djj;
+        for i in j + 1..n {
+            let mut s = a[i * n + j];
+            for k in 0..j {
+                s -= a[i * n + k] * a[j * n + k];
+            }
+            a[i * n + j] = s / djj;
+        }
+    }
+    true
+}
+
+/// Solves `LLᵀ x = b` in place with the factor from [`cholesky_in_place`].
+#[inline]
+pub(crate) fn cholesky_solve(l: &[f64], n: usize, b: &mut [f64]) {
+    for i in 0..n {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= l[i * n + k] * b[k];
+        }
+        b[i] = s / l[i * n + i];
+    }
+    for i in (0..n).rev() {
+        let mut s = b[i];
+        for k in i + 1..n {
+            s -= l[k * n + i] * b[k];
+        }
+        b[i] = s / l[i * n + i];
+    }
+}
+
+/// Tip kinematics in one state.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TipState {
+    /// Transverse deflection `w(L)` in the hub frame, in m.
+    pub deflection: f64,
+    /// Its rate `ẇ(L)`, in m/s.
+    pub deflection_rate: f64,
+    /// Tip slope `w'(L)`, in rad.
+    pub slope: f64,
+    /// Foreshortening `u(L) = ½∫₀ᴸ w'² ds`, in m.
+    pub foreshortening: f64,
+    /// Tip position `[x, y]` in the base (inertial) frame, in m.
+    pub position: [f64; 2],
+}
+
+/// Generalised dissipative forces of a [`Damping`] on a given [`ReducedModel`].
+///
+/// Link damping acts on the deformation rates only, `Q_z = −D ż` with
+/// `D = Mzz0 Φ diag(2ζωᵢ) Φᵀ Mzz0`, `(ωᵢ, Φ)` the modes of the hub-clamped link in the
+/// basis (`Kz φ = ω² Mzz0 φ`): the link's own material damping, ratio `ζ` on each of those
+/// modes. Being internal to the link it exerts no net torque, so the angular-momentum balance
+/// is `ṗ = τ − bm θ̇m` exactly. Joint damping `c` acts on `θ̇m − θ̇`, motor friction on `θ̇m`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DampingForces {
+    pub(crate) joint: f64,
+    pub(crate) motor: f64,
+    /// Row-major `n × n` link damping matrix `D` (empty when `ζ = 0`).
+    pub(crate) link: Vec<f64>,
+    pub(crate) settings: Damping,
+}
+
+impl DampingForces {
+    /// The damping settings these forces were built from.
+    pub fn settings(&self) -> Damping {
+        self.settings
+    }
+}
+
+/// Reusable buffers for one evaluation of the equations of motion (no allocation per call).
+#[derive(Debug, Clone)]
+pub struct EvalWorkspace {
+    /// `R_ijk = Σ_l Q4_ijkl z_l` (n³).
+    r: Vec<f64>,
+    /// `Sz_kj = Σ_m S_kjm z_m` (n²).
+    sz: Vec<f64>,
+    /// Arm mass matrix / its Cholesky factor, `(n+1)²`.
+    m: Vec<f64>,
+    /// `[θ̇, ż]` (n+1).
+    v: Vec<f64>,
+    /// `Hz` (n).
+    hz: Vec<f64>,
+}
+
+/// Terms of the power balance in one state.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub(crate) struct Powers {
+    /// Dissipated power, ≥ 0, in W.
+    pub(crate) dissipated: f64,
+}
+
+/// The reduced modal model: basis, precomputed tensors, energies and equations of motion.
+///
+/// State layout everywhere: `q = [θm, θ, z₁…zₙ]` (rad, rad, m-equivalent modal amplitudes),
+/// velocities `q̇` in the same order, momenta `p = M(q) q̇` (N·m·s for the angles).
+#[derive(Debug, Clone)]
+pub struct ReducedModel {
+    arm: ArmParams,
+    elements: usize,
+    n: usize,
+    /// Row-major `2N × n` basis: beam DOF → coordinate.
+    basis: Vec<f64>,
+    /// Speed-0 free-motor FEM frequencies (Hz) of the retained modes (empty for a custom basis).
+    retained_hz: Vec<f64>,
+    j0: f64,
+    c: Vec<f64>,
+    /// `Mw − G` (n²).
+    mwg: Vec<f64>,
+    /// `Mw + Jp ψ'ψ'ᵀ` (n²).
+    mj: Vec<f64>,
+    mw: Vec<f64>,
+    g: Vec<f64>,
+    kz: Vec<f64>,
+    s3: Vec<f64>,
+    q4: Vec<f64>,
+    tip_w: Vec<f64>,
+    tip_slope: Vec<f64>,
+    tip_a: Vec<f64>,
+    /// Row-major Cholesky factor of `∫ρψψᵀ` (link only), for shape projections.
+    link_mass_chol: Vec<f64>,
+    /// Linear modes of the hub-clamped link in the basis: `ω²` and `Mzz0`-normalised vectors.
+    clamped_omega: Vec<f64>,
+    clamped_vectors: DMatrix<f64>,
+}
+
+impl ReducedModel {
+    /// Builds the reduced model on the rigid-body mode plus the `modes` lowest flexible modes of
+    /// the speed-0 free-motor FEM with `elements` link elements (MODEL.md §5.2).
+    ///
+    /// # Errors
+    /// [`ModelError::InvalidParameter`] for invalid arm parameters, `model.elements` outside
+    /// `1..=200` or `model.modes` outside `1..=2·elements`; [`ModelError::NotPositiveDefinite`]
+    /// if the FEM mass matrix is singular.
+    pub fn new(arm: &ArmParams, modes: usize, elements: usize) -> Result<Self, ModelError> {
+        arm.validate()?;
+        check_elements(elements)?;
+        if modes == 0 || modes > 2 * elements {
+            return Err(ModelError::InvalidParameter {
+                name: "model.modes",
+                range: "1 ..= 2 * model.elements",
+                value: modes as f64,
+            });
+        }
+        let fem = fem_linear(arm, elements);
+        let (values, vectors) = generalized_eigen(&fem.stiffness, &fem.mass, "FEM mass matrix")?;
+        let nb = 2 * elements;
+        let mut basis = vec![0.0; nb * modes];
+        let mut retained = Vec::with_capacity(modes);
+        for i in 0..modes {
+            // Index 0 is the rigid-body mode (ω = 0); flexible modes follow.
+            let col = vectors.column(i + 1);
+            // Sign convention: positive tip deflection.
+            let sign = if col[2 + nb - 2] < 0.0 { -1.0 } else { 1.0 };
+            for dof in 0..nb {
+                basis[dof * modes + i] = sign * col[2 + dof];
+            }
+            retained.push(values[i + 1].max(0.0).sqrt() / (2.0 * std::f64::consts::PI));
+        }
+        Self::build(arm, elements, modes, basis, retained)
+    }
+
+    /// Builds the model on every FEM beam DOF (`z = η`, `2·elements` coordinates): the full
+    /// FEM discretisation of the same exact kinematics, the reference the reduced model is
+    /// checked against. Costs `O((2N)⁴)` memory; meant for modest `elements`.
+    ///
+    /// # Errors
+    /// As [`ReducedModel::new`].
+    pub fn with_full_fem_basis(arm: &ArmParams, elements: usize) -> Result<Self, ModelError> {
+        arm.validate()?;
+        check_elements(elements)?;
+        let nb = 2 * elements;
+        let mut basis = vec![0.0; nb * nb];
+        for i in 0..nb {
+            basis[i * nb + i] = 1.0;
+        }
+        Self::build(arm, elements, nb, basis, Vec::new())
+    }
+
+    fn build(
+        arm: &ArmParams,
+        elements: usize,
+        n: usize,
+        basis: Vec<f64>,
+        retained_hz: Vec<f64>,
+    ) -> Result<Self, ModelError> {
+        let (l, r, rho, ei) = (
+            arm.link_length,
+            arm.hub_radius,
+            arm.mass_per_length,
+            arm.flexural_rigidity,
+        );
+        let (mp, jp) = (arm.payload_mass, arm.payload_inertia);
+        let le = l / elements as f64;
+        let n2 = n * n;
+        let mut mw = vec![0.0; n2];
+        let mut mrho = vec![0.0; n2];
+        let mut g = vec![0.0; n2];
+        let mut kz = vec![0.0; n2];
+        let mut c = vec![0.0; n];
+        let mut c3 = vec![0.0; n2 * n];
+        let mut q4 = vec![0.0; n2 * n2];
+        let mut a_node = vec![0.0; n2];
+        let mut a = vec![0.0; n2];
+        let mut phi = vec![0.0; n];
+        let mut dphi = vec![0.0; n];
+        let mut ddphi = vec![0.0; n];
+        let mut inner_d = vec![0.0; n];
+        // Element-local basis rows (4 × n).
+        let mut eb = vec![0.0; 4 * n];
+        let eval = |eb: &[f64], f: &[f64; 4], out: &mut [f64]| {
+            for i in 0..n {
+                out[i] = (0..4).map(|a| f[a] * eb[a * n + i]).sum();
+            }
+        };
+        // A(s_end) − A(s_start) within one element by 3-point Gauss, added into `acc`.
+        let add_inner = |eb: &[f64], x0: f64, x1: f64, acc: &mut [f64], tmp: &mut [f64]| {
+            let half = 0.5 * (x1 - x0);
+            for k in 0..3 {
+                let xi = x0 + half * (1.0 + GAUSS3_X[k]);
+                let (_, d, _) = hermite(xi, le);
+                eval(eb, &d, tmp);
+                let wt = half * le * GAUSS3_W[k];
+                for i in 0..n {
+                    for j in 0..n {
+                        acc[i * n + j] += wt * tmp[i] * tmp[j];
+                    }
+                }
+            }
+        };
+        for e in 0..elements {
+            for a_loc in 0..4 {
+                for i in 0..n {
+                    eb[a_loc * n + i] = match global_dof(e, a_loc) {
+                        Some(gd) => basis[gd * n + i],
+                        None => 0.0,
+                    };
+                }
+            }
+            let s0 = e as f64 * le;
+            for gp in 0..6 {
+                let xi = 0.5 * (1.0 + GAUSS6_X[gp]);
+                let wt = 0.5 * le * GAUSS6_W[gp];
+                let s = s0 + xi * le;
+                let (nf, d, dd) = hermite(xi, le);
+                eval(&eb, &nf, &mut phi);
+                eval(&eb, &d, &mut dphi);
+                eval(&eb, &dd, &mut ddphi);
+                a.copy_from_slice(&a_node);
+                add_inner(&eb, 0.0, xi, &mut a, &mut inner_d);
+                let wr = wt * rho;
+                for i in 0..n {
+                    c[i] += wr * (r + s) * phi[i];
+                    for j in 0..n {
+                        mrho[i * n + j] += wr * phi[i] * phi[j];
+                        kz[i * n + j] += wt * ei * ddphi[i] * ddphi[j];
+                        g[i * n + j] += wr * (r + s) * a[i * n + j];
+                        let aij = wr * a[i * n + j];
+                        for k in 0..n {
+                            c3[(i * n + j) * n + k] += aij * phi[k];
+                        }
+                        let row = &mut q4[(i * n + j) * n2..(i * n + j + 1) * n2];
+                        for (kl, q) in row.iter_mut().enumerate() {
+                            *q += aij * a[kl];
+                        }
+                    }
+                }
+            }
+            add_inner(&eb, 0.0, 1.0, &mut a_node, &mut inner_d);
+        }
+        // Tip values (end of the last element).
+        let (nf, d, _) = hermite(1.0, le);
+        let mut tip_w = vec![0.0; n];
+        let mut tip_slope = vec![0.0; n];
+        eval(&eb, &nf, &mut tip_w);
+        eval(&eb, &d, &mut tip_slope);
+        let tip_a = a_node.clone();
+        for i in 0..n {
+            c[i] += mp * (r + l) * tip_w[i] + jp * tip_slope[i];
+            for j in 0..n {
+                mw[i * n + j] = mrho[i * n + j] + mp * tip_w[i] * tip_w[j];
+                g[i * n + j] += mp * (r + l) * tip_a[i * n + j];
+                let aij = mp * tip_a[i * n + j];
+                for k in 0..n {
+                    c3[(i * n + j) * n + k] += aij * tip_w[k];
+                }
+                for kl in 0..n2 {
+                    q4[(i * n + j) * n2 + kl] += aij * tip_a[kl];
+                }
+            }
+        }
+        let mut s3 = vec![0.0; n2 * n];
+        for k in 0..n {
+            for j in 0..n {
+                for m in 0..n {
+                    s3[(k * n + j) * n + m] = 0.5
+                        * (c3[(k * n + j) * n + m] + c3[(k * n + m) * n + j])
+                        - 0.5 * c3[(j * n + m) * n + k];
+                }
+            }
+        }
+        let mut mj = vec![0.0; n2];
+        let mut mwg = vec![0.0; n2];
+        for i in 0..n {
+            for j in 0..n {
+                mj[i * n + j] = mw[i * n + j] + jp * tip_slope[i] * tip_slope[j];
+                mwg[i * n + j] = mw[i * n + j] - g[i * n + j];
+            }
+        }
+        let mut link_mass_chol = mrho.clone();
+        if !cholesky_in_place(&mut link_mass_chol, n) {
+            return Err(ModelError::NotPositiveDefinite {
+                what: "link mass matrix of the modal basis",
+                pivot: first_bad_pivot(&DMatrix::from_row_slice(n, n, &mrho)),
+            });
+        }
+        let kz_m = DMatrix::from_row_slice(n, n, &kz);
+        let mj_m = DMatrix::from_row_slice(n, n, &mj);
+        let (clamped_omega, clamped_vectors) =
+            generalized_eigen(&kz_m, &mj_m, "link mass matrix of the modal basis")?;
+        let clamped_omega = clamped_omega.iter().map(|w2| w2.max(0.0).sqrt()).collect();
+        Ok(Self {
+            arm: *arm,
+            elements,
+            n,
+            basis,
+            retained_hz,
+            j0: j0(arm),
+            c,
+            mwg,
+            mj,
+            mw,
+            g,
+            kz,
+            s3,
+            q4,
+            tip_w,
+            tip_slope,
+            tip_a,
+            link_mass_chol,
+            clamped_omega,
+            clamped_vectors,
+        })
+    }
+
+    /// The arm parameters the model was built for.
+    pub fn arm(&self) -> &ArmParams {
+        &self.arm
+    }
+
+    /// Number of link elements of the underlying FEM mesh.
+    pub fn elements(&self) -> usize {
+        self.elements
+    }
+
+    /// Number of flexible coordinates `n` (length of `z`).
+    pub fn flexible_coordinates(&self) -> usize {
+        self.n
+    }
+
+    /// Number of generalised coordinates, `n + 2`.
+    pub fn dofs(&self) -> usize {
+        self.n + 2
+    }
+
+    /// Speed-0 free-motor FEM natural frequencies of the retained modes, in Hz (empty for the
+    /// full-FEM basis).
+    pub fn retained_frequencies_hz(&self) -> &[f64] {
+        &self.retained_hz
+    }
+
+    /// A workspace for [`ReducedModel::derivatives`] sized for this model.
+    pub fn workspace(&self) -> EvalWorkspace {
+        let n = self.n;
+        EvalWorkspace {
+            r: vec![0.0; n * n * n],
+            sz: vec![0.0; n * n],
+            m: vec![0.0; (n + 1) * (n + 1)],
+            v: vec![0.0; n + 1],
+            hz: vec![0.0; n],
+        }
+    }
+
+    /// Builds the generalised dissipative forces of `damping` on this model.
+    ///
+    /// # Errors
+    /// [`ModelError::InvalidParameter`] if `damping` is invalid.
+    pub fn damping_forces(&self, damping: &Damping) -> Result<DampingForces, ModelError> {
+        damping.validate()?;
+        let n = self.n;
+        let mut link = Vec::new();
+        if damping.link_damping_ratio > 0.0 {
+            let mj = DMatrix::from_row_slice(n, n, &self.mj);
+            let phi = &self.clamped_vectors;
+            let diag = DMatrix::from_diagonal(&DVector::from_iterator(
+                n,
+                self.clamped_omega
+                    .iter()
+                    .map(|w| 2.0 * damping.link_damping_ratio * w),
+            ));
+            let d = &mj * phi * diag * phi.transpose() * &mj;
+            link = vec![0.0; n * n];
+            for i in 0..n {
+                for j in 0..n {
+                    link[i * n + j] = 0.5 * (d[(i, j)] + d[(j, i)]);
+                }
+            }
+        }
+        Ok(DampingForces {
+            joint: damping.joint_damping,
+            motor: damping.motor_friction,
+            link,
+            settings: *damping,
+        })
+    }
+
+    /// Fills `R_ijk = Σ_l Q4_ijkl z_l` and `Sz_kj = Σ_m S_kjm z_m`, then the arm mass matrix
+    /// `M(z)` (row-major `(n+1)²`, index 0 = θ) into `w.m`.
+    #[inline]
+    fn fill_mass(&self, z: &[f64], w: &mut EvalWorkspace) {
+        let n = self.n;
+        let n1 = n + 1;
+        for (ijk, r) in w.r.iter_mut().enumerate() {
+            let row = &self.q4[ijk * n..ijk * n + n];
+            *r = row.iter().zip(z).map(|(q, z)| q * z).sum();
+        }
+        for (kj, s) in w.sz.iter_mut().enumerate() {
+            let row = &self.s3[kj * n..kj * n + n];
+            *s = row.iter().zip(z).map(|(q, z)| q * z).sum();
+        }
+        // M_θθ = J0 + zᵀ(Mw − G)z + ¼ zᵀHz, H_ij = Σ_k R_ijk z_k.
+        let mut quad = 0.0;
+        let mut quart = 0.0;
+        for a in 0..n {
+            let mut hz = 0.0;
+            let mut mz = 0.0;
+            for j in 0..n {
+                let mut h = 0.0;
+                for k in 0..n {
+                    h += w.r[(a * n + j) * n + k] * z[k];
+                }
+                hz += h * z[j];
+                mz += self.mwg[a * n + j] * z[j];
+            }
+            w.hz[a] = hz;
+            quad += mz * z[a];
+            quart += hz * z[a];
+        }
+        w.m[0] = self.j0 + quad + 0.25 * quart;
+        for k in 0..n {
+            let mut s = self.c[k];
+            for j in 0..n {
+                s += w.sz[k * n + j] * z[j];
+            }
+            w.m[1 + k] = s;
+            w.m[(1 + k) * n1] = s;
+        }
+        // M_zz = Mj + Y, Y_ij = Σ_k R_ikj z_k.
+        for i in 0..n {
+            for j in 0..n {
+                let mut y = 0.0;
+                for k in 0..n {
+                    y += w.r[(i * n + k) * n + j] * z[k];
+                }
+                w.m[(1 + i) * n1 + 1 + j] = self.mj[i * n + j] + y;
+            }
+        }
+    }
+
+    /// The full mass matrix `M(q)` (`dofs × dofs`, index order `[θm, θ, z]`).
+    pub fn mass_matrix(&self, q: &[f64]) -> DMatrix<f64> {
+        let n = self.n;
+        let mut w = self.workspace();
+        self.fill_mass(&q[2..], &mut w);
+        let d = n + 2;
+        let mut m = DMatrix::zeros(d, d);
+        m[(0, 0)] = self.arm.motor_inertia;
+        for i in 0..=n {
+            for j in 0..=n {
+                m[(1 + i, 1 + j)] = w.m[i * (n + 1) + j];
+            }
+        }
+        m
+    }
+
+    /// Kinetic energy `T(q, q̇)` in J.
+    pub fn kinetic_energy(&self, q: &[f64], qdot: &[f64]) -> f64 {
+        let m = self.mass_matrix(q);
+        let v = DVector::from_column_slice(qdot);
+        0.5 * v.dot(&(&m * &v))
+    }
+
+    /// Potential energy `V(q) = ½ zᵀKz z + ½k(θm − θ)²` in J.
+    pub fn potential_energy(&self, q: &[f64]) -> f64 {
+        let n = self.n;
+        let z = &q[2..];
+        let mut v = 0.0;
+        for i in 0..n {
+            let mut s = 0.0;
+            for j in 0..n {
+                s += self.kz[i * n + j] * z[j];
+            }
+            v += s * z[i];
+        }
+        let dth = q[0] - q[1];
+        0.5 * v + 0.5 * self.arm.joint_stiffness * dth * dth
+    }
+
+    /// Lagrangian `L = T − V` in J.
+    pub fn lagrangian(&self, q: &[f64], qdot: &[f64]) -> f64 {
+        self.kinetic_energy(q, qdot) - self.potential_energy(q)
+    }
+
+    /// Momenta `p = M(q) q̇`.
+    pub fn momenta(&self, q: &[f64], qdot: &[f64], p: &mut [f64]) {
+        let m = self.mass_matrix(q);
+        let v = &m * DVector::from_column_slice(qdot);
+        p.copy_from_slice(v.as_slice());
+    }
+
+    /// Right-hand side of the Hamiltonian equations of motion: from `(q, p)`, the torque
+    /// `torque` (N·m, on θm) and the dissipative `forces`, writes `q̇` and `ṗ`.
+    ///
+    /// Returns the dissipated power (≥ 0, W) on success, `None` when the state is not finite
+    /// (the mass matrix then fails its Cholesky factorisation).
+    #[inline]
+    pub(crate) fn derivatives(
+        &self,
+        q: &[f64],
+        p: &[f64],
+        torque: f64,
+        forces: &DampingForces,
+        qdot: &mut [f64],
+        pdot: &mut [f64],
+        w: &mut EvalWorkspace,
+    ) -> Option<Powers> {
+        let n = self.n;
+        let n1 = n + 1;
+        let z = &q[2..];
+        self.fill_mass(z, w);
+        if !cholesky_in_place(&mut w.m, n1) {
+            return None;
+        }
+        w.v.copy_from_slice(&p[1..]);
+        cholesky_solve(&w.m, n1, &mut w.v);
+        let thm_dot = p[0] / self.arm.motor_inertia;
+        let th_dot = w.v[0];
+        qdot[0] = thm_dot;
+        qdot[1..].copy_from_slice(&w.v);
+        let zd = &w.v[1..];
+        let k = self.arm.joint_stiffness;
+        let spring = k * (q[0] - q[1]);
+        let rel = thm_dot - th_dot;
+        let joint = forces.joint * rel;
+        let motor = forces.motor * thm_dot;
+        pdot[0] = torque - spring - joint - motor;
+        pdot[1] = spring + joint;
+        let mut dissipated = joint * rel + motor * thm_dot;
+        let half_w2 = 0.5 * th_dot * th_dot;
+        for a in 0..n {
+            // ½θ̇² ∂M_θθ/∂z_a = ½θ̇² (2 (Mw−G)z + Hz)_a
+            let mut mz = 0.0;
+            let mut kzz = 0.0;
+            for j in 0..n {
+                mz += self.mwg[a * n + j] * z[j];
+                kzz += self.kz[a * n + j] * z[j];
+            }
+            let mut g = half_w2 * (2.0 * mz + w.hz[a]);
+            // θ̇ ż·∂M_θz/∂z_a = 2θ̇ Σ_k ż_k Sz_ka
+            let mut s = 0.0;
+            for kk in 0..n {
+                s += zd[kk] * w.sz[kk * n + a];
+            }
+            g += 2.0 * th_dot * s;
+            // ½ żᵀ ∂Y/∂z_a ż = Σ_ij ż_i ż_j R_iaj
+            let mut y = 0.0;
+            for i in 0..n {
+                let base = (i * n + a) * n;
+                let mut t = 0.0;
+                for j in 0..n {
+                    t += w.r[base + j] * zd[j];
+                }
+                y += t * zd[i];
+            }
+            g += y;
+            pdot[2 + a] = g - kzz;
+        }
+        if !forces.link.is_empty() {
+            for a in 0..n {
+                let mut f = 0.0;
+                for j in 0..n {
+                    f += forces.link[a * n + j] * zd[j];
+                }
+                pdot[2 + a] -= f;
+                dissipated += f * zd[a];
+            }
+        }
+        Some(Powers { dissipated })
+    }
+
+    /// Velocities `q̇ = M(q)⁻¹ p`.
+    ///
+    /// # Errors
+    /// [`ModelError::NotPositiveDefinite`] if the state is not finite.
+    pub fn velocities(&self, q: &[f64], p: &[f64], qdot: &mut [f64]) -> Result<(), ModelError> {
+        let n1 = self.n + 1;
+        let mut w = self.workspace();
+        self.fill_mass(&q[2..], &mut w);
+        if !cholesky_in_place(&mut w.m, n1) {
+            return Err(ModelError::NotPositiveDefinite {
+                what: "mass matrix M(q)",
+                pivot: 0,
+            });
+        }
+        w.v.copy_from_slice(&p[1..]);
+        cholesky_solve(&w.m, n1, &mut w.v);
+        qdot[0] = p[0] / self.arm.motor_inertia;
+        qdot[1..].copy_from_slice(&w.v);
+        Ok(())
+    }
+
+    /// `∂T/∂q` at fixed velocities (zero in the angles, which are cyclic).
+    pub fn kinetic_gradient(&self, q: &[f64], qdot: &[f64]) -> Vec<f64> {
+        let mut p = vec![0.0; self.dofs()];
+        self.momenta(q, qdot, &mut p);
+        let mut qd = vec![0.0; self.dofs()];
+        let mut pd = vec![0.0; self.dofs()];
+        let mut w = self.workspace();
+        let zero = DampingForces {
+            joint: 0.0,
+            motor: 0.0,
+            link: Vec::new(),
+            settings: Damping::default(),
+        };
+        if self
+            .derivatives(q, &p, 0.0, &zero, &mut qd, &mut pd, &mut w)
+            .is_none()
+        {
+            return vec![f64::NAN; self.dofs()];
+        }
+        // pdot = ∂T/∂q − ∂V/∂q; add ∂V/∂q back.
+        let n = self.n;
+        let k = self.arm.joint_stiffness * (q[0] - q[1]);
+        pd[0] += k;
+        pd[1] -= k;
+        for a in 0..n {
+            for j in 0..n {
+                pd[2 + a] += self.kz[a * n + j] * q[2 + j];
+            }
+        }
+        pd
+    }
+
+    /// Linearisation about steady rotation at `hub_speed` (rad/s), `z = 0`:
+    /// `(M0, K(Ω))` with `K_zz(Ω) = Kz + Ω²(G − Mw)` (MODEL.md §4.2 with softening, projected
+    /// on the basis), both `dofs × dofs`.
+    pub fn linearised(&self, hub_speed: f64) -> (DMatrix<f64>, DMatrix<f64>) {
+        let n = self.n;
+        let d = n + 2;
+        let m = self.mass_matrix(&vec![0.0; d]);
+        let mut k = DMatrix::zeros(d, d);
+        let kj = self.arm.joint_stiffness;
+        k[(0, 0)] = kj;
+        k[(1, 1)] = kj;
+        k[(0, 1)] = -kj;
+        k[(1, 0)] = -kj;
+        let w2 = hub_speed * hub_speed;
+        for i in 0..n {
+            for j in 0..n {
+                k[(2 + i, 2 + j)] =
+                    self.kz[i * n + j] + w2 * (self.g[i * n + j] - self.mw[i * n + j]);
+            }
+        }
+        (m, k)
+    }
+
+    /// Beam shape `w(s)` and slope `w'(s)` at arc length `s ∈ [0, L]` for coordinates `z`.
+    pub fn shape_at(&self, z: &[f64], s: f64) -> (f64, f64) {
+        let n = self.n;
+        let le = self.arm.link_length / self.elements as f64;
+        let e = ((s / le).floor() as usize).min(self.elements - 1);
+        let xi = ((s - e as f64 * le) / le).clamp(0.0, 1.0);
+        let (nf, d, _) = hermite(xi, le);
+        let (mut w, mut ws) = (0.0, 0.0);
+        for a in 0..4 {
+            if let Some(gd) = global_dof(e, a) {
+                let mut eta = 0.0;
+                for i in 0..n {
+                    eta += self.basis[gd * n + i] * z[i];
+                }
+                w += nf[a] * eta;
+                ws += d[a] * eta;
+            }
+        }
+        (w, ws)
+    }
+
+    /// Tip kinematics for state `q` and rates `q̇`.
+    pub fn tip(&self, q: &[f64], qdot: &[f64]) -> TipState {
+        let n = self.n;
+        let z = &q[2..];
+        let zd = &qdot[2..];
+        let (mut w, mut wd, mut ws, mut u) = (0.0, 0.0, 0.0, 0.0);
+        for i in 0..n {
+            w += self.tip_w[i] * z[i];
+            wd += self.tip_w[i] * zd[i];
+            ws += self.tip_slope[i] * z[i];
+            let mut az = 0.0;
+            for j in 0..n {
+                az += self.tip_a[i * n + j] * z[j];
+            }
+            u += 0.5 * az * z[i];
+        }
+        let x_hub = self.arm.hub_radius + self.arm.link_length - u;
+        let (sn, cs) = q[1].sin_cos();
+        TipState {
+            deflection: w,
+            deflection_rate: wd,
+            slope: ws,
+            foreshortening: u,
+            position: [cs * x_hub - sn * w, sn * x_hub + cs * w],
+        }
+    }
+
+    /// Projects the beam field `f(s)` (sampled through `field`) onto this basis in the
+    /// link-mass-weighted least-squares sense: `z = (∫ρψψᵀ)⁻¹ ∫ρ ψ f ds`.
+    pub(crate) fn project_field(&self, field: impl Fn(f64) -> f64, out: &mut [f64]) {
+        let n = self.n;
+        let le = self.arm.link_length / self.elements as f64;
+        let rho = self.arm.mass_per_length;
+        out.iter_mut().for_each(|o| *o = 0.0);
+        for e in 0..self.elements {
+            for gp in 0..6 {
+                let xi = 0.5 * (1.0 + GAUSS6_X[gp]);
+                let wt = 0.5 * le * GAUSS6_W[gp] * rho;
+                let s = (e as f64 + xi) * le;
+                let f = field(s);
+                let (nf, _, _) = hermite(xi, le);
+                for a in 0..4 {
+                    if let Some(gd) = global_dof(e, a) {
+                        for i in 0..n {
+                            out[i] += wt * f * nf[a] * self.basis[gd * n + i];
+                        }
+                    }
+                }
+            }
+        }
+        cholesky_solve(&self.link_mass_chol, n, out);
+    }
+
+    /// Beam-field value `w(s)` at `s` for coordinates `z` (deflection only).
+    pub(crate) fn field_at(&self, z: &[f64], s: f64) -> f64 {
+        self.shape_at(z, s).0
+    }
+}
+
+fn check_elements(elements: usize) -> Result<(), ModelError> {
+    if elements == 0 || elements > MAX_ELEMENTS {
+        return Err(ModelError::InvalidParameter {
+            name: "model.elements",
+            range: "1 ..= 200",
+            value: elements as f64,
+        });
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Relative tolerance of a central finite difference with step 1e-6 on O(1) data.
+    const FD_TOLERANCE: f64 = 1e-6;
+
+    fn state(model: &ReducedModel) -> (Vec<f64>, Vec<f64>) {
+        let d = model.dofs();
+        let mut q = vec![0.0; d];
+        let mut v = vec![0.0; d];
+        q[0] = 0.3;
+        q[1] = 0.1;
+        v[0] = 4.0;
+        v[1] = 7.0;
+        for i in 0..model.flexible_coordinates() {
+            q[2 + i] = 0.05 / (1.0 + i as f64).powi(2) * if i % 2 == 0 { 1.0 } else { -1.0 };
+            v[2 + i] = 0.4 / (1.0 + i as f64);
+        }
+        (q, v)
+    }
+
+    #[test]
+    fn clamped_cantilever_limit_matches_textbook() {
+        // Hub locked, mp = Jp = 0: βL = 1.87510, 4.69409 (Meirovitch, Table 8.1). With the
+        // hub and motor inertias huge, the free-motor FEM modes tend to the clamped ones (after
+        // the slow motor-against-hub mode on the joint spring, ω² = k(1/Jm + 1/Jh) ≈ 0).
+        let arm = ArmParams {
+            payload_mass: 0.0,
+            payload_inertia: 0.0,
+            hub_inertia: 1e9,
+            motor_inertia: 1e9,
+            ..ArmParams::default()
+        };
+        let m = ReducedModel::new(&arm, 3, 20).unwrap();
+        assert!(m.retained_frequencies_hz()[0] < 1e-3);
+        let scale = (arm.flexural_rigidity / arm.mass_per_length).sqrt() / (2.0 * std::f64::consts::PI);
+        for (f, bl) in m.retained_frequencies_hz()[1..].iter().zip([1.875_104_07, 4.694_091_13]) {
+            let exact = bl * bl * scale;
+            assert!((f / exact - 1.0).abs() < 1e-5, "{f} vs {exact}");
+        }
+    }
+
+    #[test]
+    fn momenta_and_gradient_match_finite_differences_of_the_lagrangian() {
+        let arm = ArmParams::default();
+        let model = ReducedModel::new(&arm, 4, 8).unwrap();
+        let (q, v) = state(&model);
+        let d = model.dofs();
+        let mut p = vec![0.0; d];
+        model.momenta(&q, &v, &mut p);
+        let grad = model.kinetic_gradient(&q, &v);
+        let h = 1e-6;
+        for i in 0..d {
+            let mut vp = v.clone();
+            let mut vm = v.clone();
+            vp[i] += h;
+            vm[i] -= h;
+            let fd = (model.lagrangian(&q, &vp) - model.lagrangian(&q, &vm)) / (2.0 * h);
+            assert!((fd - p[i]).abs() < FD_TOLERANCE * (1.0 + p[i].abs()), "p[{i}] {fd} vs {}", p[i]);
+            let mut qp = q.clone();
+            let mut qm = q.clone();
+            qp[i] += h;
+            qm[i] -= h;
+            let fd = (model.kinetic_energy(&qp, &v) - model.kinetic_energy(&qm, &v)) / (2.0 * h);
+            assert!(
+                (fd - grad[i]).abs() < FD_TOLERANCE * (1.0 + grad[i].abs()),
+                "dT/dq[{i}] {fd} vs {}",
+                grad[i]
+            );
+            let fdv = (model.potential_energy(&qp) - model.potential_energy(&qm)) / (2.0 * h);
+            let mut qd = vec![0.0; d];
+            let mut pd = vec![0.0; d];
+            let forces = model.damping_forces(&Damping::default()).unwrap();
+            let mut w = model.workspace();
+            model.derivatives(&q, &p, 0.0, &forces, &mut qd, &mut pd, &mut w).unwrap();
+            // Euler–Lagrange in Hamiltonian form: ṗ = ∂L/∂q.
+            assert!((pd[i] - (fd - fdv)).abs() < FD_TOLERANCE * (1.0 + pd[i].abs()));
+            assert!((qd[i] - v[i]).abs() < 1e-9 * (1.0 + v[i].abs()));
+        }
+    }
+
+    #[test]
+    fn geometric_tensor_equals_tension_weighted_slopes() {
+        // G = ∫ρ(R+s)A + mp(R+L)A(L) must equal ∫P̂ψ'ψ'ᵀ (integration by parts, MODEL.md §4.2).
+        let arm = ArmParams::default();
+        let model = ReducedModel::new(&arm, 4, 8).unwrap();
+        let fem = fem_linear(&arm, 8);
+        let n = model.n;
+        let e = DMatrix::from_row_slice(2 * 8, n, &model.basis);
+        let gp = e.transpose() * &fem.geometric * &e;
+        let mwp = e.transpose() * &fem.mass_w * &e;
+        for i in 0..n {
+            for j in 0..n {
+                assert!((gp[(i, j)] - model.g[i * n + j]).abs() < 1e-12 * (1.0 + gp[(i, j)].abs()));
+                assert!((mwp[(i, j)] - model.mw[i * n + j]).abs() < 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn rest_linearisation_reproduces_the_retained_fem_frequencies() {
+        let arm = ArmParams::default();
+        for modes in [2, 4, 8] {
+            let model = ReducedModel::new(&arm, modes, 10).unwrap();
+            let (m, k) = model.linearised(0.0);
+            let (w2, _) = generalized_eigen(&k, &m, "M").unwrap();
+            for (i, f) in model.retained_frequencies_hz().iter().enumerate() {
+                let fr = w2[i + 1].sqrt() / (2.0 * std::f64::consts::PI);
+                assert!((fr / f - 1.0).abs() < 1e-9, "mode {i}: {fr} vs {f}");
+            }
+        }
+    }
+}
+#[cfg(test)]
+mod probe {
+    use super::*;
+    #[test]
+    fn print_frequencies() {
+        let arm = ArmParams::default();
+        for modes in [2, 4, 8] {
+            let model = ReducedModel::new(&arm, modes, 10).unwrap();
+            let (m, k) = model.linearised(0.0);
+            let (w2, _) = generalized_eigen(&k, &m, "M").unwrap();
+            let f: Vec<f64> = w2.iter().map(|x| x.max(0.0).sqrt() / 6.283185307179586).collect();
+            eprintln!("modes {modes}: retained {:?}\n ritz {:?}", model.retained_frequencies_hz(), f);
+        }
+    }
+}
