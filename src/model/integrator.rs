@@ -28,8 +28,8 @@
 
 use nalgebra::DMatrix;
 
-use crate::model::reduced::{DampingForces, EvalWorkspace, ReducedModel};
 use crate::model::ModelError;
+use crate::model::reduced::{DampingForces, EvalWorkspace, ReducedModel};
 
 /// `√3/6`.
 const SQRT3_6: f64 = 0.288_675_134_594_812_9;
@@ -304,18 +304,26 @@ impl Integrator {
             }
             for i in 0..2 {
                 for j in 0..s {
-                    self.res[i * s + j] = -self.z[i * s + j]
-                        + h * (A[i][0] * self.f[j] + A[i][1] * self.f[s + j]);
+                    self.res[i * s + j] =
+                        -self.z[i * s + j] + h * (A[i][0] * self.f[j] + A[i][1] * self.f[s + j]);
                 }
             }
             let newton = &self.newton[level];
-            let mut err: f64 = 0.0;
             for r in 0..2 * s {
                 let row = &newton[r * 2 * s..(r + 1) * 2 * s];
-                let dzr: f64 = row.iter().zip(&self.res).map(|(a, b)| a * b).sum();
-                self.dz[r] = dzr;
-                let scale = y[r % s].abs() + self.z[r].abs() + f64::MIN_POSITIVE;
-                err = err.max(dzr.abs() / scale);
+                self.dz[r] = row.iter().zip(&self.res).map(|(a, b)| a * b).sum();
+            }
+            // Block-wise relative size of the correction: angles, z, their momenta.
+            let mut err: f64 = 0.0;
+            for (lo, hi) in [(0, 2), (2, d), (d, d + 2), (d + 2, s)] {
+                let (mut num, mut den) = (0.0f64, f64::MIN_POSITIVE);
+                for stage in 0..2 {
+                    for r in lo..hi {
+                        num = num.max(self.dz[stage * s + r].abs());
+                        den = den.max(y[r].abs()).max(self.z[stage * s + r].abs());
+                    }
+                }
+                err = err.max(num / den);
             }
             if !err.is_finite() {
                 return None;

@@ -5,13 +5,19 @@
 pub mod assembly;
 pub mod beam;
 mod error;
+mod integrator;
 mod params;
 mod reduced;
+mod servo;
 mod spectrum;
+mod twin;
 
 pub use assembly::{FemModel, QuadraturePoint};
 pub use beam::{HermiteElement, ShapeValues};
 pub use error::ModelError;
+pub use integrator::{Integrator, MAX_H_OMEGA, StepReport};
 pub use params::{ArmParams, Boundary, Centrifugal, Damping, ServoGains};
-pub use spectrum::{Method, Spectrum};
 pub use reduced::{DampingForces, EvalWorkspace, ReducedModel, TipState};
+pub use servo::SpeedServo;
+pub use spectrum::{Method, Spectrum};
+pub use twin::{Balance, Command, Outputs, Twin, TwinSettings};

@@ -49,10 +49,10 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::model::{ArmParams, Damping, ModelError};
+use crate::model::{ArmParams, Damping, FemModel, ModelError};
 
 /// Largest number of link elements accepted.
-pub const MAX_ELEMENTS: usize = 200;
+pub(crate) const MAX_ELEMENTS: usize = 200;
 
 /// 6-point Gauss–Legendre nodes on [−1, 1].
 const GAUSS6_X: [f64; 6] = [
@@ -111,7 +111,8 @@ fn global_dof(e: usize, l: usize) -> Option<usize> {
     }
 }
 
-/// The linear FEM matrices of MODEL.md §4.2 in `q = [θm, θ, η]`, speed-independent parts.
+/// The linear FEM matrices of MODEL.md §4.2 in `q = [θm, θ, η]`, speed-independent parts,
+/// taken from the link assembly [`FemModel`].
 #[derive(Debug, Clone)]
 pub(crate) struct FemLinear {
     /// Mass matrix `M`.
@@ -119,71 +120,45 @@ pub(crate) struct FemLinear {
     /// Stiffness `K(0)`.
     pub(crate) stiffness: DMatrix<f64>,
     /// Geometric stiffness `G = ∫P̂ N'N'ᵀ` on the beam block (η × η).
+    #[cfg_attr(not(test), allow(dead_code))]
     pub(crate) geometric: DMatrix<f64>,
     /// `Mw`: beam mass plus `mp` on the tip `w` DOF, without `Jp` (η × η).
+    #[cfg_attr(not(test), allow(dead_code))]
     pub(crate) mass_w: DMatrix<f64>,
 }
 
-/// Assembles the §4.2 matrices with `elements` Hermite-cubic elements (4-point Gauss, exact).
-pub(crate) fn fem_linear(arm: &ArmParams, elements: usize) -> FemLinear {
-    let nb = 2 * elements;
+/// The §4.2 matrices of the free-motor system with `elements` Hermite-cubic elements.
+pub(crate) fn fem_linear(arm: &ArmParams, elements: usize) -> Result<FemLinear, ModelError> {
+    let fem = FemModel::new(arm, elements)?;
+    let nb = fem.dof_count();
     let dim = nb + 2;
-    let (l, r, rho, ei) = (
-        arm.link_length,
-        arm.hub_radius,
-        arm.mass_per_length,
-        arm.flexural_rigidity,
-    );
-    let le = l / elements as f64;
+    let (mb, kb) = (fem.mass_beam(), fem.stiffness_bending());
+    let b = fem.coupling();
     let mut mass = DMatrix::zeros(dim, dim);
-    let mut stiff = DMatrix::zeros(dim, dim);
-    let mut geo = DMatrix::zeros(nb, nb);
-    let mut mw = DMatrix::zeros(nb, nb);
-    for e in 0..elements {
-        let s0 = e as f64 * le;
-        for g in 0..6 {
-            let xi = 0.5 * (1.0 + GAUSS6_X[g]);
-            let wt = 0.5 * le * GAUSS6_W[g];
-            let s = s0 + xi * le;
-            let (n, d, dd) = hermite(xi, le);
-            let p_hat = arm.tension_per_speed_sq(s);
-            for a in 0..4 {
-                let Some(ga) = global_dof(e, a) else { continue };
-                mass[(1, 2 + ga)] += wt * rho * (r + s) * n[a];
-                for b in 0..4 {
-                    let Some(gb) = global_dof(e, b) else { continue };
-                    mw[(ga, gb)] += wt * rho * n[a] * n[b];
-                    stiff[(2 + ga, 2 + gb)] += wt * ei * dd[a] * dd[b];
-                    geo[(ga, gb)] += wt * p_hat * d[a] * d[b];
-                }
-            }
-        }
-    }
-    // Tip: w DOF is nb − 2, w' DOF is nb − 1.
-    let (tw, ts) = (nb - 2, nb - 1);
-    mw[(tw, tw)] += arm.payload_mass;
-    mass[(1, 2 + tw)] += arm.payload_mass * (r + l);
-    mass[(1, 2 + ts)] += arm.payload_inertia;
-    for i in 0..nb {
-        mass[(2 + i, 1)] = mass[(1, 2 + i)];
-        for j in 0..nb {
-            mass[(2 + i, 2 + j)] = mw[(i, j)];
-        }
-    }
-    mass[(2 + ts, 2 + ts)] += arm.payload_inertia;
+    let mut stiffness = DMatrix::zeros(dim, dim);
     mass[(0, 0)] = arm.motor_inertia;
-    mass[(1, 1)] = j0(arm);
-    let k = arm.joint_stiffness;
-    stiff[(0, 0)] = k;
-    stiff[(1, 1)] = k;
-    stiff[(0, 1)] = -k;
-    stiff[(1, 0)] = -k;
-    FemLinear {
-        mass,
-        stiffness: stiff,
-        geometric: geo,
-        mass_w: mw,
+    mass[(1, 1)] = fem.hub_side_inertia();
+    for i in 0..nb {
+        mass[(1, 2 + i)] = b[i];
+        mass[(2 + i, 1)] = b[i];
+        for j in 0..nb {
+            mass[(2 + i, 2 + j)] = mb[(i, j)];
+            stiffness[(2 + i, 2 + j)] = kb[(i, j)];
+        }
     }
+    let k = arm.joint_stiffness;
+    stiffness[(0, 0)] = k;
+    stiffness[(1, 1)] = k;
+    stiffness[(0, 1)] = -k;
+    stiffness[(1, 0)] = -k;
+    let g = fem.stiffness_geometric();
+    let mw = fem.mass_softening();
+    Ok(FemLinear {
+        mass,
+        stiffness,
+        geometric: DMatrix::from_fn(nb, nb, |i, j| g[(i, j)]),
+        mass_w: DMatrix::from_fn(nb, nb, |i, j| mw[(i, j)]),
+    })
 }
 
 /// `J0 = Jh + ∫ρ(R+s)² ds + mp(R+L)² + Jp` (MODEL.md §4.2).
@@ -202,10 +177,13 @@ pub(crate) fn generalized_eigen(
     m: &DMatrix<f64>,
     what: &'static str,
 ) -> Result<(Vec<f64>, DMatrix<f64>), ModelError> {
-    let chol = m.clone().cholesky().ok_or(ModelError::NotPositiveDefinite {
-        what,
-        pivot: first_bad_pivot(m),
-    })?;
+    let chol = m
+        .clone()
+        .cholesky()
+        .ok_or(ModelError::NotPositiveDefinite {
+            what,
+            pivot: first_bad_pivot(m),
+        })?;
     let lower = chol.l();
     let linv = lower
         .clone()
@@ -238,7 +216,7 @@ fn first_bad_pivot(m: &DMatrix<f64>) -> usize {
         for k in 0..j {
             d -= l[(j, k)] * l[(j, k)];
         }
-        if !(d > 0.0) {
+        if d.is_nan() || d <= 0.0 {
             return j;
         }
         l[(j, j)] = d.sqrt();
@@ -409,7 +387,7 @@ impl ReducedModel {
                 value: modes as f64,
             });
         }
-        let fem = fem_linear(arm, elements);
+        let fem = fem_linear(arm, elements)?;
         let (values, vectors) = generalized_eigen(&fem.stiffness, &fem.mass, "FEM mass matrix")?;
         let nb = 2 * elements;
         let mut basis = vec![0.0; nb * modes];
@@ -870,9 +848,23 @@ impl ReducedModel {
     /// # Errors
     /// [`ModelError::NotPositiveDefinite`] if the state is not finite.
     pub fn velocities(&self, q: &[f64], p: &[f64], qdot: &mut [f64]) -> Result<(), ModelError> {
-        let n1 = self.n + 1;
         let mut w = self.workspace();
-        self.fill_mass(&q[2..], &mut w);
+        self.velocities_with(q, p, qdot, &mut w)
+    }
+
+    /// [`ReducedModel::velocities`] with a caller-provided workspace (no allocation).
+    ///
+    /// # Errors
+    /// [`ModelError::NotPositiveDefinite`] if the state is not finite.
+    pub fn velocities_with(
+        &self,
+        q: &[f64],
+        p: &[f64],
+        qdot: &mut [f64],
+        w: &mut EvalWorkspace,
+    ) -> Result<(), ModelError> {
+        let n1 = self.n + 1;
+        self.fill_mass(&q[2..], w);
         if !cholesky_in_place(&mut w.m, n1) {
             return Err(ModelError::NotPositiveDefinite {
                 what: "mass matrix M(q)",
@@ -1068,8 +1060,12 @@ mod tests {
         };
         let m = ReducedModel::new(&arm, 3, 20).unwrap();
         assert!(m.retained_frequencies_hz()[0] < 1e-3);
-        let scale = (arm.flexural_rigidity / arm.mass_per_length).sqrt() / (2.0 * std::f64::consts::PI);
-        for (f, bl) in m.retained_frequencies_hz()[1..].iter().zip([1.875_104_07, 4.694_091_13]) {
+        let scale =
+            (arm.flexural_rigidity / arm.mass_per_length).sqrt() / (2.0 * std::f64::consts::PI);
+        for (f, bl) in m.retained_frequencies_hz()[1..]
+            .iter()
+            .zip([1.875_104_07, 4.694_091_13])
+        {
             let exact = bl * bl * scale;
             assert!((f / exact - 1.0).abs() < 1e-5, "{f} vs {exact}");
         }
@@ -1091,7 +1087,11 @@ mod tests {
             vp[i] += h;
             vm[i] -= h;
             let fd = (model.lagrangian(&q, &vp) - model.lagrangian(&q, &vm)) / (2.0 * h);
-            assert!((fd - p[i]).abs() < FD_TOLERANCE * (1.0 + p[i].abs()), "p[{i}] {fd} vs {}", p[i]);
+            assert!(
+                (fd - p[i]).abs() < FD_TOLERANCE * (1.0 + p[i].abs()),
+                "p[{i}] {fd} vs {}",
+                p[i]
+            );
             let mut qp = q.clone();
             let mut qm = q.clone();
             qp[i] += h;
@@ -1107,7 +1107,9 @@ mod tests {
             let mut pd = vec![0.0; d];
             let forces = model.damping_forces(&Damping::default()).unwrap();
             let mut w = model.workspace();
-            model.derivatives(&q, &p, 0.0, &forces, &mut qd, &mut pd, &mut w).unwrap();
+            model
+                .derivatives(&q, &p, 0.0, &forces, &mut qd, &mut pd, &mut w)
+                .unwrap();
             // Euler–Lagrange in Hamiltonian form: ṗ = ∂L/∂q.
             assert!((pd[i] - (fd - fdv)).abs() < FD_TOLERANCE * (1.0 + pd[i].abs()));
             assert!((qd[i] - v[i]).abs() < 1e-9 * (1.0 + v[i].abs()));
@@ -1119,7 +1121,7 @@ mod tests {
         // G = ∫ρ(R+s)A + mp(R+L)A(L) must equal ∫P̂ψ'ψ'ᵀ (integration by parts, MODEL.md §4.2).
         let arm = ArmParams::default();
         let model = ReducedModel::new(&arm, 4, 8).unwrap();
-        let fem = fem_linear(&arm, 8);
+        let fem = fem_linear(&arm, 8).unwrap();
         let n = model.n;
         let e = DMatrix::from_row_slice(2 * 8, n, &model.basis);
         let gp = e.transpose() * &fem.geometric * &e;
@@ -1143,21 +1145,6 @@ mod tests {
                 let fr = w2[i + 1].sqrt() / (2.0 * std::f64::consts::PI);
                 assert!((fr / f - 1.0).abs() < 1e-9, "mode {i}: {fr} vs {f}");
             }
-        }
-    }
-}
-#[cfg(test)]
-mod probe {
-    use super::*;
-    #[test]
-    fn print_frequencies() {
-        let arm = ArmParams::default();
-        for modes in [2, 4, 8] {
-            let model = ReducedModel::new(&arm, modes, 10).unwrap();
-            let (m, k) = model.linearised(0.0);
-            let (w2, _) = generalized_eigen(&k, &m, "M").unwrap();
-            let f: Vec<f64> = w2.iter().map(|x| x.max(0.0).sqrt() / 6.283185307179586).collect();
-            eprintln!("modes {modes}: retained {:?}\n ritz {:?}", model.retained_frequencies_hz(), f);
         }
     }
 }
