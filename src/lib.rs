@@ -10,8 +10,10 @@
 //! - [`config`]: the ROS-parameter-file configuration, its validation and `-p` overrides.
 //! - [`error`]: the crate's error type.
 
+pub mod cli;
 pub mod config;
 pub mod error;
 pub mod model;
+pub mod profile;
 
 pub use error::{Error, Result};

@@ -21,7 +21,10 @@
 //! linearisation at rest (exact for the linear part, including the dissipation), inverted once
 //! in [`Integrator::new`] for each sub-step size. The stage values are predicted by
 //! extrapolating the previous step's collocation polynomial (error `O(h³)`). Iterations stop at
-//! round-off. A step whose iteration fails (non-finite state, no convergence) is retried with
+//! round-off: when the block-wise relative correction (angles, `z`, and their momenta) is
+//! below 1e-14, or stops decreasing while below 1e-8 (the rounding floor of a block that is
+//! tiny against the others). When a step needs more than 6 iterations the level-0 iteration
+//! matrix is re-formed from a finite-difference Jacobian at the current state. A step whose iteration fails (non-finite state, no convergence) is retried with
 //! 2, 4, 8 and 16 times as many sub-steps before it is reported as diverged.
 //!
 //! No allocation per step: every buffer is sized in [`Integrator::new`].
@@ -41,6 +44,8 @@ const C: [f64; 2] = [0.5 - SQRT3_6, 0.5 + SQRT3_6];
 const RETRY_LEVELS: usize = 4;
 /// Most Newton iterations per sub-step before the step is retried finer.
 const MAX_ITERATIONS: usize = 60;
+/// Iterations above which the level-0 iteration matrix is re-formed at the current state.
+const REFRESH_ITERATIONS: usize = 6;
 /// Largest `hω` on the highest retained mode the sub-step choice allows.
 pub const MAX_H_OMEGA: f64 = 0.6;
 
@@ -61,8 +66,17 @@ pub struct Integrator {
     dofs: usize,
     step: f64,
     base_substeps: usize,
-    /// Inverted iteration matrices, one per retry level, row-major `(4d)²`.
+    /// Inverted iteration matrices at rest, one per retry level, row-major `(4d)²`.
     newton: Vec<Vec<f64>>,
+    /// Inverted iteration matrix from the Jacobian at a recent state (level 0), `(4d)²`.
+    live: Vec<f64>,
+    live_valid: bool,
+    /// Jacobian buffer `(2d)²`, finite-difference columns.
+    jac: Vec<f64>,
+    /// Matrix being inverted, `(4d)²`.
+    scratch: Vec<f64>,
+    fd_base: Vec<f64>,
+    fd_y: Vec<f64>,
     work: EvalWorkspace,
     y0: Vec<f64>,
     z: Vec<f64>,
@@ -107,6 +121,12 @@ impl Integrator {
             step,
             base_substeps,
             newton: Vec::new(),
+            live: vec![0.0; 16 * d * d],
+            live_valid: false,
+            jac: vec![0.0; 4 * d * d],
+            scratch: vec![0.0; 16 * d * d],
+            fd_base: vec![0.0; 2 * d],
+            fd_y: vec![0.0; 2 * d],
             work: model.workspace(),
             y0: vec![0.0; 2 * d],
             z: vec![0.0; 4 * d],
@@ -185,7 +205,63 @@ impl Integrator {
             self.newton.push(flat);
         }
         self.predictor_valid = false;
+        self.live_valid = false;
         Ok(())
+    }
+
+    /// Re-forms the level-0 iteration matrix from a finite-difference Jacobian at `y`
+    /// (allocation-free). Leaves the rest matrix in use if the state cannot be evaluated.
+    fn refresh_live(
+        &mut self,
+        model: &ReducedModel,
+        forces: &DampingForces,
+        y: &[f64],
+        torque: f64,
+    ) {
+        let d = self.dofs;
+        let s = 2 * d;
+        {
+            let (q, p) = y.split_at(d);
+            let (fq, fp) = self.fd_base.split_at_mut(d);
+            if model
+                .derivatives(q, p, torque, forces, fq, fp, &mut self.work)
+                .is_none()
+            {
+                self.live_valid = false;
+                return;
+            }
+        }
+        for j in 0..s {
+            self.fd_y.copy_from_slice(y);
+            let delta = 1e-7 * (1.0 + y[j].abs());
+            self.fd_y[j] += delta;
+            let (q, p) = self.fd_y.split_at(d);
+            let (fq, fp) = self.ys.split_at_mut(d);
+            if model
+                .derivatives(q, p, torque, forces, fq, fp, &mut self.work)
+                .is_none()
+            {
+                self.live_valid = false;
+                return;
+            }
+            for i in 0..s {
+                self.jac[i * s + j] = (self.ys[i] - self.fd_base[i]) / delta;
+            }
+        }
+        let h = self.substep(0);
+        let m = 2 * s;
+        for bi in 0..2 {
+            for bj in 0..2 {
+                for i in 0..s {
+                    for j in 0..s {
+                        let id = if bi == bj && i == j { 1.0 } else { 0.0 };
+                        self.scratch[(bi * s + i) * m + bj * s + j] =
+                            id - h * A[bi][bj] * self.jac[i * s + j];
+                    }
+                }
+            }
+        }
+        self.live_valid = invert_in_place(&mut self.scratch, &mut self.live, m);
     }
 
     /// The physics step `h` in s.
@@ -308,7 +384,11 @@ impl Integrator {
                         -self.z[i * s + j] + h * (A[i][0] * self.f[j] + A[i][1] * self.f[s + j]);
                 }
             }
-            let newton = &self.newton[level];
+            let newton = if level == 0 && self.live_valid {
+                &self.live
+            } else {
+                &self.newton[level]
+            };
             for r in 0..2 * s {
                 let row = &newton[r * 2 * s..(r + 1) * 2 * s];
                 self.dz[r] = row.iter().zip(&self.res).map(|(a, b)| a * b).sum();
@@ -331,7 +411,7 @@ impl Integrator {
             for r in 0..2 * s {
                 self.z[r] += self.dz[r];
             }
-            if err <= 1e-15 || (iterations >= 3 && err >= 0.5 * last_err && err < 1e-11) {
+            if err <= 1e-14 || (iterations >= 3 && err >= 0.5 * last_err && err < 1e-8) {
                 converged = true;
                 break;
             }
@@ -348,6 +428,55 @@ impl Integrator {
         }
         self.prev_z.copy_from_slice(&self.z);
         self.predictor_valid = true;
+        if level == 0 && iterations > REFRESH_ITERATIONS {
+            self.refresh_live(model, forces, y, torque);
+        }
         Some((0.5 * h * (diss[0] + diss[1]), iterations))
     }
+}
+
+/// Inverts the row-major `n × n` matrix `a` into `out` by Gauss–Jordan elimination with
+/// partial pivoting (`a` is destroyed). Returns `false` if `a` is singular or not finite.
+fn invert_in_place(a: &mut [f64], out: &mut [f64], n: usize) -> bool {
+    for i in 0..n {
+        for j in 0..n {
+            out[i * n + j] = if i == j { 1.0 } else { 0.0 };
+        }
+    }
+    for c in 0..n {
+        let mut piv = c;
+        for r in c + 1..n {
+            if a[r * n + c].abs() > a[piv * n + c].abs() {
+                piv = r;
+            }
+        }
+        let p = a[piv * n + c];
+        if p == 0.0 || !p.is_finite() {
+            return false;
+        }
+        if piv != c {
+            for j in 0..n {
+                a.swap(piv * n + j, c * n + j);
+                out.swap(piv * n + j, c * n + j);
+            }
+        }
+        let inv = 1.0 / p;
+        for j in 0..n {
+            a[c * n + j] *= inv;
+            out[c * n + j] *= inv;
+        }
+        for r in 0..n {
+            if r == c {
+                continue;
+            }
+            let f = a[r * n + c];
+            if f != 0.0 {
+                for j in 0..n {
+                    a[r * n + j] -= f * a[c * n + j];
+                    out[r * n + j] -= f * out[c * n + j];
+                }
+            }
+        }
+    }
+    true
 }

@@ -333,7 +333,8 @@ impl Twin {
             .model
             .velocities_with(q, p, &mut self.qdot, &mut self.work)
             .is_ok()
-            && self.qdot.iter().all(|v| v.is_finite());
+            && self.qdot.iter().all(|v| v.is_finite())
+            && self.energy().is_finite();
         if !ok {
             self.y.copy_from_slice(&self.y_prev);
             let (q, p) = self.y.split_at(d);

@@ -1,0 +1,3 @@
+//! Command-line subcommands of the `sff_twin` binary.
+
+pub mod simulate;
