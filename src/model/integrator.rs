@@ -22,8 +22,8 @@
 //! in [`Integrator::new`] for each sub-step size. The stage values are predicted by
 //! extrapolating the previous step's collocation polynomial (error `O(h³)`). Iterations stop at
 //! round-off: when the block-wise relative correction (angles, `z`, and their momenta) is
-//! below 1e-14, or stops decreasing while below 1e-8 (the rounding floor of a block that is
-//! tiny against the others). When a step needs more than 6 iterations the level-0 iteration
+//! below 1e-13, or stops decreasing while below 1e-8 (the rounding floor of a block that is
+//! tiny against the others). When a sub-step needs more than 8 iterations the level-0 iteration
 //! matrix is re-formed from a finite-difference Jacobian at the current state. A step whose iteration fails (non-finite state, no convergence) is retried with
 //! 2, 4, 8 and 16 times as many sub-steps before it is reported as diverged.
 //!
@@ -45,7 +45,7 @@ const RETRY_LEVELS: usize = 4;
 /// Most Newton iterations per sub-step before the step is retried finer.
 const MAX_ITERATIONS: usize = 60;
 /// Iterations above which the level-0 iteration matrix is re-formed at the current state.
-const REFRESH_ITERATIONS: usize = 6;
+const REFRESH_ITERATIONS: usize = 8;
 /// Largest `hω` on the highest retained mode the sub-step choice allows.
 pub const MAX_H_OMEGA: f64 = 0.6;
 
@@ -58,6 +58,8 @@ pub struct StepReport {
     pub substeps: usize,
     /// Total simplified-Newton iterations.
     pub iterations: usize,
+    /// Times the iteration matrix was re-formed at the current state.
+    pub refreshes: usize,
 }
 
 /// The Gauss–Legendre integrator with its preallocated workspace.
@@ -77,6 +79,7 @@ pub struct Integrator {
     scratch: Vec<f64>,
     fd_base: Vec<f64>,
     fd_y: Vec<f64>,
+    refreshed: usize,
     work: EvalWorkspace,
     y0: Vec<f64>,
     z: Vec<f64>,
@@ -127,6 +130,7 @@ impl Integrator {
             scratch: vec![0.0; 16 * d * d],
             fd_base: vec![0.0; 2 * d],
             fd_y: vec![0.0; 2 * d],
+            refreshed: 0,
             work: model.workspace(),
             y0: vec![0.0; 2 * d],
             z: vec![0.0; 4 * d],
@@ -298,6 +302,7 @@ impl Integrator {
         t: f64,
     ) -> Result<StepReport, ModelError> {
         self.y0.copy_from_slice(y);
+        self.refreshed = 0;
         for level in 0..=RETRY_LEVELS {
             let count = self.base_substeps << level;
             let mut report = StepReport {
@@ -326,6 +331,7 @@ impl Integrator {
                     // The predictor holds the finer step's stages.
                     self.predictor_valid = false;
                 }
+                report.refreshes = self.refreshed;
                 return Ok(report);
             }
         }
@@ -411,7 +417,7 @@ impl Integrator {
             for r in 0..2 * s {
                 self.z[r] += self.dz[r];
             }
-            if err <= 1e-14 || (iterations >= 3 && err >= 0.5 * last_err && err < 1e-8) {
+            if err <= 1e-13 || (iterations >= 3 && err >= 0.5 * last_err && err < 1e-8) {
                 converged = true;
                 break;
             }
@@ -430,6 +436,7 @@ impl Integrator {
         self.predictor_valid = true;
         if level == 0 && iterations > REFRESH_ITERATIONS {
             self.refresh_live(model, forces, y, torque);
+            self.refreshed += 1;
         }
         Some((0.5 * h * (diss[0] + diss[1]), iterations))
     }

@@ -231,6 +231,12 @@ fn first_bad_pivot(m: &DMatrix<f64>) -> usize {
     n
 }
 
+/// `Σ aᵢbᵢ` over the common length.
+#[inline(always)]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
 /// In-place Cholesky `a = LLᵀ` of a row-major `n × n` SPD matrix (lower triangle written).
 /// Returns `false` on a non-positive or non-finite pivot.
 #[inline]
@@ -665,49 +671,44 @@ impl ReducedModel {
     fn fill_mass(&self, z: &[f64], w: &mut EvalWorkspace) {
         let n = self.n;
         let n1 = n + 1;
-        for (ijk, r) in w.r.iter_mut().enumerate() {
-            let row = &self.q4[ijk * n..ijk * n + n];
-            *r = row.iter().zip(z).map(|(q, z)| q * z).sum();
+        let z = &z[..n];
+        for (r, row) in w.r.iter_mut().zip(self.q4.chunks_exact(n)) {
+            *r = dot(row, z);
         }
-        for (kj, s) in w.sz.iter_mut().enumerate() {
-            let row = &self.s3[kj * n..kj * n + n];
-            *s = row.iter().zip(z).map(|(q, z)| q * z).sum();
+        for (s, row) in w.sz.iter_mut().zip(self.s3.chunks_exact(n)) {
+            *s = dot(row, z);
         }
-        // M_θθ = J0 + zᵀ(Mw − G)z + ¼ zᵀHz, H_ij = Σ_k R_ijk z_k.
+        // M_θθ = J0 + zᵀ(Mw − G)z + ¼ zᵀHz, H_aj = Σ_k R_ajk z_k.
         let mut quad = 0.0;
         let mut quart = 0.0;
-        for a in 0..n {
+        for (a, ((ra, mwg), hz_out)) in
+            w.r.chunks_exact(n * n)
+                .zip(self.mwg.chunks_exact(n))
+                .zip(w.hz.iter_mut())
+                .enumerate()
+        {
             let mut hz = 0.0;
-            let mut mz = 0.0;
-            for j in 0..n {
-                let mut h = 0.0;
-                for k in 0..n {
-                    h += w.r[(a * n + j) * n + k] * z[k];
-                }
-                hz += h * z[j];
-                mz += self.mwg[a * n + j] * z[j];
+            for (raj, zj) in ra.chunks_exact(n).zip(z) {
+                hz += dot(raj, z) * zj;
             }
-            w.hz[a] = hz;
-            quad += mz * z[a];
+            *hz_out = hz;
+            quad += dot(mwg, z) * z[a];
             quart += hz * z[a];
         }
         w.m[0] = self.j0 + quad + 0.25 * quart;
-        for k in 0..n {
-            let mut s = self.c[k];
-            for j in 0..n {
-                s += w.sz[k * n + j] * z[j];
-            }
+        for (k, szk) in w.sz.chunks_exact(n).enumerate() {
+            let s = self.c[k] + dot(szk, z);
             w.m[1 + k] = s;
             w.m[(1 + k) * n1] = s;
         }
-        // M_zz = Mj + Y, Y_ij = Σ_k R_ikj z_k.
-        for i in 0..n {
-            for j in 0..n {
-                let mut y = 0.0;
-                for k in 0..n {
-                    y += w.r[(i * n + k) * n + j] * z[k];
+        // M_zz = Mj + Y, Y_ij = Σ_k z_k R_ikj.
+        for (i, ri) in w.r.chunks_exact(n * n).enumerate() {
+            let row = &mut w.m[(1 + i) * n1 + 1..(1 + i) * n1 + 1 + n];
+            row.copy_from_slice(&self.mj[i * n..(i + 1) * n]);
+            for (rik, zk) in ri.chunks_exact(n).zip(z) {
+                for (m, r) in row.iter_mut().zip(rik) {
+                    *m += zk * r;
                 }
-                w.m[(1 + i) * n1 + 1 + j] = self.mj[i * n + j] + y;
             }
         }
     }
@@ -802,30 +803,23 @@ impl ReducedModel {
         pdot[1] = spring + joint;
         let mut dissipated = joint * rel + motor * thm_dot;
         let half_w2 = 0.5 * th_dot * th_dot;
+        let nn = n * n;
         for a in 0..n {
             // ½θ̇² ∂M_θθ/∂z_a = ½θ̇² (2 (Mw−G)z + Hz)_a
-            let mut mz = 0.0;
-            let mut kzz = 0.0;
-            for j in 0..n {
-                mz += self.mwg[a * n + j] * z[j];
-                kzz += self.kz[a * n + j] * z[j];
-            }
+            let mz = dot(&self.mwg[a * n..(a + 1) * n], z);
+            let kzz = dot(&self.kz[a * n..(a + 1) * n], z);
             let mut g = half_w2 * (2.0 * mz + w.hz[a]);
             // θ̇ ż·∂M_θz/∂z_a = 2θ̇ Σ_k ż_k Sz_ka
             let mut s = 0.0;
-            for kk in 0..n {
-                s += zd[kk] * w.sz[kk * n + a];
+            for (szk, zdk) in w.sz.chunks_exact(n).zip(zd) {
+                s += zdk * szk[a];
             }
             g += 2.0 * th_dot * s;
-            // ½ żᵀ ∂Y/∂z_a ż = Σ_ij ż_i ż_j R_iaj
+            // ½ żᵀ ∂Y/∂z_a ż = Σ_i ż_i Σ_j R_iaj ż_j
             let mut y = 0.0;
-            for i in 0..n {
-                let base = (i * n + a) * n;
-                let mut t = 0.0;
-                for j in 0..n {
-                    t += w.r[base + j] * zd[j];
-                }
-                y += t * zd[i];
+            for (i, zdi) in zd.iter().enumerate() {
+                let base = i * nn + a * n;
+                y += zdi * dot(&w.r[base..base + n], zd);
             }
             g += y;
             pdot[2 + a] = g - kzz;
@@ -1144,6 +1138,86 @@ mod tests {
             for (i, f) in model.retained_frequencies_hz().iter().enumerate() {
                 let fr = w2[i + 1].sqrt() / (2.0 * std::f64::consts::PI);
                 assert!((fr / f - 1.0).abs() < 1e-9, "mode {i}: {fr} vs {f}");
+            }
+        }
+    }
+
+    #[test]
+    fn linearisation_about_steady_rotation_is_the_fem_with_softening() {
+        // Finite-difference Jacobian of the Hamiltonian equations at θ̇ = Ω, z = 0 must be
+        // [[0, M0⁻¹], [−K(Ω), 0]] with K_zz(Ω) = Eᵀ(Kb + Ω²(G − Mw))E, the §4.2 FEM with
+        // softening projected on the basis E (matrices from the link assembly).
+        let arm = ArmParams::default();
+        let elements = 8;
+        let model = ReducedModel::new(&arm, 4, elements).unwrap();
+        let fem = fem_linear(&arm, elements).unwrap();
+        let n = model.n;
+        let d = model.dofs();
+        let e = DMatrix::from_row_slice(2 * elements, n, &model.basis);
+        let omega = 10.0;
+        let kb = fem
+            .stiffness
+            .view((2, 2), (2 * elements, 2 * elements))
+            .into_owned();
+        let kzz = e.transpose() * (kb + omega * omega * (&fem.geometric - &fem.mass_w)) * &e;
+        let mut full = DMatrix::zeros(2 + 2 * elements, d);
+        full[(0, 0)] = 1.0;
+        full[(1, 1)] = 1.0;
+        full.view_mut((2, 2), (2 * elements, n)).copy_from(&e);
+        let m0 = full.transpose() * &fem.mass * &full;
+        let minv = m0.clone().try_inverse().unwrap();
+        // Steady rotation state.
+        let mut y = vec![0.0; 2 * d];
+        let mut qdot = vec![0.0; d];
+        qdot[0] = omega;
+        qdot[1] = omega;
+        let mut p = vec![0.0; d];
+        model.momenta(&y[..d], &qdot, &mut p);
+        y[d..].copy_from_slice(&p);
+        let forces = model.damping_forces(&Damping::default()).unwrap();
+        let mut w = model.workspace();
+        let f = |y: &[f64], w: &mut EvalWorkspace| {
+            let mut out = vec![0.0; 2 * d];
+            let (fq, fp) = out.split_at_mut(d);
+            model
+                .derivatives(&y[..d], &y[d..], 0.0, &forces, fq, fp, w)
+                .unwrap();
+            out
+        };
+        let f0 = f(&y, &mut w);
+        // Steady rotation is an equilibrium of the deformation.
+        for a in 0..n {
+            assert!(f0[d + 2 + a].abs() < 1e-12);
+        }
+        let h = 1e-6;
+        for j in 0..2 * d {
+            let mut yp = y.clone();
+            let mut ym = y.clone();
+            yp[j] += h;
+            ym[j] -= h;
+            let (fp, fm) = (f(&yp, &mut w), f(&ym, &mut w));
+            for i in 0..2 * d {
+                let num = (fp[i] - fm[i]) / (2.0 * h);
+                let exact = match (i < d, j < d) {
+                    (true, true) => 0.0,
+                    (true, false) => minv[(i, j - d)],
+                    (false, true) => {
+                        let (r, c) = (i - d, j);
+                        if r < 2 || c < 2 {
+                            let k = arm.joint_stiffness;
+                            let kk = [[k, -k], [-k, k]];
+                            if r < 2 && c < 2 { -kk[r][c] } else { 0.0 }
+                        } else {
+                            -kzz[(r - 2, c - 2)]
+                        }
+                    }
+                    (false, false) => 0.0,
+                };
+                let scale = 1.0 + exact.abs();
+                assert!(
+                    (num - exact).abs() < 1e-5 * scale,
+                    "J[{i}][{j}] = {num}, §4.2 gives {exact}"
+                );
             }
         }
     }
