@@ -3,12 +3,13 @@
 //! 10/20/40/80 elements. The cost is the dense `O(N³)` eigen-decomposition of the
 //! `(2N+1)`-dimensional deflated pencil.
 //!
-//! Results (median of criterion's estimate, 2-core shared machine, release profile; absolute
-//! times vary with load, compare ratios within one run):
+//! Results (criterion medians, `cargo bench --bench frequencies`, 2-core shared machine under
+//! a load average of ≈ 10 from parallel builds, so absolute times are pessimistic; compare
+//! ratios within one run):
 //!
-//! | date       | N = 10 | N = 20 | N = 40 | N = 80 |
-//! |------------|--------|--------|--------|--------|
-//! | 2026-12-13 | see the report of that date (filled from `cargo bench --bench frequencies`) |
+//! | date       | N = 10 | N = 20 | N = 40 | N = 80  |
+//! |------------|--------|--------|--------|---------|
+//! | 2026-12-13 | 213 µs | 429 µs | 2.0 ms | 12.8 ms |
 
 use std::hint::black_box;
 

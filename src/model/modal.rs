@@ -35,11 +35,12 @@
 //! only for the rigid rotation `w ∝ s`, which the clamp excludes), so `K(Ω)` stays positive
 //! definite at every speed, with or without softening. The flag guards the general solver.
 //!
-//! Accuracy (measured, default arm): the fundamental's `ω²` is within ≈ 1e-9 (relative) of
-//! the converged value down to its discretisation error for `N ≤ 80`; beyond, the rounding
-//! floor of any dense solve of this pencil, `≈ ε_mach ω²_max/ω²_1 ∝ N⁴`, takes over (≈ 6e-9
-//! at `N = 160`, ≈ 2e-7 at `N = 400`), so more than ~100 elements buys nothing. The residual
-//! `‖Kx − ω²Mx‖` is at the backward-stable level `ε_mach (‖K‖ + ω²‖M‖)‖x‖` for every mode.
+//! Accuracy (measured on the uniform cantilever against its exact roots, and on the default
+//! arm): rounding adds ≲ 1e-9 (relative) to the fundamental's `ω²` for `N ≤ 80`; beyond, the
+//! rounding floor of a dense solve of this pencil, `∝ ε_mach ω²_max/ω²_1 ∝ N⁴`, takes over
+//! (≈ 6e-9 at `N = 160`, ≈ 2e-7 at `N = 400`), so more than ~100 elements buys nothing. The
+//! residual `‖Kx − ω²Mx‖` is at the backward-stable level `ε_mach (‖K‖ + ω²‖M‖)‖x‖` for
+//! every mode.
 
 use faer::diag::Diag;
 use faer::dyn_stack::{MemBuffer, MemStack};
