@@ -5,6 +5,8 @@
 pub mod assembly;
 pub mod beam;
 mod error;
+mod exact;
+mod frequencies;
 pub mod modal;
 mod params;
 mod spectrum;
@@ -14,6 +16,8 @@ pub mod test_models;
 pub use assembly::{FemModel, QuadraturePoint};
 pub use beam::{HermiteElement, ShapeValues};
 pub use error::ModelError;
+pub use exact::{ExactMode, MAX_EXACT_MODES, exact_modes, exact_spectrum};
+pub use frequencies::{FrequencyRequest, MAX_HUB_SPEED_RAD_S, natural_frequencies};
 pub use modal::{ModalSolution, PencilSolution, SystemMatrices, solve_symmetric_definite};
 pub use params::{ArmParams, Boundary, Centrifugal, Damping, ServoGains};
 pub use spectrum::{Method, Spectrum};
