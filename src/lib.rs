@@ -8,6 +8,7 @@
 //! - [`model`]: the pure physics (parameters, exact and FEM natural frequencies, the reduced
 //!   modal model and its integrator). No I/O.
 //! - [`config`]: the ROS-parameter-file configuration, its validation and `-p` overrides.
+//! - [`cli`]: the command line of the `sff_twin` binary.
 //! - [`error`]: the crate's error type.
 
 pub mod cli;
