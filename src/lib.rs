@@ -15,5 +15,6 @@ pub mod cli;
 pub mod config;
 pub mod error;
 pub mod model;
+pub mod profile;
 
 pub use error::{Error, Result};

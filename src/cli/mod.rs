@@ -12,6 +12,7 @@ use crate::config::Config;
 use crate::model::ModelError;
 
 pub mod frequencies;
+pub mod simulate;
 
 /// `--config FILE` and `-p name:=value`, shared by every subcommand.
 #[derive(Debug, Clone, Default, clap::Args)]
