@@ -1,0 +1,574 @@
+//! The bench every ROS interop test runs on: a real rclpy peer (ROS 2 Kilted, Fast DDS) and
+//! the twin, each DDS process inside one loopback-only network namespace per test.
+//!
+//! - [`ensure_rclpy`] provisions the Python side with `scripts/provision_rclpy.sh` (once per
+//!   test binary; the script itself is locked and a cheap no-op when ready). When that fails
+//!   the test panics under `CI=true` and is skipped, loudly, otherwise.
+//! - [`Bench::new`] starts a holder process in a fresh network namespace whose only interface
+//!   is `lo` (`unshare -n`, else `unshare -rn` in a user namespace), picks a ROS domain id
+//!   unique to this process and test, and starts every process of the test in that namespace
+//!   with `nsenter`. The test process itself never opens a DDS participant.
+//! - Where no namespace can be made, it falls back to the unique domain id plus
+//!   localhost-only discovery (`ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`, which rclpy honours
+//!   and which is passed to the twin as well) and says so on stderr.
+//! - [`Proc`] owns one child: line-delimited JSON from its stdout through bounded waits, its
+//!   stderr kept for failure messages. Dropping it interrupts, then kills, the child's whole
+//!   process group and reaps it; every child also runs under `timeout`, so nothing outlives a
+//!   test binary killed from outside.
+
+#![allow(
+    dead_code,
+    reason = "each test binary uses a different part of the shared bench"
+)]
+
+use std::collections::VecDeque;
+use std::io::{BufRead, BufReader, Read};
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdout, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::mpsc::{self, Receiver};
+use std::sync::{Arc, Mutex, OnceLock};
+use std::thread;
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+/// Longest life of any spawned process [s]: `timeout` ends it even if the test binary is
+/// killed before its guards run.
+const PROCESS_LIFETIME_S: u32 = 600;
+/// How long an interrupted child gets to shut down (and remove its shared memory) before it is
+/// killed.
+const GRACE: Duration = Duration::from_secs(3);
+/// How much of a child's stderr is kept for failure messages [bytes].
+const STDERR_KEEP: usize = 64 * 1024;
+
+/// The provisioned rclpy: the interpreter and the environment every peer runs with.
+#[derive(Debug, Clone)]
+pub(crate) struct Rclpy {
+    /// The venv's Python interpreter.
+    pub(crate) python: PathBuf,
+    /// `KEY=VALUE` pairs from the provisioning env file.
+    pub(crate) env: Vec<(String, String)>,
+}
+
+/// The directory the provisioning script fills: `<target>/rclpy`.
+fn rclpy_dir() -> PathBuf {
+    let tmp = Path::new(env!("CARGO_TARGET_TMPDIR"));
+    tmp.parent().unwrap_or(tmp).join("rclpy")
+}
+
+fn repo_dir() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn under_ci() -> bool {
+    std::env::var("CI").is_ok_and(|v| v == "true" || v == "1")
+}
+
+fn provision() -> Result<Rclpy, String> {
+    let dir = rclpy_dir();
+    let script = repo_dir().join("scripts/provision_rclpy.sh");
+    let out = Command::new("bash")
+        .arg(&script)
+        .arg(&dir)
+        .stdin(Stdio::null())
+        .output()
+        .map_err(|e| format!("cannot run {}: {e}", script.display()))?;
+    if !out.status.success() {
+        return Err(format!(
+            "{} {} failed ({}):\n{}",
+            script.display(),
+            dir.display(),
+            out.status,
+            String::from_utf8_lossy(&out.stderr)
+        ));
+    }
+    let env_file = dir.join("env");
+    let text = std::fs::read_to_string(&env_file)
+        .map_err(|e| format!("cannot read {}: {e}", env_file.display()))?;
+    let env: Vec<(String, String)> = text
+        .lines()
+        .filter(|l| !l.trim().is_empty() && !l.starts_with('#'))
+        .filter_map(|l| l.split_once('='))
+        .map(|(k, v)| (k.to_owned(), v.to_owned()))
+        .collect();
+    let python = env
+        .iter()
+        .find(|(k, _)| k == "SFF_RCLPY_PYTHON")
+        .map(|(_, v)| PathBuf::from(v))
+        .ok_or_else(|| format!("{} names no SFF_RCLPY_PYTHON", env_file.display()))?;
+    Ok(Rclpy { python, env })
+}
+
+/// Provisions rclpy if needed and returns it.
+///
+/// On failure: panics under `CI=true` (a CI run must not pass by skipping), otherwise prints
+/// a loud message and returns `None`, and the caller returns early (the test is skipped).
+pub(crate) fn ensure_rclpy() -> Option<Rclpy> {
+    static RCLPY: OnceLock<Result<Rclpy, String>> = OnceLock::new();
+    match RCLPY.get_or_init(provision) {
+        Ok(r) => Some(r.clone()),
+        Err(e) if under_ci() => panic!("rclpy could not be provisioned (CI=true):\n{e}"),
+        Err(e) => {
+            eprintln!(
+                "\n########## SKIPPED: rclpy peer unavailable ##########\n{e}\n\
+                 (set CI=true to make this a failure)\n#####################################################\n"
+            );
+            None
+        }
+    }
+}
+
+/// A ROS domain id unique to this process and call: within 1..=101 or 215..=232, the ids
+/// whose Fast DDS and RustDDS ports stay clear of the ephemeral range.
+pub(crate) fn unique_domain_id() -> u32 {
+    static COUNTER: AtomicU32 = AtomicU32::new(0);
+    const SLOTS: u32 = 101 + 18;
+    let k = (std::process::id()
+        .wrapping_mul(37)
+        .wrapping_add(COUNTER.fetch_add(1, Ordering::Relaxed)))
+        % SLOTS;
+    if k < 101 { k + 1 } else { 215 + (k - 101) }
+}
+
+/// How the processes of one test are kept off the network.
+#[derive(Debug)]
+enum Isolation {
+    /// A loopback-only network namespace held open by `holder`; `user` when it lives in an
+    /// unprivileged user namespace (`unshare -rn`).
+    Namespace { holder: Child, user: bool },
+    /// No namespace could be made: unique domain id and localhost-only discovery.
+    LocalhostOnly,
+}
+
+/// The isolated environment of one test: a network namespace (or the fallback) and a domain id.
+#[derive(Debug)]
+pub(crate) struct Bench {
+    rclpy: Rclpy,
+    domain_id: u32,
+    isolation: Isolation,
+}
+
+fn start_holder(user: bool) -> Result<Child, String> {
+    let mut cmd = Command::new("unshare");
+    if user {
+        cmd.arg("-r");
+    }
+    cmd.args(["-n", "--", "sh", "-c"])
+        .arg(format!(
+            "ip link set lo up && echo up && exec sleep {PROCESS_LIFETIME_S}"
+        ))
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    let mut child = cmd
+        .spawn()
+        .map_err(|e| format!("cannot run unshare: {e}"))?;
+    let mut line = String::new();
+    let read = child
+        .stdout
+        .take()
+        .map(|s| BufReader::new(s).read_line(&mut line));
+    if matches!(read, Some(Ok(_))) && line.trim() == "up" {
+        return Ok(child);
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    let mut err = String::new();
+    if let Some(mut s) = child.stderr.take() {
+        let _ = s.read_to_string(&mut err);
+    }
+    Err(format!(
+        "unshare{} -n: {}",
+        if user { " -r" } else { "" },
+        err.trim()
+    ))
+}
+
+impl Bench {
+    /// Makes the isolated environment for one test (see the module docs).
+    pub(crate) fn new(rclpy: Rclpy) -> Bench {
+        let domain_id = unique_domain_id();
+        let isolation = match start_holder(false) {
+            Ok(holder) => Isolation::Namespace {
+                holder,
+                user: false,
+            },
+            Err(root_err) => match start_holder(true) {
+                Ok(holder) => Isolation::Namespace { holder, user: true },
+                Err(user_err) => {
+                    eprintln!(
+                        "\n########## NO NETWORK NAMESPACE ##########\n\
+                         {root_err}\n{user_err}\n\
+                         falling back to ROS_DOMAIN_ID={domain_id} with \
+                         ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST\n\
+                         ##########################################\n"
+                    );
+                    Isolation::LocalhostOnly
+                }
+            },
+        };
+        Bench {
+            rclpy,
+            domain_id,
+            isolation,
+        }
+    }
+
+    /// The ROS domain id every process of this test uses.
+    pub(crate) fn domain_id(&self) -> u32 {
+        self.domain_id
+    }
+
+    /// Whether the processes run in a loopback-only network namespace (else: the fallback).
+    pub(crate) fn in_namespace(&self) -> bool {
+        matches!(self.isolation, Isolation::Namespace { .. })
+    }
+
+    /// Starts `program args` inside the test's namespace with the rclpy environment, this
+    /// test's `ROS_DOMAIN_ID`, and `extra_env`.
+    pub(crate) fn spawn(
+        &self,
+        label: &str,
+        program: &Path,
+        args: &[&str],
+        extra_env: &[(&str, &str)],
+    ) -> Proc {
+        let mut cmd;
+        match &self.isolation {
+            Isolation::Namespace { holder, user } => {
+                cmd = Command::new("nsenter");
+                let pid = holder.id();
+                if *user {
+                    cmd.arg(format!("--user=/proc/{pid}/ns/user"))
+                        .arg("--preserve-credentials");
+                }
+                cmd.arg(format!("--net=/proc/{pid}/ns/net")).arg("--");
+                cmd.arg("timeout");
+            }
+            Isolation::LocalhostOnly => cmd = Command::new("timeout"),
+        }
+        cmd.args(["-s", "TERM", "-k", "5"])
+            .arg(PROCESS_LIFETIME_S.to_string())
+            .arg(program)
+            .args(args);
+        cmd.env_clear();
+        for key in [
+            "PATH",
+            "HOME",
+            "LANG",
+            "RUST_LOG",
+            "RUST_BACKTRACE",
+            "TMPDIR",
+        ] {
+            if let Ok(v) = std::env::var(key) {
+                cmd.env(key, v);
+            }
+        }
+        for (k, v) in &self.rclpy.env {
+            cmd.env(k, v);
+        }
+        cmd.env("ROS_DOMAIN_ID", self.domain_id.to_string());
+        if !self.in_namespace() {
+            cmd.env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST");
+        }
+        for (k, v) in extra_env {
+            cmd.env(k, v);
+        }
+        Proc::start(label, cmd)
+    }
+
+    /// Starts the Python peer `tests/peers/<script>` with `args`.
+    pub(crate) fn peer(&self, script: &str, args: &[&str]) -> Proc {
+        let path = repo_dir().join("tests/peers").join(script);
+        let path = path.to_string_lossy().into_owned();
+        let mut all = vec!["-u", path.as_str()];
+        all.extend_from_slice(args);
+        self.spawn(script, &self.rclpy.python.clone(), &all, &[])
+    }
+
+    /// Starts the twin (`bin` is `env!("CARGO_BIN_EXE_sff_twin")` of the calling test) with
+    /// `args` and `--domain-id` of this test.
+    pub(crate) fn node(&self, bin: &str, args: &[&str]) -> Proc {
+        let domain = self.domain_id.to_string();
+        let mut all: Vec<&str> = args.to_vec();
+        all.extend_from_slice(&["--domain-id", &domain]);
+        self.spawn("sff_twin", Path::new(bin), &all, &[])
+    }
+}
+
+impl Drop for Bench {
+    fn drop(&mut self) {
+        if let Isolation::Namespace { holder, .. } = &mut self.isolation {
+            let _ = holder.kill();
+            let _ = holder.wait();
+        }
+    }
+}
+
+/// One spawned process: its stdout as lines, its stderr kept for failure messages.
+#[derive(Debug)]
+pub(crate) struct Proc {
+    label: String,
+    child: Child,
+    lines: Receiver<String>,
+    stderr: Arc<Mutex<VecDeque<u8>>>,
+    status: Option<ExitStatus>,
+}
+
+fn pump_stdout(out: ChildStdout, tx: mpsc::Sender<String>) {
+    for line in BufReader::new(out).lines() {
+        match line {
+            Ok(l) => {
+                if tx.send(l).is_err() {
+                    return;
+                }
+            }
+            Err(_) => return,
+        }
+    }
+}
+
+impl Proc {
+    fn start(label: &str, mut cmd: Command) -> Proc {
+        cmd.stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped());
+        let mut child = cmd
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start {label} ({cmd:?}): {e}"));
+        let (tx, lines) = mpsc::channel();
+        let out = child.stdout.take().expect("stdout is piped");
+        thread::spawn(move || pump_stdout(out, tx));
+        let stderr = Arc::new(Mutex::new(VecDeque::new()));
+        let mut err = child.stderr.take().expect("stderr is piped");
+        let keep = Arc::clone(&stderr);
+        thread::spawn(move || {
+            let mut buf = [0u8; 4096];
+            while let Ok(n) = err.read(&mut buf) {
+                if n == 0 {
+                    break;
+                }
+                let mut k = keep.lock().unwrap_or_else(|p| p.into_inner());
+                k.extend(&buf[..n]);
+                let excess = k.len().saturating_sub(STDERR_KEEP);
+                k.drain(..excess);
+            }
+        });
+        Proc {
+            label: label.to_owned(),
+            child,
+            lines,
+            stderr,
+            status: None,
+        }
+    }
+
+    /// The label given at start (the script or program name).
+    pub(crate) fn label(&self) -> &str {
+        &self.label
+    }
+
+    /// The process id (of its `timeout` wrapper, which leads its process group).
+    pub(crate) fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// What the process wrote on stderr so far (the last 64 KiB).
+    pub(crate) fn stderr_text(&self) -> String {
+        let k = self.stderr.lock().unwrap_or_else(|p| p.into_inner());
+        let (a, b) = k.as_slices();
+        let mut v = a.to_vec();
+        v.extend_from_slice(b);
+        String::from_utf8_lossy(&v).into_owned()
+    }
+
+    fn context(&self) -> String {
+        format!(
+            "--- stderr of {} (pid {}) ---\n{}\n--- end ---",
+            self.label,
+            self.pid(),
+            self.stderr_text()
+        )
+    }
+
+    /// Panics with `msg` and this process's stderr.
+    pub(crate) fn fail(&self, msg: &str) -> ! {
+        panic!("{}: {msg}\n{}", self.label, self.context())
+    }
+
+    /// The next stdout line, or `None` after `timeout` or at the end of the output.
+    pub(crate) fn next_line(&mut self, timeout: Duration) -> Option<String> {
+        self.lines.recv_timeout(timeout).ok()
+    }
+
+    /// The next JSON line; panics (with stderr) on timeout, end of output, a non-JSON line or
+    /// an `error` event from a peer.
+    pub(crate) fn next_json(&mut self, timeout: Duration) -> Value {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            let Some(line) = self.next_line(left) else {
+                let state = match self.child.try_wait() {
+                    Ok(Some(s)) => format!("exited with {s}"),
+                    _ => "still running".to_owned(),
+                };
+                self.fail(&format!(
+                    "no JSON line within {timeout:?} (process {state})"
+                ));
+            };
+            if line.trim().is_empty() {
+                continue;
+            }
+            let v: Value = serde_json::from_str(&line)
+                .unwrap_or_else(|e| self.fail(&format!("not a JSON line ({e}): {line}")));
+            if v["event"] == "error" {
+                self.fail(&format!("peer reported an error: {}", v["reason"]));
+            }
+            return v;
+        }
+    }
+
+    /// Reads JSON lines until one has `"event": event` and returns it; panics after `timeout`.
+    pub(crate) fn expect_event(&mut self, event: &str, timeout: Duration) -> Value {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                self.fail(&format!("no \"{event}\" event within {timeout:?}"));
+            }
+            let v = self.next_json(left);
+            if v["event"] == event {
+                return v;
+            }
+        }
+    }
+
+    /// Collects every JSON line until an `"event": until` line (included) or the end of the
+    /// output; panics after `timeout`.
+    pub(crate) fn collect_until(&mut self, until: &str, timeout: Duration) -> Vec<Value> {
+        let deadline = Instant::now() + timeout;
+        let mut all = Vec::new();
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                self.fail(&format!(
+                    "no \"{until}\" event within {timeout:?} ({} lines so far)",
+                    all.len()
+                ));
+            }
+            let v = self.next_json(left);
+            let last = v["event"] == until;
+            all.push(v);
+            if last {
+                return all;
+            }
+        }
+    }
+
+    /// Whether the process is still running.
+    pub(crate) fn is_running(&mut self) -> bool {
+        if self.status.is_some() {
+            return false;
+        }
+        match self.child.try_wait() {
+            Ok(Some(s)) => {
+                self.status = Some(s);
+                false
+            }
+            Ok(None) => true,
+            Err(_) => false,
+        }
+    }
+
+    /// Waits for the process to exit by itself; panics after `timeout`.
+    pub(crate) fn wait_exit(&mut self, timeout: Duration) -> ExitStatus {
+        let deadline = Instant::now() + timeout;
+        while self.is_running() {
+            if Instant::now() > deadline {
+                self.fail(&format!("did not exit within {timeout:?}"));
+            }
+            thread::sleep(Duration::from_millis(10));
+        }
+        self.status.expect("is_running recorded the status")
+    }
+
+    /// Waits for a clean exit (status 0); panics otherwise.
+    pub(crate) fn expect_success(&mut self, timeout: Duration) {
+        let status = self.wait_exit(timeout);
+        if !status.success() {
+            self.fail(&format!("exited with {status}"));
+        }
+    }
+
+    fn signal_group(&self, signal: &str) {
+        let _ = Command::new("kill")
+            .args([signal, "--", &format!("-{}", self.pid())])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .status();
+    }
+
+    /// Interrupts the process (SIGINT, so ROS shuts down cleanly), kills its process group
+    /// after a grace period, and reaps it. Returns its exit status.
+    pub(crate) fn stop(&mut self) -> Option<ExitStatus> {
+        if self.is_running() {
+            let _ = Command::new("kill")
+                .args(["-INT", &self.pid().to_string()])
+                .status();
+            let deadline = Instant::now() + GRACE;
+            while self.is_running() && Instant::now() < deadline {
+                thread::sleep(Duration::from_millis(10));
+            }
+        }
+        // The wrapper may be gone while what it ran is not: clear the whole group.
+        self.signal_group("-KILL");
+        if self.status.is_none() {
+            let _ = self.child.kill();
+            self.status = self.child.wait().ok();
+        }
+        self.status
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        self.stop();
+        if thread::panicking() {
+            eprintln!("{}", self.context());
+        }
+    }
+}
+
+/// Runs the twin's command line as a plain subprocess (no DDS, no namespace needed) and
+/// returns its stdout; panics with its stderr when it fails.
+pub(crate) fn run_cli(bin: &str, args: &[&str]) -> String {
+    let out = Command::new(bin)
+        .args(args)
+        .stdin(Stdio::null())
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {bin}: {e}"));
+    assert!(
+        out.status.success(),
+        "{bin} {} failed ({}):\n{}",
+        args.join(" "),
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).expect("the CLI prints UTF-8")
+}
+
+/// Whether this process runs as root (then `unshare -n` must work and no fallback is used).
+pub(crate) fn is_root() -> bool {
+    std::fs::read_to_string("/proc/self/status").is_ok_and(|s| {
+        s.lines()
+            .find(|l| l.starts_with("Uid:"))
+            .and_then(|l| l.split_whitespace().nth(1))
+            == Some("0")
+    })
+}
+
+/// A `Duration` from seconds.
+pub(crate) fn secs(s: f64) -> Duration {
+    Duration::from_secs_f64(s)
+}
