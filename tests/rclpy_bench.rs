@@ -192,7 +192,7 @@ fn talk(bench: &Bench, topic: &str, ty: &str, messages: &Value) -> Vec<Value> {
 fn talker_reaches_listener_inside_the_namespace() {
     let Some(rclpy) = ensure_rclpy() else { return };
     let bench = Bench::new(rclpy);
-    if common::is_root() {
+    if common::namespace_required() {
         assert!(
             bench.in_namespace(),
             "as root, unshare -n must work: the bench must not fall back"

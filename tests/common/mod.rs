@@ -149,7 +149,7 @@ pub(crate) struct Bench {
     isolation: Isolation,
 }
 
-fn start_holder(user: bool) -> Result<Child, String> {
+fn start_holder(user: bool) -> Result<(Child, bool), String> {
     let mut cmd = Command::new("unshare");
     if user {
         cmd.arg("-r");
@@ -170,7 +170,7 @@ fn start_holder(user: bool) -> Result<Child, String> {
         .take()
         .map(|s| BufReader::new(s).read_line(&mut line));
     if matches!(read, Some(Ok(_))) && line.trim() == "up" {
-        return Ok(child);
+        return Ok((child, user));
     }
     let _ = child.kill();
     let _ = child.wait();
@@ -187,26 +187,38 @@ fn start_holder(user: bool) -> Result<Child, String> {
 
 impl Bench {
     /// Makes the isolated environment for one test (see the module docs).
+    ///
+    /// `SFF_TWIN_BENCH_ISOLATION=userns` or `=localhost` forces the second or the last way
+    /// (to exercise them where root could do better; run the localhost fallback only inside
+    /// a namespace of your own).
     pub(crate) fn new(rclpy: Rclpy) -> Bench {
         let domain_id = unique_domain_id();
-        let isolation = match start_holder(false) {
-            Ok(holder) => Isolation::Namespace {
-                holder,
-                user: false,
-            },
-            Err(root_err) => match start_holder(true) {
-                Ok(holder) => Isolation::Namespace { holder, user: true },
-                Err(user_err) => {
-                    eprintln!(
-                        "\n########## NO NETWORK NAMESPACE ##########\n\
+        let forced = std::env::var("SFF_TWIN_BENCH_ISOLATION").unwrap_or_default();
+        let root_attempt = match forced.as_str() {
+            "userns" | "localhost" => Err(format!("unshare -n: not tried ({forced} forced)")),
+            _ => start_holder(false),
+        };
+        let isolation = match root_attempt.or_else(|root_err| {
+            if forced == "localhost" {
+                Err((
+                    root_err,
+                    "unshare -r -n: not tried (localhost forced)".to_owned(),
+                ))
+            } else {
+                start_holder(true).map_err(|user_err| (root_err, user_err))
+            }
+        }) {
+            Ok((holder, user)) => Isolation::Namespace { holder, user },
+            Err((root_err, user_err)) => {
+                eprintln!(
+                    "\n########## NO NETWORK NAMESPACE ##########\n\
                          {root_err}\n{user_err}\n\
                          falling back to ROS_DOMAIN_ID={domain_id} with \
                          ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST\n\
                          ##########################################\n"
-                    );
-                    Isolation::LocalhostOnly
-                }
-            },
+                );
+                Isolation::LocalhostOnly
+            }
         };
         Bench {
             rclpy,
@@ -240,10 +252,13 @@ impl Bench {
                 cmd = Command::new("nsenter");
                 let pid = holder.id();
                 if *user {
-                    cmd.arg(format!("--user=/proc/{pid}/ns/user"))
-                        .arg("--preserve-credentials");
+                    // Joining a user namespace needs the target form with the caller's own
+                    // credentials kept (setgroups is refused there).
+                    cmd.args(["-t", &pid.to_string(), "-U", "-n", "--preserve-credentials"]);
+                } else {
+                    cmd.arg(format!("--net=/proc/{pid}/ns/net"));
                 }
-                cmd.arg(format!("--net=/proc/{pid}/ns/net")).arg("--");
+                cmd.arg("--");
                 cmd.arg("timeout");
             }
             Isolation::LocalhostOnly => cmd = Command::new("timeout"),
@@ -558,14 +573,16 @@ pub(crate) fn run_cli(bin: &str, args: &[&str]) -> String {
     String::from_utf8(out.stdout).expect("the CLI prints UTF-8")
 }
 
-/// Whether this process runs as root (then `unshare -n` must work and no fallback is used).
-pub(crate) fn is_root() -> bool {
-    std::fs::read_to_string("/proc/self/status").is_ok_and(|s| {
-        s.lines()
-            .find(|l| l.starts_with("Uid:"))
-            .and_then(|l| l.split_whitespace().nth(1))
-            == Some("0")
-    })
+/// Whether this process runs as root and no weaker isolation is forced (then `unshare -n`
+/// must work and no fallback may be used).
+pub(crate) fn namespace_required() -> bool {
+    std::env::var_os("SFF_TWIN_BENCH_ISOLATION").is_none()
+        && std::fs::read_to_string("/proc/self/status").is_ok_and(|s| {
+            s.lines()
+                .find(|l| l.starts_with("Uid:"))
+                .and_then(|l| l.split_whitespace().nth(1))
+                == Some("0")
+        })
 }
 
 /// A `Duration` from seconds.
