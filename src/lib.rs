@@ -8,10 +8,14 @@
 //! - [`model`]: the pure physics (parameters, exact and FEM natural frequencies, the reduced
 //!   modal model and its integrator). No I/O.
 //! - [`config`]: the ROS-parameter-file configuration, its validation and `-p` overrides.
+//! - [`ros`]: the ROS 2 node (topics, services, parameters, the real-time loop).
+//! - [`cli`]: command-line argument types.
 //! - [`error`]: the crate's error type.
 
+pub mod cli;
 pub mod config;
 pub mod error;
 pub mod model;
+pub mod ros;
 
 pub use error::{Error, Result};

@@ -1,0 +1,19 @@
+//! The ROS 2 node: every input and output of the twin (ROS_INTERFACE.md is its contract).
+//!
+//! - [`node`]: [`run`] — context, node, topics, services, parameters and the tasks around
+//!   the real-time loop;
+//! - [`realtime`]: the loop thread that steps the physics on absolute deadlines;
+
+//! - [`params`]: the configuration table as declared ROS parameters, and live changes;
+//! - [`services`]: the frequency service (off the real-time path, cached) and the command
+//!   services;
+//! - [`msgs`]: the wire types.
+
+pub mod msgs;
+pub mod node;
+pub mod params;
+
+pub mod realtime;
+pub mod services;
+
+pub use node::{RunOptions, run_with};

@@ -1,0 +1,1221 @@
+//! [`run`]: the node. It builds the DDS context on the configured domain, the node with every
+//! configuration value declared as a ROS parameter, the topics and services of
+//! ROS_INTERFACE.md, and then runs:
+//!
+//! - the real-time loop ([`RtLoop`]) on a thread of its own, publishing `joint_states`,
+//!   `tip_deflection`, `tip_position` (and `/clock`) at each publish instant;
+//! - on a small tokio runtime: the spinner (discovery, parameter services), one task per
+//!   command subscription and per service, `/diagnostics` at 1 Hz and `natural_frequencies`;
+//! - a rebuild thread that prepares a new model after a payload change, for the loop to swap in.
+//!
+//! Nothing on the tokio side ever waits for the loop longer than a channel send, and nothing
+//! slow runs on the loop thread.
+
+use std::path::PathBuf;
+use std::pin::pin;
+use std::sync::atomic::{AtomicI64, Ordering};
+use std::sync::mpsc::{Receiver, Sender, SyncSender, TrySendError, channel, sync_channel};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use futures::StreamExt;
+use ros2_client::{
+    Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher,
+    QosProfile, Server, ServiceMapping, ServiceTypeName,
+    qos::{Durability, History, Reliability, WhenFull},
+};
+
+use crate::config::{ClockMode, Config};
+use crate::model::{Boundary, Centrifugal, ModelError};
+use crate::ros::msgs::{
+    Clock, DiagnosticArray, DiagnosticStatus, Float64, Float64MultiArray,
+    GetNaturalFrequenciesRequest, GetNaturalFrequenciesResponse, Header, JointState, KeyValue,
+    NaturalFrequencies, Point, PointStamped, SetBoolRequest, SetBoolResponse, SetTorqueRequest,
+    SetTorqueResponse, StepRequest, StepResponse, Time, TipDeflection, TriggerRequest,
+    TriggerResponse,
+};
+use crate::ros::params::{self, Effect, LiveConfig};
+use crate::ros::realtime::{
+    CommandLimits, Control, Drive, Hold, Pacing, Plant, Rejected, RtLoop, Sample, Sink, Stats,
+    Timing, check_speed, check_torque, monotonic_ns,
+};
+use crate::ros::services::{Frequencies, Query, Solver};
+use crate::{Error, Result};
+
+/// How the node presents itself: name, namespace, domain and the ROS-style overrides.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunOptions {
+    /// Node name (default `sff_twin`).
+    pub node_name: String,
+    /// Absolute namespace, `/` or `/a[/b…]` (default `/`).
+    pub namespace: String,
+    /// DDS domain id (ROS_DOMAIN_ID), 0..=232.
+    pub domain_id: u16,
+    /// ROS 2 parameter files applied on top of the configuration, in order.
+    pub params_files: Vec<PathBuf>,
+    /// `name:=value` overrides applied after the files, in order.
+    pub overrides: Vec<String>,
+}
+
+impl RunOptions {
+    /// The default node name.
+    pub const DEFAULT_NODE_NAME: &'static str = "sff_twin";
+
+    /// Defaults: node `sff_twin` in `/`, domain 0, no overrides.
+    pub fn new() -> Self {
+        Self {
+            node_name: Self::DEFAULT_NODE_NAME.to_string(),
+            namespace: "/".to_string(),
+            domain_id: 0,
+            params_files: Vec::new(),
+            overrides: Vec::new(),
+        }
+    }
+
+    /// Applies the parameter files, then the overrides, to `cfg`, and validates the result.
+    ///
+    /// # Errors
+    /// [`Error::Io`] for an unreadable file; [`Error::Config`] for an invalid value, naming it.
+    pub fn apply_to(&self, cfg: &mut Config) -> Result<()> {
+        for path in &self.params_files {
+            let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+                path: path.clone(),
+                source,
+            })?;
+            cfg.apply_yaml(&text, &path.display().to_string())?;
+        }
+        for o in &self.overrides {
+            cfg.apply_override(o)?;
+        }
+        cfg.validate()?;
+        Ok(())
+    }
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// Capacity of the control channel into the loop (drained every physics step).
+const CONTROL_CAPACITY: usize = 1024;
+
+/// Most physics steps one `step` call may ask for (1000 s of simulation at 1 kHz).
+pub const MAX_STEPS_PER_CALL: u32 = 1_000_000;
+
+/// How often the `natural_frequencies` publisher looks at the hub speed.
+const FREQUENCY_POLL: Duration = Duration::from_millis(50);
+
+/// Longest interval between two `natural_frequencies` messages [ns].
+const FREQUENCY_MAX_INTERVAL_NS: i64 = 1_000_000_000;
+
+fn ros_err(e: impl std::fmt::Display) -> Error {
+    Error::Ros(e.to_string())
+}
+
+/// The loop's timing from the configuration.
+pub fn timing_of(cfg: &Config) -> Timing {
+    Timing {
+        physics_rate_hz: cfg.sim.physics_rate_hz,
+        publish_rate_hz: cfg.sim.publish_rate_hz,
+        pacing: pacing_of(cfg),
+        always_clock: cfg.sim.publish_clock,
+        realtime_priority: true,
+    }
+}
+
+/// The loop's pacing from the configuration: `realtime` at a factor other than 1 paces at
+/// that factor (and so publishes `/clock`).
+pub fn pacing_of(cfg: &Config) -> Pacing {
+    match cfg.sim.clock_mode {
+        ClockMode::Realtime if cfg.sim.real_time_factor == 1.0 => Pacing::Realtime,
+        _ => Pacing::Fast {
+            factor: cfg.sim.real_time_factor,
+        },
+    }
+}
+
+/// The command handling from the configuration.
+pub fn limits_of(cfg: &Config) -> CommandLimits {
+    CommandLimits {
+        timeout_s: cfg.command.timeout_s,
+        torque_limit: cfg.command.torque_limit,
+    }
+}
+
+/// Pushes an accepted parameter change to where it takes effect.
+fn dispatch<M>(
+    effect: Effect,
+    cfg: &Config,
+    ctl: &SyncSender<Control<M>>,
+    rebuild: &Sender<Config>,
+) {
+    let control = match effect {
+        Effect::Payload => {
+            if rebuild.send(cfg.clone()).is_err() {
+                log::error!("model rebuild worker is gone; the payload change is not applied");
+            }
+            return;
+        }
+        Effect::Damping => Control::Damping(cfg.damping),
+        Effect::Servo => Control::Servo(cfg.servo),
+        Effect::Limits => Control::Limits(limits_of(cfg)),
+        Effect::Pacing => Control::Pacing(pacing_of(cfg)),
+        Effect::None => return,
+    };
+    send_control(ctl, control);
+}
+
+fn send_control<M>(ctl: &SyncSender<Control<M>>, control: Control<M>) -> bool {
+    match ctl.try_send(control) {
+        Ok(()) => true,
+        Err(TrySendError::Full(_)) => {
+            log::error!("real-time loop control channel full; a request was dropped");
+            false
+        }
+        Err(TrySendError::Disconnected(_)) => false,
+    }
+}
+
+/// Builds each replacement model off the loop thread; only the latest request counts.
+fn rebuild_worker<P: Plant>(rx: Receiver<Config>, ctl: SyncSender<Control<P::Model>>) {
+    while let Ok(mut cfg) = rx.recv() {
+        while let Ok(newer) = rx.try_recv() {
+            cfg = newer;
+        }
+        let t0 = monotonic_ns();
+        match P::prepare(&cfg) {
+            Ok(model) => {
+                log::info!(
+                    "model rebuilt for payload {} kg, {} kg·m² in {:.1} ms",
+                    cfg.arm.payload_mass,
+                    cfg.arm.payload_inertia,
+                    (monotonic_ns() - t0) as f64 * 1e-6
+                );
+                if ctl.send(Control::Swap(Box::new(model))).is_err() {
+                    return;
+                }
+            }
+            Err(e) => log::error!("model rebuild failed, the previous model stays: {e}"),
+        }
+    }
+}
+
+/// At most one log line per second for a recurring event.
+#[derive(Debug, Default)]
+struct RateLimited {
+    last_ns: AtomicI64,
+}
+
+impl RateLimited {
+    fn ready(&self) -> bool {
+        let now = monotonic_ns();
+        let last = self.last_ns.load(Ordering::Relaxed);
+        (last == 0 || now - last >= 1_000_000_000)
+            && self
+                .last_ns
+                .compare_exchange(last, now, Ordering::Relaxed, Ordering::Relaxed)
+                .is_ok()
+    }
+}
+
+/// The command path shared by the topics and `set_torque`: validation, saturation, counting.
+struct Commands<M> {
+    ctl: SyncSender<Control<M>>,
+    stats: Arc<Stats>,
+    live: Arc<LiveConfig>,
+    log: RateLimited,
+}
+
+impl<M> Commands<M> {
+    fn reject(&self, source: &str, r: Rejected) {
+        let counter = match r {
+            Rejected::NonFinite { .. } => &self.stats.rejected_non_finite,
+            Rejected::WrongLength { .. } => &self.stats.rejected_length,
+        };
+        counter.fetch_add(1, Ordering::Relaxed);
+        if self.log.ready() {
+            log::warn!("{source}: command rejected: {r}");
+        }
+    }
+
+    /// Validates, saturates and forwards a torque; the applied value, or the reason.
+    fn torque(
+        &self,
+        source: &str,
+        torque: f64,
+        hold: Hold,
+    ) -> std::result::Result<(f64, bool), String> {
+        let limit = self.live.snapshot().command.torque_limit;
+        match check_torque(torque, limit) {
+            Ok((applied, saturated)) => {
+                if saturated {
+                    self.stats.saturated.fetch_add(1, Ordering::Relaxed);
+                    if self.log.ready() {
+                        log::warn!(
+                            "{source}: torque {torque} N·m saturated to {applied} N·m \
+                             (command.torque_limit)"
+                        );
+                    }
+                }
+                if send_control(
+                    &self.ctl,
+                    Control::Command {
+                        drive: Drive::Torque(applied),
+                        hold,
+                    },
+                ) {
+                    Ok((applied, saturated))
+                } else {
+                    Err("the real-time loop is not accepting commands".into())
+                }
+            }
+            Err(r) => {
+                self.reject(source, r);
+                Err(r.to_string())
+            }
+        }
+    }
+
+    fn speed(&self, speed: f64) {
+        match check_speed(speed) {
+            Ok(s) => {
+                send_control(
+                    &self.ctl,
+                    Control::Command {
+                        drive: Drive::Speed(s),
+                        hold: Hold::UntilTimeout,
+                    },
+                );
+            }
+            Err(r) => self.reject("hub_speed_cmd", r),
+        }
+    }
+}
+
+/// The loop's publishers.
+struct RosSink {
+    joint_states: Publisher<JointState>,
+    tip_deflection: Publisher<TipDeflection>,
+    tip_position: Publisher<PointStamped>,
+    clock: Publisher<Clock>,
+    joint_names: Vec<String>,
+    base_frame: String,
+    link_frame: String,
+    stats: Arc<Stats>,
+}
+
+impl RosSink {
+    fn count<T>(&self, r: std::result::Result<(), T>) {
+        if r.is_err() {
+            self.stats.publish_failures.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+}
+
+fn stamp_of(t: f64) -> Time {
+    Time::from_nanos((t * 1e9).round() as i64)
+}
+
+impl Sink for RosSink {
+    fn publish(&mut self, s: &Sample, clock: bool) {
+        let stamp = stamp_of(s.t);
+        let r = self.joint_states.publish(JointState {
+            header: Header {
+                stamp,
+                frame_id: String::new(),
+            },
+            name: self.joint_names.clone(),
+            position: vec![s.motor_angle, s.hub_angle],
+            velocity: vec![s.motor_rate, s.hub_rate],
+            effort: vec![s.applied_torque, s.spring_torque],
+        });
+        self.count(r);
+        let tip = Point {
+            x: s.tip_x,
+            y: s.tip_y,
+            z: 0.0,
+        };
+        let r = self.tip_deflection.publish(TipDeflection {
+            header: Header {
+                stamp,
+                frame_id: self.link_frame.clone(),
+            },
+            deflection: s.tip_deflection,
+            deflection_rate: s.tip_deflection_rate,
+            slope: s.tip_slope,
+            position: tip,
+            modal_coordinates: s.modal.clone(),
+        });
+        self.count(r);
+        let r = self.tip_position.publish(PointStamped {
+            header: Header {
+                stamp,
+                frame_id: self.base_frame.clone(),
+            },
+            point: tip,
+        });
+        self.count(r);
+        if clock {
+            self.publish_clock(s.t);
+        }
+    }
+
+    fn publish_clock(&mut self, t: f64) {
+        let r = self.clock.publish(Clock { clock: stamp_of(t) });
+        self.count(r);
+    }
+}
+
+fn qos(reliable: bool, durability: Durability, depth: usize, when_full: WhenFull) -> QosProfile {
+    let r = if reliable {
+        Reliability::Reliable { when_full }
+    } else {
+        Reliability::BestEffort
+    };
+    QosProfile::publisher_default()
+        .reliability(r)
+        .durability(durability)
+        .history(History::KeepLast { depth })
+}
+
+/// Names relative to the node's namespace, built absolute (`/ns/base`).
+struct Names<'a> {
+    namespace: &'a str,
+}
+
+impl Names<'_> {
+    fn rel(&self, path: &str) -> Result<Name> {
+        let full = if self.namespace == "/" {
+            format!("/{path}")
+        } else {
+            format!("{}/{path}", self.namespace)
+        };
+        Name::parse(&full).map_err(|e| Error::Ros(format!("name `{full}`: {e}")))
+    }
+
+    fn abs(&self, base: &str) -> Result<Name> {
+        Name::new("/", base).map_err(|e| Error::Ros(format!("name `/{base}`: {e}")))
+    }
+}
+
+/// Serves one service: each request answered by `handle` (which may await), errors logged.
+async fn serve<Req, Resp, F, Fut>(server: Server<Req, Resp>, what: &'static str, handle: F)
+where
+    Req: ros2_client::Message + Clone + 'static,
+    Resp: ros2_client::Message + 'static,
+    F: Fn(Req) -> Fut,
+    Fut: std::future::Future<Output = Resp>,
+{
+    let mut requests = pin!(server.receive_request_stream());
+    while let Some(r) = requests.next().await {
+        match r {
+            Ok((id, req)) => {
+                let resp = handle(req).await;
+                if let Err(e) = server.async_send_response(id, resp).await {
+                    log::warn!("{what}: response not sent: {e:?}");
+                }
+            }
+            Err(e) => log::warn!("{what}: bad request: {e:?}"),
+        }
+    }
+}
+
+/// Starts the node on `cfg` (the base configuration) with `opts`, and runs until SIGINT or
+/// SIGTERM, advancing the plant that `build` makes and answering frequency questions with
+/// `solver`.
+///
+/// # Errors
+/// Invalid options or configuration, a plant that cannot be built, or a DDS failure while
+/// setting up.
+pub fn run_with<P, B>(cfg: Config, opts: RunOptions, build: B, solver: Box<Solver>) -> Result<()>
+where
+    P: Plant + 'static,
+    B: FnOnce(&Config) -> std::result::Result<P, ModelError>,
+{
+    let mut cfg = cfg;
+    opts.apply_to(&mut cfg)?;
+    let plant = build(&cfg)?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .thread_name("sff_twin-io")
+        .enable_all()
+        .build()
+        .map_err(|source| Error::Io {
+            path: PathBuf::from("<tokio runtime>"),
+            source,
+        })?;
+    runtime.block_on(serve_node(cfg, opts, plant, solver))
+}
+
+async fn serve_node<P: Plant + 'static>(
+    cfg: Config,
+    opts: RunOptions,
+    plant: P,
+    solver: Box<Solver>,
+) -> Result<()> {
+    let (ctl_tx, ctl_rx) = sync_channel::<Control<P::Model>>(CONTROL_CAPACITY);
+    let (rebuild_tx, rebuild_rx) = channel::<Config>();
+    let stats = Arc::new(Stats::default());
+    let live = {
+        let ctl = ctl_tx.clone();
+        let rebuild = Mutex::new(rebuild_tx);
+        LiveConfig::new(
+            cfg.clone(),
+            Box::new(move |effect, cfg| {
+                let rebuild = rebuild.lock().unwrap_or_else(|e| e.into_inner());
+                dispatch(effect, cfg, &ctl, &rebuild);
+            }),
+        )
+    };
+    {
+        let ctl = ctl_tx.clone();
+        std::thread::Builder::new()
+            .name("sff_twin-rebuild".into())
+            .spawn(move || rebuild_worker::<P>(rebuild_rx, ctl))
+            .map_err(|source| Error::Io {
+                path: PathBuf::from("<rebuild thread>"),
+                source,
+            })?;
+    }
+
+    let context =
+        Context::with_options(ContextOptions::new().domain_id(opts.domain_id)).map_err(ros_err)?;
+    let mut node_options = NodeOptions::new().enable_rosout(true);
+    for (name, value) in params::declared(&cfg) {
+        node_options = node_options.declare_parameter(name, value);
+    }
+    let lv = live.clone();
+    let la = live.clone();
+    node_options = node_options
+        .parameter_validator(Box::new(move |n, v| lv.validate(n, v)))
+        .parameter_set_action(Box::new(move |n, v| la.apply(n, v)));
+    let node_name = NodeName::new(&opts.namespace, &opts.node_name).map_err(ros_err)?;
+    let mut node: Node = context.new_node(node_name, node_options).map_err(ros_err)?;
+    let names = Names {
+        namespace: &opts.namespace,
+    };
+
+    // Topics.
+    let cmd_qos = qos(
+        cfg.command.reliable,
+        Durability::Volatile,
+        10,
+        WhenFull::DEFAULT,
+    );
+    let state_qos = qos(true, Durability::Volatile, 10, WhenFull::Fail);
+    let clock_qos = qos(true, Durability::Volatile, 1, WhenFull::Fail);
+    let latched_qos = qos(true, Durability::TransientLocal, 1, WhenFull::DEFAULT);
+    let diag_qos = qos(true, Durability::Volatile, 10, WhenFull::DEFAULT);
+    let service_qos = qos(true, Durability::Volatile, 10, WhenFull::DEFAULT);
+
+    let topic = |node: &Node, name: Name, pkg: &str, ty: &str, q: &QosProfile| {
+        node.create_topic(&name, MessageTypeName::new(pkg, ty), q)
+            .map_err(ros_err)
+    };
+    let t_torque = topic(
+        &node,
+        names.rel("torque_cmd")?,
+        "std_msgs",
+        "Float64",
+        &cmd_qos,
+    )?;
+    let t_effort = topic(
+        &node,
+        names.rel("effort_controller/commands")?,
+        "std_msgs",
+        "Float64MultiArray",
+        &cmd_qos,
+    )?;
+    let t_speed = topic(
+        &node,
+        names.rel("hub_speed_cmd")?,
+        "std_msgs",
+        "Float64",
+        &cmd_qos,
+    )?;
+    let t_joint = topic(
+        &node,
+        names.rel("joint_states")?,
+        "sensor_msgs",
+        "JointState",
+        &state_qos,
+    )?;
+    let t_tip = topic(
+        &node,
+        names.rel("tip_deflection")?,
+        "sff_twin_msgs",
+        "TipDeflection",
+        &state_qos,
+    )?;
+    let t_pos = topic(
+        &node,
+        names.rel("tip_position")?,
+        "geometry_msgs",
+        "PointStamped",
+        &state_qos,
+    )?;
+    let t_freq = topic(
+        &node,
+        names.rel("natural_frequencies")?,
+        "sff_twin_msgs",
+        "NaturalFrequencies",
+        &latched_qos,
+    )?;
+    let t_diag = topic(
+        &node,
+        names.abs("diagnostics")?,
+        "diagnostic_msgs",
+        "DiagnosticArray",
+        &diag_qos,
+    )?;
+    let t_clock = topic(
+        &node,
+        names.abs("clock")?,
+        "rosgraph_msgs",
+        "Clock",
+        &clock_qos,
+    )?;
+
+    let sub_torque = node
+        .create_subscription::<Float64>(&t_torque, Some(cmd_qos.clone()))
+        .map_err(ros_err)?;
+    let sub_effort = node
+        .create_subscription::<Float64MultiArray>(&t_effort, Some(cmd_qos.clone()))
+        .map_err(ros_err)?;
+    let sub_speed = node
+        .create_subscription::<Float64>(&t_speed, Some(cmd_qos.clone()))
+        .map_err(ros_err)?;
+    let sink = RosSink {
+        joint_states: node
+            .create_publisher(&t_joint, Some(state_qos.clone()))
+            .map_err(ros_err)?,
+        tip_deflection: node
+            .create_publisher(&t_tip, Some(state_qos.clone()))
+            .map_err(ros_err)?,
+        tip_position: node
+            .create_publisher(&t_pos, Some(state_qos.clone()))
+            .map_err(ros_err)?,
+        clock: node
+            .create_publisher(&t_clock, Some(clock_qos.clone()))
+            .map_err(ros_err)?,
+        joint_names: vec![cfg.names.motor_joint.clone(), cfg.names.hub_joint.clone()],
+        base_frame: cfg.names.base_frame.clone(),
+        link_frame: cfg.names.link_frame.clone(),
+        stats: stats.clone(),
+    };
+    let pub_freq: Publisher<NaturalFrequencies> = node
+        .create_publisher(&t_freq, Some(latched_qos.clone()))
+        .map_err(ros_err)?;
+    let pub_diag: Publisher<DiagnosticArray> = node
+        .create_publisher(&t_diag, Some(diag_qos.clone()))
+        .map_err(ros_err)?;
+
+    // Services.
+    let server = |base: &str, ty: &str| -> Result<(Name, ServiceTypeName)> {
+        let pkg = if matches!(ty, "Trigger" | "SetBool") {
+            "std_srvs"
+        } else {
+            "sff_twin_msgs"
+        };
+        Ok((names.rel(base)?, ServiceTypeName::new(pkg, ty)))
+    };
+    let (n, t) = server("get_natural_frequencies", "GetNaturalFrequencies")?;
+    let srv_freq = node
+        .create_server::<GetNaturalFrequenciesRequest, GetNaturalFrequenciesResponse>(
+            ServiceMapping::Enhanced,
+            &n,
+            &t,
+            service_qos.clone(),
+            service_qos.clone(),
+        )
+        .map_err(ros_err)?;
+    let (n, t) = server("set_torque", "SetTorque")?;
+    let srv_torque = node
+        .create_server::<SetTorqueRequest, SetTorqueResponse>(
+            ServiceMapping::Enhanced,
+            &n,
+            &t,
+            service_qos.clone(),
+            service_qos.clone(),
+        )
+        .map_err(ros_err)?;
+    let (n, t) = server("reset", "Trigger")?;
+    let srv_reset = node
+        .create_server::<TriggerRequest, TriggerResponse>(
+            ServiceMapping::Enhanced,
+            &n,
+            &t,
+            service_qos.clone(),
+            service_qos.clone(),
+        )
+        .map_err(ros_err)?;
+    let (n, t) = server("pause", "SetBool")?;
+    let srv_pause = node
+        .create_server::<SetBoolRequest, SetBoolResponse>(
+            ServiceMapping::Enhanced,
+            &n,
+            &t,
+            service_qos.clone(),
+            service_qos.clone(),
+        )
+        .map_err(ros_err)?;
+    let (n, t) = server("step", "Step")?;
+    let srv_step = node
+        .create_server::<StepRequest, StepResponse>(
+            ServiceMapping::Enhanced,
+            &n,
+            &t,
+            service_qos.clone(),
+            service_qos,
+        )
+        .map_err(ros_err)?;
+
+    let spinner = node.spinner().map_err(ros_err)?;
+    tokio::spawn(async move {
+        if let Err(e) = spinner.spin().await {
+            log::error!("ROS spinner stopped: {e}");
+        }
+    });
+
+    // The real-time loop.
+    let rt_loop = RtLoop::new(
+        plant,
+        sink,
+        ctl_rx,
+        stats.clone(),
+        timing_of(&cfg),
+        limits_of(&cfg),
+    );
+    let rt_thread = std::thread::Builder::new()
+        .name("sff_twin-rt".into())
+        .spawn(move || rt_loop.run())
+        .map_err(|source| Error::Io {
+            path: PathBuf::from("<real-time thread>"),
+            source,
+        })?;
+
+    let commands = Arc::new(Commands {
+        ctl: ctl_tx.clone(),
+        stats: stats.clone(),
+        live: live.clone(),
+        log: RateLimited::default(),
+    });
+
+    // Command subscriptions.
+    {
+        let c = commands.clone();
+        tokio::spawn(async move {
+            let mut s = pin!(sub_torque.async_stream());
+            while let Some(r) = s.next().await {
+                match r {
+                    Ok((m, _)) => {
+                        let _ = c.torque("torque_cmd", m.data, Hold::UntilTimeout);
+                    }
+                    Err(e) => log::warn!("torque_cmd: {e:?}"),
+                }
+            }
+        });
+        let c = commands.clone();
+        tokio::spawn(async move {
+            let mut s = pin!(sub_effort.async_stream());
+            while let Some(r) = s.next().await {
+                match r {
+                    Ok((m, _)) => match m.data.as_slice() {
+                        [tau] => {
+                            let _ =
+                                c.torque("effort_controller/commands", *tau, Hold::UntilTimeout);
+                        }
+                        other => c.reject(
+                            "effort_controller/commands",
+                            Rejected::WrongLength { len: other.len() },
+                        ),
+                    },
+                    Err(e) => log::warn!("effort_controller/commands: {e:?}"),
+                }
+            }
+        });
+        let c = commands.clone();
+        tokio::spawn(async move {
+            let mut s = pin!(sub_speed.async_stream());
+            while let Some(r) = s.next().await {
+                match r {
+                    Ok((m, _)) => c.speed(m.data),
+                    Err(e) => log::warn!("hub_speed_cmd: {e:?}"),
+                }
+            }
+        });
+    }
+
+    // Services.
+    let frequencies = Arc::new(Frequencies::new(solver));
+    {
+        let f = frequencies.clone();
+        let lv = live.clone();
+        let st = stats.clone();
+        tokio::spawn(serve(srv_freq, "get_natural_frequencies", move |req| {
+            let (f, cfg, st) = (f.clone(), lv.snapshot(), st.clone());
+            async move {
+                tokio::task::spawn_blocking(move || f.answer(&cfg, &req, &st))
+                    .await
+                    .unwrap_or_else(|e| GetNaturalFrequenciesResponse {
+                        success: false,
+                        message: format!("frequency computation failed: {e}"),
+                        ..Default::default()
+                    })
+            }
+        }));
+    }
+    {
+        let c = commands.clone();
+        tokio::spawn(serve(
+            srv_torque,
+            "set_torque",
+            move |req: SetTorqueRequest| {
+                let c = c.clone();
+                async move {
+                    if !(req.duration.is_finite() && req.duration >= 0.0) {
+                        c.reject(
+                            "set_torque",
+                            Rejected::NonFinite {
+                                what: "duration",
+                                value: req.duration,
+                            },
+                        );
+                        return SetTorqueResponse {
+                            success: false,
+                            message: format!(
+                                "duration: allowed finite, >= 0 s, got {}",
+                                req.duration
+                            ),
+                        };
+                    }
+                    let hold = if req.duration == 0.0 {
+                        Hold::UntilNext
+                    } else {
+                        Hold::For(req.duration)
+                    };
+                    match c.torque("set_torque", req.torque, hold) {
+                        Ok((applied, saturated)) => SetTorqueResponse {
+                            success: true,
+                            message: match (saturated, req.duration) {
+                                (true, d) if d > 0.0 => format!(
+                                    "torque {} N·m saturated to {applied} N·m, held {d} s",
+                                    req.torque
+                                ),
+                                (true, _) => format!(
+                                    "torque {} N·m saturated to {applied} N·m, held until the next \
+                                 command",
+                                    req.torque
+                                ),
+                                (false, d) if d > 0.0 => format!("{applied} N·m held {d} s"),
+                                (false, _) => {
+                                    format!("{applied} N·m held until the next command")
+                                }
+                            },
+                        },
+                        Err(message) => SetTorqueResponse {
+                            success: false,
+                            message,
+                        },
+                    }
+                }
+            },
+        ));
+    }
+    {
+        let ctl = ctl_tx.clone();
+        let st = stats.clone();
+        tokio::spawn(serve(srv_reset, "reset", move |_req: TriggerRequest| {
+            let ok = send_control(&ctl, Control::Reset);
+            let t = st.sim_time();
+            async move {
+                TriggerResponse {
+                    success: ok,
+                    message: if ok {
+                        format!("reset to rest at t = {t} s")
+                    } else {
+                        "the real-time loop is not accepting requests".into()
+                    },
+                }
+            }
+        }));
+    }
+    {
+        let ctl = ctl_tx.clone();
+        tokio::spawn(serve(srv_pause, "pause", move |req: SetBoolRequest| {
+            let ok = send_control(&ctl, Control::Pause(req.data));
+            async move {
+                SetBoolResponse {
+                    success: ok,
+                    message: match (ok, req.data) {
+                        (true, true) => "paused".into(),
+                        (true, false) => "running".into(),
+                        (false, _) => "the real-time loop is not accepting requests".into(),
+                    },
+                }
+            }
+        }));
+    }
+    {
+        let ctl = ctl_tx.clone();
+        let st = stats.clone();
+        tokio::spawn(serve(srv_step, "step", move |req: StepRequest| {
+            let ctl = ctl.clone();
+            let st = st.clone();
+            async move {
+                if req.steps > MAX_STEPS_PER_CALL {
+                    return StepResponse {
+                        success: false,
+                        message: format!(
+                            "steps: allowed 0 to {MAX_STEPS_PER_CALL}, got {}",
+                            req.steps
+                        ),
+                        sim_time: st.sim_time(),
+                    };
+                }
+                let (reply_tx, reply_rx) = sync_channel(1);
+                if !send_control(
+                    &ctl,
+                    Control::Step {
+                        steps: req.steps,
+                        reply: reply_tx,
+                    },
+                ) {
+                    return StepResponse {
+                        success: false,
+                        message: "the real-time loop is not accepting requests".into(),
+                        sim_time: st.sim_time(),
+                    };
+                }
+                let answer = tokio::task::spawn_blocking(move || {
+                    reply_rx.recv_timeout(Duration::from_secs(600))
+                })
+                .await;
+                match answer {
+                    Ok(Ok(Ok(t))) => StepResponse {
+                        success: true,
+                        message: format!("{} steps taken", req.steps),
+                        sim_time: t,
+                    },
+                    Ok(Ok(Err(message))) => StepResponse {
+                        success: false,
+                        message,
+                        sim_time: st.sim_time(),
+                    },
+                    _ => StepResponse {
+                        success: false,
+                        message: "the real-time loop did not answer".into(),
+                        sim_time: st.sim_time(),
+                    },
+                }
+            }
+        }));
+    }
+
+    // natural_frequencies: at start, after each hub-speed move beyond the step, and at
+    // least every second.
+    {
+        let f = frequencies.clone();
+        let lv = live.clone();
+        let st = stats.clone();
+        tokio::spawn(async move {
+            let mut last: Option<(f64, i64)> = None;
+            let mut tick = tokio::time::interval(FREQUENCY_POLL);
+            loop {
+                tick.tick().await;
+                let cfg = lv.snapshot();
+                let speed = st.hub_rate();
+                let now = monotonic_ns();
+                let due = match last {
+                    None => true,
+                    Some((w, t)) => {
+                        (speed - w).abs() > cfg.frequencies.republish_step
+                            || now - t >= FREQUENCY_MAX_INTERVAL_NS
+                    }
+                };
+                if !due || !speed.is_finite() {
+                    continue;
+                }
+                last = Some((speed, now));
+                let q = Query {
+                    hub_speed: speed,
+                    boundary: Boundary::FreeMotor,
+                    centrifugal: Centrifugal::from_softening(cfg.model.softening),
+                    modes: cfg.model.modes,
+                };
+                let f2 = f.clone();
+                let cfg2 = cfg.clone();
+                let spectrum = tokio::task::spawn_blocking(move || f2.spectrum(&cfg2, &q)).await;
+                match spectrum {
+                    Ok(Ok(s)) => {
+                        let msg = NaturalFrequencies {
+                            header: Header {
+                                stamp: stamp_of(st.sim_time()),
+                                frame_id: cfg.names.link_frame.clone(),
+                            },
+                            hub_speed: speed,
+                            boundary: GetNaturalFrequenciesRequest::BOUNDARY_FREE_MOTOR,
+                            softening: q.centrifugal.softening(),
+                            stable: s.stable,
+                            frequencies_hz: s.frequencies_hz.clone(),
+                        };
+                        if let Err(e) = pub_freq.publish(msg) {
+                            log::warn!("natural_frequencies: not published: {e:?}");
+                        }
+                    }
+                    Ok(Err(e)) => log::warn!("natural_frequencies at {speed} rad/s: {e}"),
+                    Err(e) => log::warn!("natural_frequencies: {e}"),
+                }
+            }
+        });
+    }
+
+    // /diagnostics at 1 Hz of wall time.
+    {
+        let st = stats.clone();
+        let lv = live.clone();
+        let hardware_id = format!("{}{}", node.namespace(), opts.node_name);
+        let status_name = format!("{}: twin", opts.node_name);
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(Duration::from_secs(1));
+            let mut prev = (monotonic_ns(), 0_u64, 0.0_f64);
+            loop {
+                tick.tick().await;
+                let cfg = lv.snapshot();
+                let msg = diagnostics(&st, &cfg, &mut prev, &status_name, &hardware_id);
+                if let Err(e) = pub_diag.publish(msg) {
+                    log::warn!("/diagnostics: not published: {e:?}");
+                }
+            }
+        });
+    }
+
+    log::info!(
+        "{} running on domain {}: physics {} Hz, publish {} Hz, {} clock",
+        node.fully_qualified_name(),
+        opts.domain_id,
+        cfg.sim.physics_rate_hz,
+        cfg.sim.publish_rate_hz,
+        cfg.sim.clock_mode.name()
+    );
+
+    wait_for_shutdown().await;
+    log::info!("shutting down");
+    let _ = ctl_tx.send(Control::Shutdown);
+    let _ = tokio::task::spawn_blocking(move || rt_thread.join()).await;
+    drop(node);
+    Ok(())
+}
+
+/// Waits for SIGINT or SIGTERM.
+async fn wait_for_shutdown() {
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(e) => {
+                log::warn!("SIGTERM handler not installed: {e}");
+                std::future::pending::<()>().await;
+            }
+        }
+    };
+    tokio::select! {
+        _ = tokio::signal::ctrl_c() => {}
+        _ = term => {}
+    }
+}
+
+/// One `/diagnostics` message; `prev` holds (wall ns, publishes, sim time) of the previous one.
+fn diagnostics(
+    st: &Stats,
+    cfg: &Config,
+    prev: &mut (i64, u64, f64),
+    name: &str,
+    hardware_id: &str,
+) -> DiagnosticArray {
+    let now = monotonic_ns();
+    let publishes = st.publishes.load(Ordering::Relaxed);
+    let sim = st.sim_time();
+    let wall = ((now - prev.0) as f64 * 1e-9).max(1e-9);
+    let rate = (publishes - prev.1) as f64 / wall;
+    let rtf = (sim - prev.2) / wall;
+    *prev = (now, publishes, sim);
+
+    let load = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::Relaxed);
+    let paused = st.paused.load(Ordering::Relaxed);
+    let deadman = st.deadman_active.load(Ordering::Relaxed);
+    let rejected = load(&st.rejected_non_finite) + load(&st.rejected_length);
+    let last_error = st.last_error.lock().map(|e| e.clone()).unwrap_or_default();
+    let (level, message) = if last_error.is_some() {
+        (
+            DiagnosticStatus::ERROR,
+            "model error (see last_error)".to_string(),
+        )
+    } else if deadman {
+        (
+            DiagnosticStatus::WARN,
+            format!(
+                "no command for {} s: deadman holds the torque at 0",
+                cfg.command.timeout_s
+            ),
+        )
+    } else if paused {
+        (DiagnosticStatus::OK, "paused".to_string())
+    } else {
+        (DiagnosticStatus::OK, "running".to_string())
+    };
+    let mode = match st.speed_setpoint() {
+        Some(_) => "speed",
+        None => "torque",
+    };
+    let kv = |k: &str, v: String| KeyValue {
+        key: k.to_string(),
+        value: v,
+    };
+    let values = vec![
+        kv("sim_time_s", format!("{sim:.6}")),
+        kv("state", if paused { "paused" } else { "running" }.into()),
+        kv("mode", mode.into()),
+        kv("applied_torque_nm", format!("{}", st.applied_torque())),
+        kv("hub_speed_rad_s", format!("{}", st.hub_rate())),
+        kv(
+            "speed_setpoint_rad_s",
+            format!("{}", st.speed_setpoint().unwrap_or(f64::NAN)),
+        ),
+        kv("rejected_commands", rejected.to_string()),
+        kv(
+            "rejected_non_finite",
+            load(&st.rejected_non_finite).to_string(),
+        ),
+        kv(
+            "rejected_wrong_length",
+            load(&st.rejected_length).to_string(),
+        ),
+        kv("saturated_commands", load(&st.saturated).to_string()),
+        kv(
+            "deadman",
+            if deadman { "active" } else { "inactive" }.into(),
+        ),
+        kv("deadman_trips", load(&st.deadman_trips).to_string()),
+        kv("command_timeout_s", format!("{}", cfg.command.timeout_s)),
+        kv("loop_overruns", load(&st.overruns).to_string()),
+        kv("loop_resyncs", load(&st.resyncs).to_string()),
+        kv(
+            "max_wake_latency_us",
+            format!(
+                "{:.1}",
+                st.max_late_ns.swap(0, Ordering::Relaxed) as f64 * 1e-3
+            ),
+        ),
+        kv(
+            "realtime_scheduling",
+            if st.realtime_scheduling.load(Ordering::Relaxed) {
+                "SCHED_FIFO"
+            } else {
+                "normal"
+            }
+            .into(),
+        ),
+        kv("achieved_publish_rate_hz", format!("{rate:.1}")),
+        kv("publish_rate_hz", format!("{}", cfg.sim.publish_rate_hz)),
+        kv("physics_rate_hz", format!("{}", cfg.sim.physics_rate_hz)),
+        kv("real_time_factor", format!("{rtf:.3}")),
+        kv("publish_failures", load(&st.publish_failures).to_string()),
+        kv("model_errors", load(&st.model_errors).to_string()),
+        kv("last_error", last_error.unwrap_or_default()),
+    ];
+    DiagnosticArray {
+        header: Header {
+            stamp: stamp_of(sim),
+            frame_id: String::new(),
+        },
+        status: vec![DiagnosticStatus {
+            level,
+            name: name.to_string(),
+            message,
+            hardware_id: hardware_id.to_string(),
+            values,
+        }],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn options_apply_files_then_overrides() {
+        let dir = std::env::temp_dir().join(format!("sff_twin_params_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("p.yaml");
+        std::fs::write(
+            &file,
+            "/**:\n  ros__parameters:\n    payload:\n      mass: 0.9\n    sim:\n      clock_mode: fast\n",
+        )
+        .unwrap();
+        let opts = RunOptions {
+            params_files: vec![file.clone()],
+            overrides: vec!["payload.mass:=1.1".into()],
+            ..RunOptions::new()
+        };
+        let mut cfg = Config::default();
+        opts.apply_to(&mut cfg).unwrap();
+        assert_eq!(cfg.arm.payload_mass, 1.1);
+        assert_eq!(cfg.sim.clock_mode, ClockMode::Fast);
+        let bad = RunOptions {
+            params_files: vec![dir.join("missing.yaml")],
+            ..RunOptions::new()
+        };
+        let e = bad
+            .apply_to(&mut Config::default())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("missing.yaml"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn pacing_follows_clock_mode_and_factor() {
+        let mut cfg = Config::default();
+        assert_eq!(pacing_of(&cfg), Pacing::Realtime);
+        cfg.sim.clock_mode = ClockMode::Fast;
+        cfg.sim.real_time_factor = 0.0;
+        assert_eq!(pacing_of(&cfg), Pacing::Fast { factor: 0.0 });
+        cfg.sim.clock_mode = ClockMode::Realtime;
+        cfg.sim.real_time_factor = 2.0;
+        assert_eq!(pacing_of(&cfg), Pacing::Fast { factor: 2.0 });
+    }
+
+    #[test]
+    fn diagnostics_report_the_counters() {
+        let st = Stats::default();
+        st.rejected_non_finite.store(2, Ordering::Relaxed);
+        st.rejected_length.store(1, Ordering::Relaxed);
+        st.deadman_active.store(true, Ordering::Relaxed);
+        let mut prev = (monotonic_ns(), 0, 0.0);
+        let d = diagnostics(
+            &st,
+            &Config::default(),
+            &mut prev,
+            "sff_twin: twin",
+            "/sff_twin",
+        );
+        let s = &d.status[0];
+        assert_eq!(s.level, DiagnosticStatus::WARN);
+        let get = |k: &str| {
+            s.values
+                .iter()
+                .find(|kv| kv.key == k)
+                .unwrap()
+                .value
+                .clone()
+        };
+        assert_eq!(get("rejected_commands"), "3");
+        assert_eq!(get("rejected_non_finite"), "2");
+        assert_eq!(get("rejected_wrong_length"), "1");
+        assert_eq!(get("deadman"), "active");
+    }
+}

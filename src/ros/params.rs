@@ -1,0 +1,241 @@
+//! The configuration as ROS parameters: every entry of [`crate::config::PARAMS`] is declared
+//! on the node; sets from the parameter services go through [`Config::set_live`] (so they are
+//! refused exactly as the CLI refuses them, with the parameter name, the allowed range and the
+//! value, and read-only ones with a reason), and an accepted change is handed on as an
+//! [`Effect`] for the running twin.
+
+use std::sync::{Arc, Mutex, MutexGuard};
+
+use ros2_client::ParameterValue;
+
+use crate::config::{Config, PARAMS, ParamValue, spec};
+
+/// What an accepted parameter change means for the running twin.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Effect {
+    /// Payload mass or inertia: rebuild the model off the loop thread, then swap it in.
+    Payload,
+    /// Link, joint or motor dissipation.
+    Damping,
+    /// Speed-servo gains or limit.
+    Servo,
+    /// Command timeout or torque limit.
+    Limits,
+    /// Real-time factor.
+    Pacing,
+    /// Read where it is used (e.g. the frequency re-publication step); nothing to push.
+    None,
+}
+
+/// The effect of parameter `name` (only meaningful for the live ones).
+pub fn effect_of(name: &str) -> Effect {
+    match name {
+        "payload.mass" | "payload.inertia" => Effect::Payload,
+        "link.damping_ratio" | "motor.friction" | "joint.damping" => Effect::Damping,
+        n if n.starts_with("servo.") => Effect::Servo,
+        "command.timeout_s" | "command.torque_limit" => Effect::Limits,
+        "sim.real_time_factor" => Effect::Pacing,
+        _ => Effect::None,
+    }
+}
+
+/// A configuration value as a ROS parameter value.
+pub fn to_ros(value: ParamValue) -> ParameterValue {
+    match value {
+        ParamValue::Bool(b) => ParameterValue::Boolean(b),
+        ParamValue::Integer(i) => ParameterValue::Integer(i),
+        ParamValue::Double(x) => ParameterValue::Double(x),
+        ParamValue::String(s) => ParameterValue::String(s),
+    }
+}
+
+/// A ROS parameter value as a configuration value.
+///
+/// # Errors
+/// The reason, for arrays and unset values (no configuration value has those types).
+pub fn from_ros(name: &str, value: &ParameterValue) -> Result<ParamValue, String> {
+    match value {
+        ParameterValue::Boolean(b) => Ok(ParamValue::Bool(*b)),
+        ParameterValue::Integer(i) => Ok(ParamValue::Integer(*i)),
+        ParameterValue::Double(x) => Ok(ParamValue::Double(*x)),
+        ParameterValue::String(s) => Ok(ParamValue::String(s.clone())),
+        other => Err(format!(
+            "invalid parameter `{name}`: expected a single bool, integer, double or string, got \
+             {:?}",
+            other.to_parameter_type()
+        )),
+    }
+}
+
+/// Every parameter of the table with its value in `cfg`, for `NodeOptions::declare_parameter`.
+pub fn declared(cfg: &Config) -> Vec<(&'static str, ParameterValue)> {
+    PARAMS
+        .iter()
+        .map(|p| (p.name, to_ros(p.get(cfg))))
+        .collect()
+}
+
+/// Called with each accepted change and the configuration after it.
+pub type EffectSink = dyn Fn(Effect, &Config) + Send + Sync;
+
+/// The running configuration, shared by the parameter callbacks and the node's tasks.
+pub struct LiveConfig {
+    cfg: Mutex<Config>,
+    on_change: Box<EffectSink>,
+}
+
+impl std::fmt::Debug for LiveConfig {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LiveConfig")
+            .field("cfg", &self.cfg)
+            .finish_non_exhaustive()
+    }
+}
+
+impl LiveConfig {
+    /// Wraps `cfg`; `on_change` runs after every accepted change (outside the lock).
+    pub fn new(cfg: Config, on_change: Box<EffectSink>) -> Arc<Self> {
+        Arc::new(Self {
+            cfg: Mutex::new(cfg),
+            on_change,
+        })
+    }
+
+    fn lock(&self) -> MutexGuard<'_, Config> {
+        // A panic while holding the lock cannot leave a half-applied value: every change is
+        // built on a clone and committed with one assignment.
+        self.cfg.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// A copy of the current configuration.
+    pub fn snapshot(&self) -> Config {
+        self.lock().clone()
+    }
+
+    /// `Ok(None)` when `value` is what `name` already holds (declaring a parameter re-sets
+    /// its own value, also for read-only ones), `Ok(Some(next))` with the configuration it
+    /// would give, or the reason it is refused.
+    fn proposal(&self, name: &str, value: &ParameterValue) -> Result<Option<Config>, String> {
+        let value = from_ros(name, value)?;
+        let spec = spec(name).map_err(|e| e.to_string())?;
+        let current = self.lock().clone();
+        if let Ok(v) = spec.check(value.clone())
+            && v == spec.get(&current)
+        {
+            return Ok(None);
+        }
+        let mut next = current;
+        next.set_live(name, value).map_err(|e| e.to_string())?;
+        Ok(Some(next))
+    }
+
+    /// The parameter validator: whether `name` may take `value` now.
+    ///
+    /// # Errors
+    /// The reason (unknown, read-only, wrong type, out of range, inconsistent with another
+    /// value), naming the parameter, the allowed range and the value.
+    pub fn validate(&self, name: &str, value: &ParameterValue) -> Result<(), String> {
+        self.proposal(name, value).map(|_| ())
+    }
+
+    /// The parameter set action: commits the change and hands on its [`Effect`].
+    ///
+    /// # Errors
+    /// As [`LiveConfig::validate`].
+    pub fn apply(&self, name: &str, value: &ParameterValue) -> Result<(), String> {
+        let Some(next) = self.proposal(name, value)? else {
+            return Ok(());
+        };
+        *self.lock() = next.clone();
+        log::info!("parameter {name} set to {value:?}");
+        (self.on_change)(effect_of(name), &next);
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn live() -> (Arc<LiveConfig>, Arc<Mutex<Vec<Effect>>>) {
+        let seen = Arc::new(Mutex::new(Vec::new()));
+        let s2 = seen.clone();
+        let cfg = LiveConfig::new(
+            Config::default(),
+            Box::new(move |e, _| s2.lock().unwrap().push(e)),
+        );
+        (cfg, seen)
+    }
+
+    #[test]
+    fn every_table_entry_is_declared_with_its_type() {
+        let d = declared(&Config::default());
+        assert_eq!(d.len(), PARAMS.len());
+        let mass = d.iter().find(|(n, _)| *n == "payload.mass").unwrap();
+        // config/default.yaml: payload.mass 0.5 kg.
+        assert_eq!(mass.1, ParameterValue::Double(0.5));
+        let elements = d.iter().find(|(n, _)| *n == "model.elements").unwrap();
+        assert_eq!(elements.1, ParameterValue::Integer(40));
+    }
+
+    #[test]
+    fn live_set_applies_and_reports_its_effect() {
+        let (cfg, seen) = live();
+        cfg.apply("payload.mass", &ParameterValue::Double(0.8))
+            .unwrap();
+        assert_eq!(cfg.snapshot().arm.payload_mass, 0.8);
+        cfg.apply("command.torque_limit", &ParameterValue::Double(2.0))
+            .unwrap();
+        // Re-setting the current value is accepted and changes nothing.
+        cfg.apply("command.torque_limit", &ParameterValue::Double(2.0))
+            .unwrap();
+        assert_eq!(*seen.lock().unwrap(), vec![Effect::Payload, Effect::Limits]);
+    }
+
+    #[test]
+    fn refusals_carry_the_reason() {
+        let (cfg, seen) = live();
+        let e = cfg
+            .validate("model.elements", &ParameterValue::Integer(10))
+            .unwrap_err();
+        assert!(
+            e.contains("model.elements") && e.contains("read-only"),
+            "{e}"
+        );
+        // Declaring a read-only parameter with its own value is fine.
+        cfg.validate("model.elements", &ParameterValue::Integer(40))
+            .unwrap();
+        let e = cfg
+            .validate("payload.mass", &ParameterValue::Double(-1.0))
+            .unwrap_err();
+        assert!(
+            e.contains("payload.mass") && e.contains(">= 0") && e.contains("-1"),
+            "{e}"
+        );
+        let e = cfg
+            .validate("payload.mass", &ParameterValue::String("heavy".into()))
+            .unwrap_err();
+        assert!(e.contains("payload.mass") && e.contains("double"), "{e}");
+        let e = cfg
+            .validate("payload.mass", &ParameterValue::Double(f64::NAN))
+            .unwrap_err();
+        assert!(e.contains("NaN"), "{e}");
+        let e = cfg
+            .validate("payload.mass", &ParameterValue::DoubleArray(vec![1.0]))
+            .unwrap_err();
+        assert!(e.contains("payload.mass"), "{e}");
+        assert!(cfg.apply("no.such", &ParameterValue::Double(1.0)).is_err());
+        assert!(seen.lock().unwrap().is_empty());
+        assert_eq!(cfg.snapshot(), Config::default());
+    }
+
+    #[test]
+    fn effects_by_name() {
+        assert_eq!(effect_of("payload.inertia"), Effect::Payload);
+        assert_eq!(effect_of("joint.damping"), Effect::Damping);
+        assert_eq!(effect_of("servo.kp"), Effect::Servo);
+        assert_eq!(effect_of("command.timeout_s"), Effect::Limits);
+        assert_eq!(effect_of("sim.real_time_factor"), Effect::Pacing);
+        assert_eq!(effect_of("frequencies.republish_step"), Effect::None);
+    }
+}

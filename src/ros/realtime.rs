@@ -1,0 +1,974 @@
+//! The real-time loop: one thread that advances the twin on absolute deadlines and hands each
+//! publish instant's outputs to a [`Sink`].
+//!
+//! Physics runs at `sim.physics_rate_hz` (step `h`), outputs go out at `sim.publish_rate_hz`
+//! of simulation time. In `realtime` mode step `n` is due at wall time `t0 + n·h`; in `fast`
+//! mode at `t0 + n·h / real_time_factor`, or as fast as possible when the factor is 0. The
+//! thread sleeps with `clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)` to those deadlines, so
+//! lateness never accumulates into drift, and asks for `SCHED_FIFO` priority 50 (falling back,
+//! with a warning, when refused). Everything else — commands, pause / step / reset, live
+//! parameter changes, model swaps — arrives as a [`Control`] on a bounded channel that the loop
+//! drains once per tick without blocking; nothing slow (an eigen-solve, a model rebuild, a
+//! service reply) ever runs on this thread.
+//!
+//! Commands reach the loop already validated ([`check_torque`], [`check_speed`]): a NaN, ±inf
+//! or wrong-length command never gets here, so it cannot touch the state. The deadman
+//! (`command.timeout_s`) counts in simulation time, like every stamp the node publishes: a
+//! paused twin holds its command, and a controller running on `/clock` sees the timeout it
+//! configured.
+
+use std::sync::atomic::{AtomicBool, AtomicI64, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TryRecvError};
+use std::sync::{Arc, Mutex};
+
+use crate::config::Config;
+use crate::model::{Damping, ModelError, ServoGains};
+
+/// What drives the motor: a torque, or a set-point of the built-in speed servo.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Drive {
+    /// Motor torque τ [N·m].
+    Torque(f64),
+    /// Hub speed set-point of the speed servo [rad/s].
+    Speed(f64),
+}
+
+/// One step's outputs, copied out of the plant into a buffer the loop owns (MODEL.md §5,
+/// "Outputs"). Angles in rad, rates in rad/s, torques in N·m, lengths in m.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Sample {
+    /// Simulation time [s].
+    pub t: f64,
+    /// Motor angle θm.
+    pub motor_angle: f64,
+    /// Motor rate θ̇m.
+    pub motor_rate: f64,
+    /// Hub angle θ.
+    pub hub_angle: f64,
+    /// Hub rate θ̇.
+    pub hub_rate: f64,
+    /// Torque applied to the motor (after saturation, or the servo's output).
+    pub applied_torque: f64,
+    /// Joint spring torque k(θm − θ).
+    pub spring_torque: f64,
+    /// Tip deflection w(L) in the tangential frame.
+    pub tip_deflection: f64,
+    /// Tip deflection rate ẇ(L) [m/s].
+    pub tip_deflection_rate: f64,
+    /// Tip slope w'(L) [rad].
+    pub tip_slope: f64,
+    /// Tip position in the base frame, x.
+    pub tip_x: f64,
+    /// Tip position in the base frame, y.
+    pub tip_y: f64,
+    /// The reduced model's modal coordinates.
+    pub modal: Vec<f64>,
+}
+
+/// The physics the loop advances: the twin, seen through what the node needs of it.
+pub trait Plant: Send {
+    /// A prepared replacement model (built off the loop thread, swapped in on it).
+    type Model: Send + 'static;
+
+    /// Advances one physics step under `drive`.
+    ///
+    /// # Errors
+    /// [`ModelError::Diverged`] when the state would turn non-finite; the plant then keeps its
+    /// last finite state.
+    fn step(&mut self, drive: Drive) -> Result<(), ModelError>;
+    /// Simulation time [s].
+    fn time(&self) -> f64;
+    /// Copies the current outputs into `out` (whose `modal` buffer is reused).
+    fn sample(&self, out: &mut Sample);
+    /// Back to rest (angles, rates, modal state and servo integrator zero); time keeps running.
+    fn reset(&mut self);
+    /// Replaces the model, carrying the physical state over.
+    fn swap_model(&mut self, model: Self::Model);
+    /// Changes the dissipation.
+    fn set_damping(&mut self, damping: Damping);
+    /// Changes the speed-servo gains and limit.
+    fn set_servo(&mut self, servo: ServoGains);
+    /// Builds a replacement model for `cfg` (slow: run it off the loop thread).
+    ///
+    /// # Errors
+    /// The model's refusal of the parameters.
+    fn prepare(cfg: &Config) -> Result<Self::Model, ModelError>
+    where
+        Self: Sized;
+}
+
+/// Where the loop's outputs go (the node's publishers, or a recorder in tests).
+pub trait Sink: Send {
+    /// One publish instant: `sample` at simulation time `sample.t`; `clock` asks for a
+    /// `/clock` message too.
+    fn publish(&mut self, sample: &Sample, clock: bool);
+    /// Only `/clock` (while paused), at simulation time `t` [s].
+    fn publish_clock(&mut self, t: f64);
+}
+
+/// How the loop paces simulation time against the wall clock.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Pacing {
+    /// One simulated second per wall second.
+    Realtime,
+    /// `factor` simulated seconds per wall second; `0` runs as fast as possible.
+    Fast {
+        /// Real-time factor, `>= 0`.
+        factor: f64,
+    },
+}
+
+/// Timing of the loop (from the `sim.*` settings).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Timing {
+    /// Physics rate [Hz].
+    pub physics_rate_hz: f64,
+    /// Publish rate [Hz] of simulation time (`<=` the physics rate).
+    pub publish_rate_hz: f64,
+    /// Pacing against the wall clock.
+    pub pacing: Pacing,
+    /// Publish `/clock` even at 1× real time.
+    pub always_clock: bool,
+    /// Ask for `SCHED_FIFO` on the loop thread.
+    pub realtime_priority: bool,
+}
+
+/// Command handling (from the `command.*` settings).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CommandLimits {
+    /// Deadman timeout [s] of simulation time; 0 disables it.
+    pub timeout_s: f64,
+    /// Torque saturation [N·m], `> 0`.
+    pub torque_limit: f64,
+}
+
+/// How a command was sent: topics are watched by the deadman, `set_torque` holds for its own
+/// duration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Hold {
+    /// From a topic: held until the next command or the deadman timeout.
+    UntilTimeout,
+    /// From `set_torque` with a duration: held for this long [s], then torque 0.
+    For(f64),
+    /// From `set_torque` with duration 0: held until the next command.
+    UntilNext,
+}
+
+/// A request to the loop thread.
+#[derive(Debug)]
+pub enum Control<M> {
+    /// A validated command.
+    Command {
+        /// What to drive.
+        drive: Drive,
+        /// How long it holds.
+        hold: Hold,
+    },
+    /// Back to rest, commands cleared.
+    Reset,
+    /// `true` pauses, `false` resumes.
+    Pause(bool),
+    /// While paused, advance exactly `steps` steps; the reply is the new simulation time [s]
+    /// or the reason for refusing.
+    Step {
+        /// Number of physics steps.
+        steps: u32,
+        /// Where the answer goes.
+        reply: SyncSender<Result<f64, String>>,
+    },
+    /// A prepared model to swap in.
+    Swap(Box<M>),
+    /// New dissipation.
+    Damping(Damping),
+    /// New speed-servo gains.
+    Servo(ServoGains),
+    /// New pacing (the real-time factor changed).
+    Pacing(Pacing),
+    /// New command handling.
+    Limits(CommandLimits),
+    /// Ends the loop.
+    Shutdown,
+}
+
+/// A command refused before it reaches the loop.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum Rejected {
+    /// NaN or ±inf.
+    #[error("{what} must be finite, got {value}")]
+    NonFinite {
+        /// Which value.
+        what: &'static str,
+        /// The value given.
+        value: f64,
+    },
+    /// A `Float64MultiArray` command without exactly one element.
+    #[error("effort command must have exactly 1 element, got {len}")]
+    WrongLength {
+        /// Number of elements received.
+        len: usize,
+    },
+}
+
+/// Validates and saturates a torque command: `Ok((τ_applied, saturated))`.
+///
+/// # Errors
+/// [`Rejected::NonFinite`] for NaN / ±inf.
+pub fn check_torque(torque: f64, limit: f64) -> Result<(f64, bool), Rejected> {
+    if !torque.is_finite() {
+        return Err(Rejected::NonFinite {
+            what: "torque",
+            value: torque,
+        });
+    }
+    let applied = torque.clamp(-limit, limit);
+    Ok((applied, applied != torque))
+}
+
+/// Validates a hub-speed set-point.
+///
+/// # Errors
+/// [`Rejected::NonFinite`] for NaN / ±inf.
+pub fn check_speed(speed: f64) -> Result<f64, Rejected> {
+    if speed.is_finite() {
+        Ok(speed)
+    } else {
+        Err(Rejected::NonFinite {
+            what: "hub speed",
+            value: speed,
+        })
+    }
+}
+
+/// Live figures of the loop, shared with the diagnostics and the frequency publisher.
+#[derive(Debug, Default)]
+pub struct Stats {
+    /// Physics steps taken.
+    pub steps: AtomicU64,
+    /// Publish instants handled.
+    pub publishes: AtomicU64,
+    /// Ticks whose work ended after the next deadline.
+    pub overruns: AtomicU64,
+    /// Times the loop fell so far behind that it re-anchored its deadlines.
+    pub resyncs: AtomicU64,
+    /// Simulation time [ns].
+    pub sim_time_ns: AtomicI64,
+    /// Hub rate θ̇ [rad/s], as `f64` bits.
+    pub hub_rate_bits: AtomicU64,
+    /// Whether the last command was a speed set-point.
+    pub speed_mode: AtomicBool,
+    /// Speed set-point of speed mode [rad/s], as `f64` bits.
+    pub speed_setpoint_bits: AtomicU64,
+    /// Applied torque [N·m], as `f64` bits.
+    pub applied_torque_bits: AtomicU64,
+    /// Non-finite commands rejected.
+    pub rejected_non_finite: AtomicU64,
+    /// Wrong-length array commands rejected.
+    pub rejected_length: AtomicU64,
+    /// Commands saturated to the torque limit.
+    pub saturated: AtomicU64,
+    /// Times the deadman zeroed the torque.
+    pub deadman_trips: AtomicU64,
+    /// Whether the deadman currently holds the torque at zero.
+    pub deadman_active: AtomicBool,
+    /// Whether the twin is paused.
+    pub paused: AtomicBool,
+    /// Publications the middleware refused (send window full).
+    pub publish_failures: AtomicU64,
+    /// Steps the model refused (divergence).
+    pub model_errors: AtomicU64,
+    /// Worst lateness of a wake-up over the current diagnostics window [ns].
+    pub max_late_ns: AtomicI64,
+    /// Whether the loop runs under `SCHED_FIFO`.
+    pub realtime_scheduling: AtomicBool,
+    /// The last model error, if any.
+    pub last_error: Mutex<Option<String>>,
+}
+
+impl Stats {
+    /// Simulation time [s].
+    pub fn sim_time(&self) -> f64 {
+        self.sim_time_ns.load(Ordering::Relaxed) as f64 * 1e-9
+    }
+
+    /// Hub rate [rad/s].
+    pub fn hub_rate(&self) -> f64 {
+        f64::from_bits(self.hub_rate_bits.load(Ordering::Relaxed))
+    }
+
+    /// The speed set-point in speed mode [rad/s], `None` in torque mode.
+    pub fn speed_setpoint(&self) -> Option<f64> {
+        self.speed_mode
+            .load(Ordering::Relaxed)
+            .then(|| f64::from_bits(self.speed_setpoint_bits.load(Ordering::Relaxed)))
+    }
+
+    fn set_drive(&self, drive: Drive) {
+        match drive {
+            Drive::Speed(s) => {
+                self.speed_setpoint_bits
+                    .store(s.to_bits(), Ordering::Relaxed);
+                self.speed_mode.store(true, Ordering::Relaxed);
+            }
+            Drive::Torque(_) => self.speed_mode.store(false, Ordering::Relaxed),
+        }
+    }
+
+    /// Applied torque [N·m].
+    pub fn applied_torque(&self) -> f64 {
+        f64::from_bits(self.applied_torque_bits.load(Ordering::Relaxed))
+    }
+}
+
+/// Monotonic clock reading [ns].
+pub fn monotonic_ns() -> i64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec * 1_000_000_000 + ts.tv_nsec
+}
+
+/// Sleeps until the monotonic clock reads `deadline_ns` (absolute, so no drift).
+fn sleep_until(deadline_ns: i64) {
+    let ts = libc::timespec {
+        tv_sec: deadline_ns.div_euclid(1_000_000_000),
+        tv_nsec: deadline_ns.rem_euclid(1_000_000_000),
+    };
+    loop {
+        // SAFETY: `ts` is a valid timespec; the remaining-time pointer may be null with
+        // TIMER_ABSTIME.
+        let rc = unsafe {
+            libc::clock_nanosleep(
+                libc::CLOCK_MONOTONIC,
+                libc::TIMER_ABSTIME,
+                &ts,
+                std::ptr::null_mut(),
+            )
+        };
+        if rc != libc::EINTR {
+            break;
+        }
+    }
+}
+
+/// Asks for `SCHED_FIFO` priority `priority` on the calling thread.
+///
+/// # Errors
+/// The OS error when refused (no privilege, or a container without real-time budget).
+pub fn request_fifo(priority: i32) -> std::io::Result<()> {
+    let param = libc::sched_param {
+        sched_priority: priority,
+    };
+    // SAFETY: `pthread_self` is the calling thread; `param` is a valid sched_param.
+    let rc = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::from_raw_os_error(rc))
+    }
+}
+
+/// `SCHED_FIFO` priority of the loop, as ros2_control's controller manager uses.
+pub const FIFO_PRIORITY: i32 = 50;
+
+/// The loop falls this far behind its deadlines before it stops catching up and re-anchors
+/// (a stalled machine must not make the twin race through the backlog) [ns].
+const MAX_LAG_NS: i64 = 100_000_000;
+
+/// How often `/clock` is repeated while paused, for late joiners [ns].
+const PAUSED_CLOCK_PERIOD_NS: i64 = 100_000_000;
+
+/// The current command and its deadman / hold bookkeeping.
+#[derive(Debug, Clone, Copy)]
+struct Commanded {
+    drive: Drive,
+    /// Simulation time [s] after which the torque returns to zero, if any.
+    expires_at: Option<f64>,
+}
+
+/// The loop itself; run it with [`RtLoop::run`] on a thread of its own.
+#[derive(Debug)]
+pub struct RtLoop<P: Plant, S: Sink> {
+    plant: P,
+    sink: S,
+    rx: Receiver<Control<P::Model>>,
+    stats: Arc<Stats>,
+    timing: Timing,
+    limits: CommandLimits,
+    commanded: Commanded,
+    paused: bool,
+    sample: Sample,
+    /// Steps taken since the pacing anchor.
+    anchor_steps: u64,
+    /// Wall time of the pacing anchor [ns].
+    anchor_ns: i64,
+    /// Steps taken since start (the publish schedule counts these).
+    total_steps: u64,
+}
+
+impl<P: Plant, S: Sink> RtLoop<P, S> {
+    /// A loop over `plant`, publishing into `sink`, controlled through `rx`.
+    pub fn new(
+        plant: P,
+        sink: S,
+        rx: Receiver<Control<P::Model>>,
+        stats: Arc<Stats>,
+        timing: Timing,
+        limits: CommandLimits,
+    ) -> Self {
+        let mut sample = Sample::default();
+        plant.sample(&mut sample);
+        Self {
+            plant,
+            sink,
+            rx,
+            stats,
+            timing,
+            limits,
+            commanded: Commanded {
+                drive: Drive::Torque(0.0),
+                expires_at: None,
+            },
+            paused: false,
+            sample,
+            anchor_steps: 0,
+            anchor_ns: 0,
+            total_steps: 0,
+        }
+    }
+
+    /// Wall-clock nanoseconds per physics step under the pacing, `None` when unpaced.
+    fn period_ns(&self) -> Option<f64> {
+        let h_ns = 1e9 / self.timing.physics_rate_hz;
+        match self.timing.pacing {
+            Pacing::Realtime => Some(h_ns),
+            Pacing::Fast { factor } if factor > 0.0 => Some(h_ns / factor),
+            Pacing::Fast { .. } => None,
+        }
+    }
+
+    fn clock_wanted(&self) -> bool {
+        self.timing.always_clock || !matches!(self.timing.pacing, Pacing::Realtime)
+    }
+
+    /// Runs until [`Control::Shutdown`] or until every sender is gone.
+    pub fn run(mut self) {
+        if self.timing.realtime_priority {
+            match request_fifo(FIFO_PRIORITY) {
+                Ok(()) => {
+                    self.stats
+                        .realtime_scheduling
+                        .store(true, Ordering::Relaxed);
+                    log::info!("real-time loop runs under SCHED_FIFO priority {FIFO_PRIORITY}");
+                }
+                Err(e) => log::warn!(
+                    "SCHED_FIFO priority {FIFO_PRIORITY} refused ({e}); the loop runs at normal \
+                     priority and its timing jitter will be larger"
+                ),
+            }
+        }
+        self.publish_now();
+        self.anchor(monotonic_ns());
+        let mut last_paused_clock = 0_i64;
+        loop {
+            if self.paused {
+                match self.rx.recv_timeout(std::time::Duration::from_millis(20)) {
+                    Ok(c) => {
+                        if !self.handle(c) {
+                            return;
+                        }
+                    }
+                    Err(RecvTimeoutError::Timeout) => {}
+                    Err(RecvTimeoutError::Disconnected) => return,
+                }
+                let now = monotonic_ns();
+                if self.paused && now - last_paused_clock >= PAUSED_CLOCK_PERIOD_NS {
+                    self.sink.publish_clock(self.plant.time());
+                    last_paused_clock = now;
+                }
+                if !self.paused {
+                    self.anchor(monotonic_ns());
+                }
+                continue;
+            }
+            if !self.drain() {
+                return;
+            }
+            if self.paused {
+                continue;
+            }
+            self.tick();
+            if let Some(period) = self.period_ns() {
+                let due = self.anchor_ns + (self.anchor_steps as f64 * period) as i64;
+                let now = monotonic_ns();
+                if now > due {
+                    let late = now - due;
+                    if late > period as i64 {
+                        self.stats.overruns.fetch_add(1, Ordering::Relaxed);
+                    }
+                    if late > MAX_LAG_NS {
+                        self.stats.resyncs.fetch_add(1, Ordering::Relaxed);
+                        self.anchor(now);
+                    }
+                } else {
+                    sleep_until(due);
+                    let late = monotonic_ns() - due;
+                    self.stats.max_late_ns.fetch_max(late, Ordering::Relaxed);
+                }
+            }
+        }
+    }
+
+    fn anchor(&mut self, now_ns: i64) {
+        self.anchor_ns = now_ns;
+        self.anchor_steps = 0;
+    }
+
+    /// Handles every pending control; `false` on shutdown.
+    fn drain(&mut self) -> bool {
+        loop {
+            match self.rx.try_recv() {
+                Ok(c) => {
+                    if !self.handle(c) {
+                        return false;
+                    }
+                }
+                Err(TryRecvError::Empty) => return true,
+                Err(TryRecvError::Disconnected) => return false,
+            }
+        }
+    }
+
+    /// Applies one control; `false` on shutdown.
+    fn handle(&mut self, control: Control<P::Model>) -> bool {
+        match control {
+            Control::Command { drive, hold } => {
+                let now = self.plant.time();
+                let expires_at = match (drive, hold) {
+                    (_, Hold::UntilTimeout) if self.limits.timeout_s > 0.0 => {
+                        Some(now + self.limits.timeout_s)
+                    }
+                    (_, Hold::For(d)) => Some(now + d),
+                    _ => None,
+                };
+                self.commanded = Commanded { drive, expires_at };
+                self.stats.deadman_active.store(false, Ordering::Relaxed);
+                self.stats.set_drive(drive);
+            }
+            Control::Reset => {
+                self.plant.reset();
+                self.commanded = Commanded {
+                    drive: Drive::Torque(0.0),
+                    expires_at: None,
+                };
+                self.stats.set_drive(Drive::Torque(0.0));
+                self.stats.deadman_active.store(false, Ordering::Relaxed);
+                self.publish_now();
+            }
+            Control::Pause(p) => {
+                self.paused = p;
+                self.stats.paused.store(p, Ordering::Relaxed);
+                if p {
+                    self.sink.publish_clock(self.plant.time());
+                }
+            }
+            Control::Step { steps, reply } => {
+                let answer = if self.paused {
+                    for _ in 0..steps {
+                        self.tick();
+                    }
+                    self.publish_now();
+                    Ok(self.plant.time())
+                } else {
+                    Err("not paused: call pause with data: true first".to_string())
+                };
+                // The requester may have given up waiting; nothing to do then.
+                let _ = reply.try_send(answer);
+            }
+            Control::Swap(model) => {
+                self.plant.swap_model(*model);
+                self.plant.sample(&mut self.sample);
+            }
+            Control::Damping(d) => self.plant.set_damping(d),
+            Control::Servo(g) => self.plant.set_servo(g),
+            Control::Pacing(p) => {
+                self.timing.pacing = p;
+                self.anchor(monotonic_ns());
+            }
+            Control::Limits(l) => self.limits = l,
+            Control::Shutdown => return false,
+        }
+        true
+    }
+
+    /// The drive for the next step, after the deadman / hold check.
+    fn current_drive(&mut self) -> Drive {
+        if let Some(t) = self.commanded.expires_at
+            && self.plant.time() >= t - 1e-12
+        {
+            self.commanded = Commanded {
+                drive: Drive::Torque(0.0),
+                expires_at: None,
+            };
+            self.stats.deadman_trips.fetch_add(1, Ordering::Relaxed);
+            self.stats.deadman_active.store(true, Ordering::Relaxed);
+            self.stats.set_drive(Drive::Torque(0.0));
+        }
+        self.commanded.drive
+    }
+
+    /// One physics step, and a publish when the schedule says so.
+    fn tick(&mut self) {
+        let drive = self.current_drive();
+        if let Err(e) = self.plant.step(drive) {
+            self.stats.model_errors.fetch_add(1, Ordering::Relaxed);
+            log::error!("{e}; the command is set to zero torque");
+            if let Ok(mut last) = self.stats.last_error.lock() {
+                *last = Some(e.to_string());
+            }
+            self.commanded = Commanded {
+                drive: Drive::Torque(0.0),
+                expires_at: None,
+            };
+            self.stats.set_drive(Drive::Torque(0.0));
+        }
+        self.total_steps += 1;
+        self.anchor_steps += 1;
+        self.stats.steps.fetch_add(1, Ordering::Relaxed);
+        // Publish when step n crosses a multiple of the publish period (average rate exact,
+        // jitter at most one physics step when the rates are not commensurate).
+        let ratio = self.timing.publish_rate_hz / self.timing.physics_rate_hz;
+        let n = self.total_steps as f64;
+        if (n * ratio + 1e-9).floor() > ((n - 1.0) * ratio + 1e-9).floor() {
+            self.publish_now();
+        } else {
+            self.update_stats_only();
+        }
+    }
+
+    fn update_stats_only(&mut self) {
+        let t = self.plant.time();
+        self.stats
+            .sim_time_ns
+            .store((t * 1e9).round() as i64, Ordering::Relaxed);
+    }
+
+    fn publish_now(&mut self) {
+        self.plant.sample(&mut self.sample);
+        let s = &self.sample;
+        self.stats
+            .sim_time_ns
+            .store((s.t * 1e9).round() as i64, Ordering::Relaxed);
+        self.stats
+            .hub_rate_bits
+            .store(s.hub_rate.to_bits(), Ordering::Relaxed);
+        self.stats
+            .applied_torque_bits
+            .store(s.applied_torque.to_bits(), Ordering::Relaxed);
+        self.stats.publishes.fetch_add(1, Ordering::Relaxed);
+        let clock = self.clock_wanted() || self.paused;
+        self.sink.publish(&self.sample, clock);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::mpsc::sync_channel;
+
+    /// Two inertias on a spring (the rigid-link limit of the arm: Jm θ̈m = τ − k(θm − θ),
+    /// J θ̈ = k(θm − θ)), semi-implicit Euler; enough to check the loop's bookkeeping.
+    #[derive(Debug)]
+    struct TwoMass {
+        t: f64,
+        h: f64,
+        x: [f64; 4],
+        tau: f64,
+        damping: f64,
+        stiffness: f64,
+    }
+
+    impl TwoMass {
+        fn new(h: f64) -> Self {
+            Self {
+                t: 0.0,
+                h,
+                x: [0.0; 4],
+                tau: 0.0,
+                damping: 0.0,
+                stiffness: 50.0,
+            }
+        }
+    }
+
+    impl Plant for TwoMass {
+        type Model = f64;
+        fn step(&mut self, drive: Drive) -> Result<(), ModelError> {
+            let tau = match drive {
+                Drive::Torque(t) => t,
+                Drive::Speed(w) => 0.5 * (w - self.x[1]),
+            };
+            if tau.abs() > 1e6 {
+                return Err(ModelError::Diverged { t: self.t });
+            }
+            self.tau = tau;
+            let spring = self.stiffness * (self.x[0] - self.x[2]);
+            self.x[1] += self.h * (tau - spring - self.damping * self.x[1]) / 0.016;
+            self.x[3] += self.h * spring / 0.1;
+            self.x[0] += self.h * self.x[1];
+            self.x[2] += self.h * self.x[3];
+            self.t += self.h;
+            Ok(())
+        }
+        fn time(&self) -> f64 {
+            self.t
+        }
+        fn sample(&self, out: &mut Sample) {
+            out.t = self.t;
+            out.motor_angle = self.x[0];
+            out.motor_rate = self.x[1];
+            out.hub_angle = self.x[2];
+            out.hub_rate = self.x[3];
+            out.applied_torque = self.tau;
+        }
+        fn reset(&mut self) {
+            self.x = [0.0; 4];
+        }
+        fn swap_model(&mut self, stiffness: f64) {
+            self.stiffness = stiffness;
+        }
+        fn set_damping(&mut self, d: Damping) {
+            self.damping = d.motor_friction;
+        }
+        fn set_servo(&mut self, _: ServoGains) {}
+        fn prepare(cfg: &Config) -> Result<f64, ModelError> {
+            Ok(cfg.arm.joint_stiffness)
+        }
+    }
+
+    #[derive(Debug, Clone, Default)]
+    struct Recorder(Arc<Mutex<Vec<(Sample, bool)>>>);
+    impl Sink for Recorder {
+        fn publish(&mut self, s: &Sample, clock: bool) {
+            self.0.lock().unwrap().push((s.clone(), clock));
+        }
+        fn publish_clock(&mut self, _t: f64) {}
+    }
+
+    fn timing(pacing: Pacing) -> Timing {
+        Timing {
+            physics_rate_hz: 1000.0,
+            publish_rate_hz: 200.0,
+            pacing,
+            always_clock: false,
+            realtime_priority: false,
+        }
+    }
+
+    const LIMITS: CommandLimits = CommandLimits {
+        timeout_s: 0.5,
+        torque_limit: 5.0,
+    };
+
+    struct Harness {
+        tx: SyncSender<Control<f64>>,
+        rec: Recorder,
+        stats: Arc<Stats>,
+        handle: std::thread::JoinHandle<()>,
+    }
+
+    fn start(pacing: Pacing, limits: CommandLimits, paused: bool) -> Harness {
+        let (tx, rx) = sync_channel(64);
+        let rec = Recorder::default();
+        let stats = Arc::new(Stats::default());
+        if paused {
+            tx.send(Control::Pause(true)).unwrap();
+        }
+        let lp = RtLoop::new(
+            TwoMass::new(1e-3),
+            rec.clone(),
+            rx,
+            stats.clone(),
+            timing(pacing),
+            limits,
+        );
+        let handle = std::thread::spawn(move || lp.run());
+        Harness {
+            tx,
+            rec,
+            stats,
+            handle,
+        }
+    }
+
+    fn step(h: &Harness, n: u32) -> Result<f64, String> {
+        let (rtx, rrx) = sync_channel(1);
+        h.tx.send(Control::Step {
+            steps: n,
+            reply: rtx,
+        })
+        .unwrap();
+        rrx.recv_timeout(std::time::Duration::from_secs(10))
+            .unwrap()
+    }
+
+    fn wait_paused(h: &Harness) {
+        for _ in 0..500 {
+            if h.stats.paused.load(Ordering::Relaxed) {
+                return;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(2));
+        }
+        panic!("loop never paused");
+    }
+
+    #[test]
+    fn bad_commands_are_refused_and_limits_saturate() {
+        assert!(matches!(
+            check_torque(f64::NAN, 5.0),
+            Err(Rejected::NonFinite { .. })
+        ));
+        assert!(check_torque(f64::INFINITY, 5.0).is_err());
+        assert_eq!(check_torque(7.0, 5.0).unwrap(), (5.0, true));
+        assert_eq!(check_torque(-0.2, 5.0).unwrap(), (-0.2, false));
+        assert!(check_speed(f64::NEG_INFINITY).is_err());
+        let msg = check_torque(f64::NAN, 1.0).unwrap_err().to_string();
+        assert!(msg.contains("torque") && msg.contains("NaN"), "{msg}");
+    }
+
+    #[test]
+    fn paused_step_advances_exactly_and_refuses_when_running() {
+        let h = start(Pacing::Realtime, LIMITS, true);
+        wait_paused(&h);
+        let t0 = h.stats.sim_time();
+        let t = step(&h, 250).unwrap();
+        assert!((t - t0 - 0.25).abs() < 1e-9, "t0 {t0}, t {t}");
+        // Paused: the time stays where the steps left it.
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        assert!((h.stats.sim_time() - t).abs() < 1e-12);
+        h.tx.send(Control::Pause(false)).unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(30));
+        assert!(step(&h, 1).unwrap_err().contains("not paused"));
+        h.tx.send(Control::Shutdown).unwrap();
+        h.handle.join().unwrap();
+    }
+
+    #[test]
+    fn deadman_zeroes_the_torque_after_the_timeout_in_sim_time() {
+        let h = start(Pacing::Realtime, LIMITS, true);
+        wait_paused(&h);
+        h.tx.send(Control::Command {
+            drive: Drive::Torque(0.2),
+            hold: Hold::UntilTimeout,
+        })
+        .unwrap();
+        step(&h, 400).unwrap();
+        assert_eq!(h.stats.applied_torque(), 0.2);
+        assert!(!h.stats.deadman_active.load(Ordering::Relaxed));
+        step(&h, 200).unwrap();
+        assert_eq!(h.stats.applied_torque(), 0.0);
+        assert!(h.stats.deadman_active.load(Ordering::Relaxed));
+        assert_eq!(h.stats.deadman_trips.load(Ordering::Relaxed), 1);
+        // A timed hold ends exactly after its duration; a zero-duration one does not end.
+        h.tx.send(Control::Command {
+            drive: Drive::Torque(0.1),
+            hold: Hold::For(0.05),
+        })
+        .unwrap();
+        step(&h, 49).unwrap();
+        assert_eq!(h.stats.applied_torque(), 0.1);
+        step(&h, 2).unwrap();
+        assert_eq!(h.stats.applied_torque(), 0.0);
+        h.tx.send(Control::Command {
+            drive: Drive::Torque(0.3),
+            hold: Hold::UntilNext,
+        })
+        .unwrap();
+        step(&h, 2000).unwrap();
+        assert_eq!(h.stats.applied_torque(), 0.3);
+        h.tx.send(Control::Shutdown).unwrap();
+        h.handle.join().unwrap();
+    }
+
+    #[test]
+    fn reset_returns_to_rest_and_time_keeps_running() {
+        let h = start(Pacing::Realtime, LIMITS, true);
+        wait_paused(&h);
+        h.tx.send(Control::Command {
+            drive: Drive::Torque(1.0),
+            hold: Hold::UntilNext,
+        })
+        .unwrap();
+        let t1 = step(&h, 100).unwrap();
+        h.tx.send(Control::Reset).unwrap();
+        let t2 = step(&h, 1).unwrap();
+        assert!(t2 > t1);
+        let rec = h.rec.0.lock().unwrap();
+        let last = &rec.last().unwrap().0;
+        assert_eq!(last.motor_angle, 0.0);
+        assert_eq!(last.applied_torque, 0.0);
+        drop(rec);
+        h.tx.send(Control::Shutdown).unwrap();
+        h.handle.join().unwrap();
+    }
+
+    #[test]
+    fn realtime_pacing_follows_the_wall_clock_and_publishes_at_the_rate() {
+        let h = start(Pacing::Realtime, LIMITS, false);
+        let w0 = monotonic_ns();
+        std::thread::sleep(std::time::Duration::from_millis(500));
+        let sim = h.stats.sim_time();
+        let wall = (monotonic_ns() - w0) as f64 * 1e-9;
+        h.tx.send(Control::Shutdown).unwrap();
+        h.handle.join().unwrap();
+        // 1× real time within a few ms of the wall clock (start-up and one period).
+        assert!((sim - wall).abs() < 0.02, "sim {sim} s vs wall {wall} s");
+        let rec = h.rec.0.lock().unwrap();
+        // Publish instants every 5 ms of simulation time.
+        let ts: Vec<f64> = rec.iter().map(|(s, _)| s.t).collect();
+        for w in ts.windows(2).skip(1) {
+            assert!((w[1] - w[0] - 0.005).abs() < 1e-9, "{w:?}");
+        }
+        assert!(rec.iter().skip(1).all(|(_, clock)| !clock));
+    }
+
+    #[test]
+    fn fast_mode_runs_faster_than_real_time_with_clock() {
+        let h = start(Pacing::Fast { factor: 0.0 }, LIMITS, false);
+        let w0 = monotonic_ns();
+        std::thread::sleep(std::time::Duration::from_millis(200));
+        let sim = h.stats.sim_time();
+        let wall = (monotonic_ns() - w0) as f64 * 1e-9;
+        h.tx.send(Control::Shutdown).unwrap();
+        h.handle.join().unwrap();
+        assert!(sim > 5.0 * wall, "sim {sim} s in wall {wall} s");
+        assert!(h.rec.0.lock().unwrap().iter().all(|(_, clock)| *clock));
+
+        let h = start(Pacing::Fast { factor: 4.0 }, LIMITS, false);
+        let w0 = monotonic_ns();
+        std::thread::sleep(std::time::Duration::from_millis(300));
+        let sim = h.stats.sim_time();
+        let wall = (monotonic_ns() - w0) as f64 * 1e-9;
+        h.tx.send(Control::Shutdown).unwrap();
+        h.handle.join().unwrap();
+        assert!((sim / wall - 4.0).abs() < 0.4, "factor {}", sim / wall);
+    }
+
+    #[test]
+    fn divergence_keeps_the_last_state_and_zeroes_the_command() {
+        let h = start(Pacing::Realtime, LIMITS, true);
+        wait_paused(&h);
+        h.tx.send(Control::Command {
+            drive: Drive::Torque(2e6),
+            hold: Hold::UntilNext,
+        })
+        .unwrap();
+        step(&h, 3).unwrap();
+        assert_eq!(h.stats.model_errors.load(Ordering::Relaxed), 1);
+        assert!(h.stats.last_error.lock().unwrap().is_some());
+        h.tx.send(Control::Shutdown).unwrap();
+        h.handle.join().unwrap();
+    }
+}

@@ -1,0 +1,346 @@
+//! The node's services, as plain functions of their request: the natural-frequency answer
+//! (blocking and possibly slow, so the node runs it on a worker, never on the real-time loop;
+//! cached per request) and the checks of the command services.
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+
+use crate::config::{Config, MAX_MODES};
+use crate::model::{ArmParams, Boundary, Centrifugal, ModelError, Spectrum};
+use crate::ros::msgs::{GetNaturalFrequenciesRequest as Req, GetNaturalFrequenciesResponse};
+use crate::ros::realtime::Stats;
+
+/// The frequency computation: the same front the CLI's `frequencies` command uses, so the
+/// service and `sff_twin frequencies --json` agree for the same request.
+pub type Solver = dyn Fn(&Config, f64, Boundary, Centrifugal, usize) -> Result<Spectrum, ModelError>
+    + Send
+    + Sync;
+
+/// Everything that decides an answer: the speed's bits, the boundary, the centrifugal model,
+/// the mode count and the model's parameters (a payload change makes a new key).
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+struct Key {
+    speed_bits: u64,
+    boundary: Boundary,
+    centrifugal: Centrifugal,
+    modes: usize,
+    elements: usize,
+    arm_bits: [u64; 9],
+}
+
+fn arm_bits(a: &ArmParams) -> [u64; 9] {
+    [
+        a.link_length,
+        a.flexural_rigidity,
+        a.mass_per_length,
+        a.hub_radius,
+        a.hub_inertia,
+        a.motor_inertia,
+        a.joint_stiffness,
+        a.payload_mass,
+        a.payload_inertia,
+    ]
+    .map(f64::to_bits)
+}
+
+/// Entries kept before the cache starts over (a sweep over speeds must not grow it forever).
+const CACHE_CAPACITY: usize = 4096;
+
+/// Cached natural-frequency answers.
+pub struct Frequencies {
+    solver: Box<Solver>,
+    cache: Mutex<HashMap<Key, Arc<Spectrum>>>,
+}
+
+impl std::fmt::Debug for Frequencies {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Frequencies").finish_non_exhaustive()
+    }
+}
+
+/// A decoded, checked frequency request.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Query {
+    /// Hub speed [rad/s].
+    pub hub_speed: f64,
+    /// Drive-side boundary.
+    pub boundary: Boundary,
+    /// Centrifugal model.
+    pub centrifugal: Centrifugal,
+    /// Flexible modes asked for.
+    pub modes: usize,
+}
+
+/// Decodes a request against the configuration and the loop's live figures.
+///
+/// `use_current_speed` takes the commanded speed in speed mode, else the current hub speed.
+///
+/// # Errors
+/// The reason, for an unknown boundary or model code, a mode count above [`MAX_MODES`], or a
+/// non-finite speed.
+pub fn decode(cfg: &Config, req: &Req, stats: &Stats) -> Result<Query, String> {
+    let boundary = match req.boundary {
+        Req::BOUNDARY_FREE_MOTOR => Boundary::FreeMotor,
+        Req::BOUNDARY_LOCKED_MOTOR => Boundary::LockedMotor,
+        Req::BOUNDARY_LOCKED_HUB => Boundary::LockedHub,
+        other => {
+            return Err(format!(
+                "unknown boundary {other}: allowed 0 (BOUNDARY_FREE_MOTOR), 1 \
+                 (BOUNDARY_LOCKED_MOTOR), 2 (BOUNDARY_LOCKED_HUB)"
+            ));
+        }
+    };
+    let centrifugal = match req.centrifugal_model {
+        Req::MODEL_CONFIGURED => Centrifugal::from_softening(cfg.model.softening),
+        Req::MODEL_STIFFENING => Centrifugal::Stiffening,
+        Req::MODEL_STIFFENING_SOFTENING => Centrifugal::StiffeningSoftening,
+        other => {
+            return Err(format!(
+                "unknown centrifugal_model {other}: allowed 0 (MODEL_CONFIGURED), 1 \
+                 (MODEL_STIFFENING), 2 (MODEL_STIFFENING_SOFTENING)"
+            ));
+        }
+    };
+    let modes = match req.num_modes {
+        0 => cfg.model.modes,
+        n if i64::from(n) <= MAX_MODES => n as usize,
+        n => return Err(format!("num_modes: allowed 0 to {MAX_MODES}, got {n}")),
+    };
+    let hub_speed = if req.use_current_speed {
+        stats.speed_setpoint().unwrap_or_else(|| stats.hub_rate())
+    } else {
+        req.hub_speed
+    };
+    if !hub_speed.is_finite() {
+        return Err(format!("hub_speed must be finite, got {hub_speed}"));
+    }
+    Ok(Query {
+        hub_speed,
+        boundary,
+        centrifugal,
+        modes,
+    })
+}
+
+impl Frequencies {
+    /// A cache in front of `solver`.
+    pub fn new(solver: Box<Solver>) -> Self {
+        Self {
+            solver,
+            cache: Mutex::new(HashMap::new()),
+        }
+    }
+
+    /// The spectrum for `q` under `cfg`, from the cache when it has been asked before.
+    ///
+    /// # Errors
+    /// The solver's refusal (e.g. an absurd speed), as text.
+    pub fn spectrum(&self, cfg: &Config, q: &Query) -> Result<Arc<Spectrum>, String> {
+        let key = Key {
+            speed_bits: q.hub_speed.to_bits(),
+            boundary: q.boundary,
+            centrifugal: q.centrifugal,
+            modes: q.modes,
+            elements: cfg.model.elements,
+            arm_bits: arm_bits(&cfg.arm),
+        };
+        if let Some(hit) = self.lock().get(&key) {
+            return Ok(hit.clone());
+        }
+        let s = Arc::new(
+            (self.solver)(cfg, q.hub_speed, q.boundary, q.centrifugal, q.modes)
+                .map_err(|e| e.to_string())?,
+        );
+        let mut cache = self.lock();
+        if cache.len() >= CACHE_CAPACITY {
+            cache.clear();
+        }
+        cache.insert(key, s.clone());
+        Ok(s)
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<Key, Arc<Spectrum>>> {
+        self.cache.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// The service's answer to `req` (blocking: call it off the real-time loop).
+    pub fn answer(&self, cfg: &Config, req: &Req, stats: &Stats) -> GetNaturalFrequenciesResponse {
+        let fail = |message: String, hub_speed: f64| GetNaturalFrequenciesResponse {
+            success: false,
+            message,
+            hub_speed,
+            ..Default::default()
+        };
+        let q = match decode(cfg, req, stats) {
+            Ok(q) => q,
+            Err(m) => return fail(m, req.hub_speed),
+        };
+        let rotating = match self.spectrum(cfg, &q) {
+            Ok(s) => s,
+            Err(m) => return fail(m, q.hub_speed),
+        };
+        let still = match self.spectrum(
+            cfg,
+            &Query {
+                hub_speed: 0.0,
+                ..q
+            },
+        ) {
+            Ok(s) => s,
+            Err(m) => return fail(m, q.hub_speed),
+        };
+        GetNaturalFrequenciesResponse {
+            success: true,
+            message: if rotating.stable {
+                String::new()
+            } else {
+                format!(
+                    "unstable (buckling/divergence) at hub speed {} rad/s",
+                    q.hub_speed
+                )
+            },
+            hub_speed: q.hub_speed,
+            stable: rotating.stable,
+            frequencies_hz: rotating.frequencies_hz.clone(),
+            nonrotating_frequencies_hz: still.frequencies_hz.clone(),
+            model: q.centrifugal.name().to_string(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::Method;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+
+    /// A solver with a closed form, counting its calls: `f_i = (i + 1)·(1 + Ω²/100)` Hz.
+    fn counting() -> (Frequencies, Arc<AtomicUsize>) {
+        let calls = Arc::new(AtomicUsize::new(0));
+        let c2 = calls.clone();
+        let f = Frequencies::new(Box::new(move |_cfg, w, b, c, n| {
+            c2.fetch_add(1, Ordering::SeqCst);
+            if w.abs() > 1e4 {
+                return Err(ModelError::InvalidParameter {
+                    name: "hub_speed",
+                    range: "-1e4 to 1e4",
+                    value: w,
+                });
+            }
+            Ok(Spectrum {
+                hub_speed_rad_s: w,
+                boundary: b,
+                centrifugal: c,
+                method: Method::Fem { elements: 40 },
+                stable: true,
+                frequencies_hz: (0..n)
+                    .map(|i| (i + 1) as f64 * (1.0 + w * w / 100.0))
+                    .collect(),
+            })
+        }));
+        (f, calls)
+    }
+
+    fn req(speed: f64) -> Req {
+        Req {
+            hub_speed: speed,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn answers_and_caches_per_request() {
+        let (f, calls) = counting();
+        let cfg = Config::default();
+        let stats = Stats::default();
+        let a = f.answer(&cfg, &req(10.0), &stats);
+        assert!(a.success, "{}", a.message);
+        assert_eq!(a.frequencies_hz, vec![2.0, 4.0, 6.0, 8.0]);
+        assert_eq!(a.nonrotating_frequencies_hz, vec![1.0, 2.0, 3.0, 4.0]);
+        assert_eq!(a.model, "stiffening");
+        assert_eq!(calls.load(Ordering::SeqCst), 2);
+        let again = f.answer(&cfg, &req(10.0), &stats);
+        assert_eq!(again, a);
+        assert_eq!(
+            calls.load(Ordering::SeqCst),
+            2,
+            "second answer from the cache"
+        );
+        // A payload change is a different model: not answered from the cache.
+        let mut heavier = cfg.clone();
+        heavier.arm.payload_mass = 1.0;
+        f.answer(&heavier, &req(10.0), &stats);
+        assert_eq!(calls.load(Ordering::SeqCst), 4);
+    }
+
+    #[test]
+    fn bad_requests_fail_with_a_reason() {
+        let (f, _) = counting();
+        let cfg = Config::default();
+        let stats = Stats::default();
+        let a = f.answer(&cfg, &req(f64::NAN), &stats);
+        assert!(!a.success && a.message.contains("finite"), "{}", a.message);
+        let a = f.answer(&cfg, &req(1e9), &stats);
+        assert!(
+            !a.success && a.message.contains("hub_speed"),
+            "{}",
+            a.message
+        );
+        let a = f.answer(
+            &cfg,
+            &Req {
+                boundary: 7,
+                ..req(1.0)
+            },
+            &stats,
+        );
+        assert!(
+            !a.success && a.message.contains("unknown boundary 7"),
+            "{}",
+            a.message
+        );
+        let a = f.answer(
+            &cfg,
+            &Req {
+                centrifugal_model: 3,
+                ..req(1.0)
+            },
+            &stats,
+        );
+        assert!(!a.success && a.message.contains("centrifugal_model 3"));
+        let a = f.answer(
+            &cfg,
+            &Req {
+                num_modes: 99,
+                ..req(1.0)
+            },
+            &stats,
+        );
+        assert!(!a.success && a.message.contains("num_modes"));
+    }
+
+    #[test]
+    fn current_speed_is_the_setpoint_in_speed_mode_else_the_hub_rate() {
+        let (f, _) = counting();
+        let cfg = Config::default();
+        let stats = Stats::default();
+        stats
+            .hub_rate_bits
+            .store(3.0_f64.to_bits(), Ordering::Relaxed);
+        let cur = Req {
+            use_current_speed: true,
+            ..req(99.0)
+        };
+        assert_eq!(f.answer(&cfg, &cur, &stats).hub_speed, 3.0);
+        stats
+            .speed_setpoint_bits
+            .store(5.0_f64.to_bits(), Ordering::Relaxed);
+        stats.speed_mode.store(true, Ordering::Relaxed);
+        assert_eq!(f.answer(&cfg, &cur, &stats).hub_speed, 5.0);
+        let soft = Req {
+            centrifugal_model: Req::MODEL_STIFFENING_SOFTENING,
+            ..req(0.0)
+        };
+        assert_eq!(f.answer(&cfg, &soft, &stats).model, "stiffening+softening");
+    }
+}
