@@ -302,6 +302,22 @@ impl Bench {
         self.spawn(script, &self.rclpy.python.clone(), &all, &[])
     }
 
+    /// Starts the Python peer `tests/peers/<script>` under `SCHED_FIFO` priority 40 when
+    /// this process may grant it (root), so that its own scheduling noise stays out of what it
+    /// measures; as a plain [`Bench::peer`] otherwise.
+    pub(crate) fn peer_realtime(&self, script: &str, args: &[&str]) -> Proc {
+        if !is_root() {
+            eprintln!("{script}: not root, measuring at normal priority");
+            return self.peer(script, args);
+        }
+        let path = repo_dir().join("tests/peers").join(script);
+        let path = path.to_string_lossy().into_owned();
+        let python = self.rclpy.python.to_string_lossy().into_owned();
+        let mut all = vec!["-f", "40", python.as_str(), "-u", path.as_str()];
+        all.extend_from_slice(args);
+        self.spawn(script, Path::new("chrt"), &all, &[])
+    }
+
     /// Starts the twin (`bin` is `env!("CARGO_BIN_EXE_sff_twin")` of the calling test) with
     /// `args` and `--domain-id` of this test.
     pub(crate) fn node(&self, bin: &str, args: &[&str]) -> Proc {
@@ -576,13 +592,17 @@ pub(crate) fn run_cli(bin: &str, args: &[&str]) -> String {
 /// Whether this process runs as root and no weaker isolation is forced (then `unshare -n`
 /// must work and no fallback may be used).
 pub(crate) fn namespace_required() -> bool {
-    std::env::var_os("SFF_TWIN_BENCH_ISOLATION").is_none()
-        && std::fs::read_to_string("/proc/self/status").is_ok_and(|s| {
-            s.lines()
-                .find(|l| l.starts_with("Uid:"))
-                .and_then(|l| l.split_whitespace().nth(1))
-                == Some("0")
-        })
+    std::env::var_os("SFF_TWIN_BENCH_ISOLATION").is_none() && is_root()
+}
+
+/// Whether this process runs as root (effective uid 0).
+pub(crate) fn is_root() -> bool {
+    std::fs::read_to_string("/proc/self/status").is_ok_and(|s| {
+        s.lines()
+            .find(|l| l.starts_with("Uid:"))
+            .and_then(|l| l.split_whitespace().nth(2))
+            == Some("0")
+    })
 }
 
 /// A `Duration` from seconds.
