@@ -673,7 +673,9 @@ async fn serve_node<P: Plant + 'static>(
         .map_err(ros_err)?;
 
     let spinner = node.spinner().map_err(ros_err)?;
-    tokio::spawn(async move {
+    // Every task holds DDS entities: they end before the node and the context are dropped.
+    let mut tasks: Vec<tokio::task::JoinHandle<()>> = Vec::new();
+    let spin_task = tokio::spawn(async move {
         if let Err(e) = spinner.spin().await {
             log::error!("ROS spinner stopped: {e}");
         }
@@ -706,7 +708,7 @@ async fn serve_node<P: Plant + 'static>(
     // Command subscriptions.
     {
         let c = commands.clone();
-        tokio::spawn(async move {
+        tasks.push(tokio::spawn(async move {
             let mut s = pin!(sub_torque.async_stream());
             while let Some(r) = s.next().await {
                 match r {
@@ -716,9 +718,9 @@ async fn serve_node<P: Plant + 'static>(
                     Err(e) => log::warn!("torque_cmd: {e:?}"),
                 }
             }
-        });
+        }));
         let c = commands.clone();
-        tokio::spawn(async move {
+        tasks.push(tokio::spawn(async move {
             let mut s = pin!(sub_effort.async_stream());
             while let Some(r) = s.next().await {
                 match r {
@@ -735,9 +737,9 @@ async fn serve_node<P: Plant + 'static>(
                     Err(e) => log::warn!("effort_controller/commands: {e:?}"),
                 }
             }
-        });
+        }));
         let c = commands.clone();
-        tokio::spawn(async move {
+        tasks.push(tokio::spawn(async move {
             let mut s = pin!(sub_speed.async_stream());
             while let Some(r) = s.next().await {
                 match r {
@@ -745,7 +747,7 @@ async fn serve_node<P: Plant + 'static>(
                     Err(e) => log::warn!("hub_speed_cmd: {e:?}"),
                 }
             }
-        });
+        }));
     }
 
     // Services.
@@ -754,22 +756,26 @@ async fn serve_node<P: Plant + 'static>(
         let f = frequencies.clone();
         let lv = live.clone();
         let st = stats.clone();
-        tokio::spawn(serve(srv_freq, "get_natural_frequencies", move |req| {
-            let (f, cfg, st) = (f.clone(), lv.snapshot(), st.clone());
-            async move {
-                tokio::task::spawn_blocking(move || f.answer(&cfg, &req, &st))
-                    .await
-                    .unwrap_or_else(|e| GetNaturalFrequenciesResponse {
-                        success: false,
-                        message: format!("frequency computation failed: {e}"),
-                        ..Default::default()
-                    })
-            }
-        }));
+        tasks.push(tokio::spawn(serve(
+            srv_freq,
+            "get_natural_frequencies",
+            move |req| {
+                let (f, cfg, st) = (f.clone(), lv.snapshot(), st.clone());
+                async move {
+                    tokio::task::spawn_blocking(move || f.answer(&cfg, &req, &st))
+                        .await
+                        .unwrap_or_else(|e| GetNaturalFrequenciesResponse {
+                            success: false,
+                            message: format!("frequency computation failed: {e}"),
+                            ..Default::default()
+                        })
+                }
+            },
+        )));
     }
     {
         let c = commands.clone();
-        tokio::spawn(serve(
+        tasks.push(tokio::spawn(serve(
             srv_torque,
             "set_torque",
             move |req: SetTorqueRequest| {
@@ -822,96 +828,108 @@ async fn serve_node<P: Plant + 'static>(
                     }
                 }
             },
-        ));
+        )));
     }
     {
         let ctl = ctl_tx.clone();
         let st = stats.clone();
-        tokio::spawn(serve(srv_reset, "reset", move |_req: TriggerRequest| {
-            let ok = send_control(&ctl, Control::Reset);
-            let t = st.sim_time();
-            async move {
-                TriggerResponse {
-                    success: ok,
-                    message: if ok {
-                        format!("reset to rest at t = {t} s")
-                    } else {
-                        "the real-time loop is not accepting requests".into()
-                    },
+        tasks.push(tokio::spawn(serve(
+            srv_reset,
+            "reset",
+            move |_req: TriggerRequest| {
+                let ok = send_control(&ctl, Control::Reset);
+                let t = st.sim_time();
+                async move {
+                    TriggerResponse {
+                        success: ok,
+                        message: if ok {
+                            format!("reset to rest at t = {t} s")
+                        } else {
+                            "the real-time loop is not accepting requests".into()
+                        },
+                    }
                 }
-            }
-        }));
+            },
+        )));
     }
     {
         let ctl = ctl_tx.clone();
-        tokio::spawn(serve(srv_pause, "pause", move |req: SetBoolRequest| {
-            let ok = send_control(&ctl, Control::Pause(req.data));
-            async move {
-                SetBoolResponse {
-                    success: ok,
-                    message: match (ok, req.data) {
-                        (true, true) => "paused".into(),
-                        (true, false) => "running".into(),
-                        (false, _) => "the real-time loop is not accepting requests".into(),
-                    },
+        tasks.push(tokio::spawn(serve(
+            srv_pause,
+            "pause",
+            move |req: SetBoolRequest| {
+                let ok = send_control(&ctl, Control::Pause(req.data));
+                async move {
+                    SetBoolResponse {
+                        success: ok,
+                        message: match (ok, req.data) {
+                            (true, true) => "paused".into(),
+                            (true, false) => "running".into(),
+                            (false, _) => "the real-time loop is not accepting requests".into(),
+                        },
+                    }
                 }
-            }
-        }));
+            },
+        )));
     }
     {
         let ctl = ctl_tx.clone();
         let st = stats.clone();
-        tokio::spawn(serve(srv_step, "step", move |req: StepRequest| {
-            let ctl = ctl.clone();
-            let st = st.clone();
-            async move {
-                if req.steps > MAX_STEPS_PER_CALL {
-                    return StepResponse {
-                        success: false,
-                        message: format!(
-                            "steps: allowed 0 to {MAX_STEPS_PER_CALL}, got {}",
-                            req.steps
-                        ),
-                        sim_time: st.sim_time(),
-                    };
+        tasks.push(tokio::spawn(serve(
+            srv_step,
+            "step",
+            move |req: StepRequest| {
+                let ctl = ctl.clone();
+                let st = st.clone();
+                async move {
+                    if req.steps > MAX_STEPS_PER_CALL {
+                        return StepResponse {
+                            success: false,
+                            message: format!(
+                                "steps: allowed 0 to {MAX_STEPS_PER_CALL}, got {}",
+                                req.steps
+                            ),
+                            sim_time: st.sim_time(),
+                        };
+                    }
+                    let (reply_tx, reply_rx) = sync_channel(1);
+                    if !send_control(
+                        &ctl,
+                        Control::Step {
+                            steps: req.steps,
+                            reply: reply_tx,
+                        },
+                    ) {
+                        return StepResponse {
+                            success: false,
+                            message: "the real-time loop is not accepting requests".into(),
+                            sim_time: st.sim_time(),
+                        };
+                    }
+                    let answer = tokio::task::spawn_blocking(move || {
+                        reply_rx.recv_timeout(Duration::from_secs(600))
+                    })
+                    .await;
+                    match answer {
+                        Ok(Ok(Ok(t))) => StepResponse {
+                            success: true,
+                            message: format!("{} steps taken", req.steps),
+                            sim_time: t,
+                        },
+                        Ok(Ok(Err(message))) => StepResponse {
+                            success: false,
+                            message,
+                            sim_time: st.sim_time(),
+                        },
+                        _ => StepResponse {
+                            success: false,
+                            message: "the real-time loop did not answer".into(),
+                            sim_time: st.sim_time(),
+                        },
+                    }
                 }
-                let (reply_tx, reply_rx) = sync_channel(1);
-                if !send_control(
-                    &ctl,
-                    Control::Step {
-                        steps: req.steps,
-                        reply: reply_tx,
-                    },
-                ) {
-                    return StepResponse {
-                        success: false,
-                        message: "the real-time loop is not accepting requests".into(),
-                        sim_time: st.sim_time(),
-                    };
-                }
-                let answer = tokio::task::spawn_blocking(move || {
-                    reply_rx.recv_timeout(Duration::from_secs(600))
-                })
-                .await;
-                match answer {
-                    Ok(Ok(Ok(t))) => StepResponse {
-                        success: true,
-                        message: format!("{} steps taken", req.steps),
-                        sim_time: t,
-                    },
-                    Ok(Ok(Err(message))) => StepResponse {
-                        success: false,
-                        message,
-                        sim_time: st.sim_time(),
-                    },
-                    _ => StepResponse {
-                        success: false,
-                        message: "the real-time loop did not answer".into(),
-                        sim_time: st.sim_time(),
-                    },
-                }
-            }
-        }));
+            },
+        )));
     }
 
     // natural_frequencies: at start, after each hub-speed move beyond the step, and at
@@ -920,7 +938,7 @@ async fn serve_node<P: Plant + 'static>(
         let f = frequencies.clone();
         let lv = live.clone();
         let st = stats.clone();
-        tokio::spawn(async move {
+        tasks.push(tokio::spawn(async move {
             let mut last: Option<(f64, i64)> = None;
             let mut tick = tokio::time::interval(FREQUENCY_POLL);
             loop {
@@ -969,7 +987,7 @@ async fn serve_node<P: Plant + 'static>(
                     Err(e) => log::warn!("natural_frequencies: {e}"),
                 }
             }
-        });
+        }));
     }
 
     // /diagnostics at 1 Hz of wall time.
@@ -978,7 +996,7 @@ async fn serve_node<P: Plant + 'static>(
         let lv = live.clone();
         let hardware_id = format!("{}{}", node.namespace(), opts.node_name);
         let status_name = format!("{}: twin", opts.node_name);
-        tokio::spawn(async move {
+        tasks.push(tokio::spawn(async move {
             let mut tick = tokio::time::interval(Duration::from_secs(1));
             let mut prev = (monotonic_ns(), 0_u64, 0.0_f64);
             loop {
@@ -989,7 +1007,7 @@ async fn serve_node<P: Plant + 'static>(
                     log::warn!("/diagnostics: not published: {e:?}");
                 }
             }
-        });
+        }));
     }
 
     log::info!(
@@ -1005,7 +1023,16 @@ async fn serve_node<P: Plant + 'static>(
     log::info!("shutting down");
     let _ = ctl_tx.send(Control::Shutdown);
     let _ = tokio::task::spawn_blocking(move || rt_thread.join()).await;
+    for t in &tasks {
+        t.abort();
+    }
+    for t in tasks {
+        let _ = t.await;
+    }
+    // Dropping the node tells its spinner to stop.
     drop(node);
+    let _ = tokio::time::timeout(Duration::from_secs(2), spin_task).await;
+    drop(context);
     Ok(())
 }
 
@@ -1085,6 +1112,7 @@ fn diagnostics(
             "speed_setpoint_rad_s",
             format!("{}", st.speed_setpoint().unwrap_or(f64::NAN)),
         ),
+        kv("commands_received", load(&st.commands_received).to_string()),
         kv("rejected_commands", rejected.to_string()),
         kv(
             "rejected_non_finite",
@@ -1125,6 +1153,7 @@ fn diagnostics(
         kv("real_time_factor", format!("{rtf:.3}")),
         kv("publish_failures", load(&st.publish_failures).to_string()),
         kv("model_errors", load(&st.model_errors).to_string()),
+        kv("model_swaps", load(&st.model_swaps).to_string()),
         kv("last_error", last_error.unwrap_or_default()),
     ];
     DiagnosticArray {

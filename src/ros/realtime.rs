@@ -83,11 +83,20 @@ pub trait Plant: Send {
     /// Back to rest (angles, rates, modal state and servo integrator zero); time keeps running.
     fn reset(&mut self);
     /// Replaces the model, carrying the physical state over.
-    fn swap_model(&mut self, model: Self::Model);
+    ///
+    /// # Errors
+    /// The model's refusal; the plant is then unchanged.
+    fn swap_model(&mut self, model: Self::Model) -> Result<(), ModelError>;
     /// Changes the dissipation.
-    fn set_damping(&mut self, damping: Damping);
+    ///
+    /// # Errors
+    /// The model's refusal; the plant is then unchanged.
+    fn set_damping(&mut self, damping: Damping) -> Result<(), ModelError>;
     /// Changes the speed-servo gains and limit.
-    fn set_servo(&mut self, servo: ServoGains);
+    ///
+    /// # Errors
+    /// The model's refusal; the plant is then unchanged.
+    fn set_servo(&mut self, servo: ServoGains) -> Result<(), ModelError>;
     /// Builds a replacement model for `cfg` (slow: run it off the loop thread).
     ///
     /// # Errors
@@ -274,8 +283,12 @@ pub struct Stats {
     pub paused: AtomicBool,
     /// Publications the middleware refused (send window full).
     pub publish_failures: AtomicU64,
-    /// Steps the model refused (divergence).
+    /// Model refusals: diverged steps, refused swaps or setting changes.
     pub model_errors: AtomicU64,
+    /// Valid commands that reached the loop.
+    pub commands_received: AtomicU64,
+    /// Models swapped in (payload changes applied).
+    pub model_swaps: AtomicU64,
     /// Worst lateness of a wake-up over the current diagnostics window [ns].
     pub max_late_ns: AtomicI64,
     /// Whether the loop runs under `SCHED_FIFO`.
@@ -554,6 +567,7 @@ impl<P: Plant, S: Sink> RtLoop<P, S> {
                     _ => None,
                 };
                 self.commanded = Commanded { drive, expires_at };
+                self.stats.commands_received.fetch_add(1, Ordering::Relaxed);
                 self.stats.deadman_active.store(false, Ordering::Relaxed);
                 self.stats.set_drive(drive);
             }
@@ -588,11 +602,25 @@ impl<P: Plant, S: Sink> RtLoop<P, S> {
                 let _ = reply.try_send(answer);
             }
             Control::Swap(model) => {
-                self.plant.swap_model(*model);
-                self.plant.sample(&mut self.sample);
+                match self.plant.swap_model(*model) {
+                    Ok(()) => self.stats.model_swaps.fetch_add(1, Ordering::Relaxed),
+                    Err(e) => {
+                        self.note_error(&format!("model swap refused: {e}"));
+                        0
+                    }
+                };
+                self.publish_now();
             }
-            Control::Damping(d) => self.plant.set_damping(d),
-            Control::Servo(g) => self.plant.set_servo(g),
+            Control::Damping(d) => {
+                if let Err(e) = self.plant.set_damping(d) {
+                    self.note_error(&format!("damping change refused: {e}"));
+                }
+            }
+            Control::Servo(g) => {
+                if let Err(e) = self.plant.set_servo(g) {
+                    self.note_error(&format!("servo change refused: {e}"));
+                }
+            }
             Control::Pacing(p) => {
                 self.timing.pacing = p;
                 self.anchor(monotonic_ns());
@@ -619,15 +647,21 @@ impl<P: Plant, S: Sink> RtLoop<P, S> {
         self.commanded.drive
     }
 
+    /// Counts and records a model refusal (logging is off the hot path: it only happens on
+    /// an error).
+    fn note_error(&self, what: &str) {
+        self.stats.model_errors.fetch_add(1, Ordering::Relaxed);
+        log::error!("{what}");
+        if let Ok(mut last) = self.stats.last_error.lock() {
+            *last = Some(what.to_string());
+        }
+    }
+
     /// One physics step, and a publish when the schedule says so.
     fn tick(&mut self) {
         let drive = self.current_drive();
         if let Err(e) = self.plant.step(drive) {
-            self.stats.model_errors.fetch_add(1, Ordering::Relaxed);
-            log::error!("{e}; the command is set to zero torque");
-            if let Ok(mut last) = self.stats.last_error.lock() {
-                *last = Some(e.to_string());
-            }
+            self.note_error(&format!("{e}; the command is set to zero torque"));
             self.commanded = Commanded {
                 drive: Drive::Torque(0.0),
                 expires_at: None,
@@ -736,13 +770,17 @@ mod tests {
         fn reset(&mut self) {
             self.x = [0.0; 4];
         }
-        fn swap_model(&mut self, stiffness: f64) {
+        fn swap_model(&mut self, stiffness: f64) -> Result<(), ModelError> {
             self.stiffness = stiffness;
+            Ok(())
         }
-        fn set_damping(&mut self, d: Damping) {
+        fn set_damping(&mut self, d: Damping) -> Result<(), ModelError> {
             self.damping = d.motor_friction;
+            Ok(())
         }
-        fn set_servo(&mut self, _: ServoGains) {}
+        fn set_servo(&mut self, _: ServoGains) -> Result<(), ModelError> {
+            Ok(())
+        }
         fn prepare(cfg: &Config) -> Result<f64, ModelError> {
             Ok(cfg.arm.joint_stiffness)
         }
@@ -954,6 +992,19 @@ mod tests {
         h.tx.send(Control::Shutdown).unwrap();
         h.handle.join().unwrap();
         assert!((sim / wall - 4.0).abs() < 0.4, "factor {}", sim / wall);
+    }
+
+    #[test]
+    fn a_prepared_model_is_swapped_in_on_the_loop() {
+        let h = start(Pacing::Realtime, LIMITS, true);
+        wait_paused(&h);
+        let cfg = Config::default();
+        let model = TwoMass::prepare(&cfg).unwrap();
+        h.tx.send(Control::Swap(Box::new(model * 2.0))).unwrap();
+        step(&h, 1).unwrap();
+        assert_eq!(h.stats.model_swaps.load(Ordering::Relaxed), 1);
+        h.tx.send(Control::Shutdown).unwrap();
+        h.handle.join().unwrap();
     }
 
     #[test]
