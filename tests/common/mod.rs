@@ -532,28 +532,32 @@ impl Proc {
         }
     }
 
-    fn signal_group(&self, signal: &str) {
-        let _ = Command::new("kill")
-            .args([signal, "--", &format!("-{}", self.pid())])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .status();
+    /// Sends `signal` to the child (`group`: to its whole process group, which `timeout`
+    /// leads).
+    fn signal(&self, signal: i32, group: bool) {
+        let Ok(pid) = libc::pid_t::try_from(self.pid()) else {
+            return;
+        };
+        let target = if group { -pid } else { pid };
+        // SAFETY: kill(2) only sends a signal; the pid is our own unreaped child (or the
+        // process group it leads), so it cannot name an unrelated process.
+        unsafe {
+            libc::kill(target, signal);
+        }
     }
 
     /// Interrupts the process (SIGINT, so ROS shuts down cleanly), kills its process group
     /// after a grace period, and reaps it. Returns its exit status.
     pub(crate) fn stop(&mut self) -> Option<ExitStatus> {
         if self.is_running() {
-            let _ = Command::new("kill")
-                .args(["-INT", &self.pid().to_string()])
-                .status();
+            self.signal(libc::SIGINT, false);
             let deadline = Instant::now() + GRACE;
             while self.is_running() && Instant::now() < deadline {
                 thread::sleep(Duration::from_millis(10));
             }
         }
         // The wrapper may be gone while what it ran is not: clear the whole group.
-        self.signal_group("-KILL");
+        self.signal(libc::SIGKILL, true);
         if self.status.is_none() {
             let _ = self.child.kill();
             self.status = self.child.wait().ok();
