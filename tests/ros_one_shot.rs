@@ -21,7 +21,7 @@ use serde_json::json;
 const BIN: &str = env!("CARGO_BIN_EXE_sff_twin");
 
 /// Fresh-process attempts on each path.
-const TOPIC_TRIALS: usize = 10;
+const TOPIC_TRIALS: usize = 20;
 const SERVICE_TRIALS: usize = 5;
 /// How long after the sender is done the torque must show in joint_states [s].
 const ARRIVAL_WINDOW_S: f64 = 1.0;
