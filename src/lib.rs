@@ -9,7 +9,7 @@
 //!   modal model and its integrator). No I/O.
 //! - [`config`]: the ROS-parameter-file configuration, its validation and `-p` overrides.
 //! - [`ros`]: the ROS 2 node (topics, services, parameters, the real-time loop).
-//! - [`cli`]: command-line argument types.
+//! - [`cli`]: the command line of the `sff_twin` binary.
 //! - [`error`]: the crate's error type.
 
 pub mod cli;
