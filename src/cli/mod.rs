@@ -49,6 +49,8 @@ pub struct Cli {
 enum Command {
     /// Natural frequencies (exact at rest, FEM with centrifugal stiffening when rotating).
     Frequencies(frequencies::FrequenciesArgs),
+    /// The ROS 2 node (also what `sff_twin` with no command starts).
+    Run(run::RunArgs),
 }
 
 /// Whether an error is the user's input (exit status 2) rather than a failure (1).
@@ -85,6 +87,7 @@ fn run(cli: Cli) -> crate::Result<()> {
     let cfg = cli.config.load()?;
     match cli.command {
         Some(Command::Frequencies(args)) => frequencies::run(&cfg, &args),
-        None => Err(crate::Error::Usage("no command given".into())),
+        Some(Command::Run(args)) => crate::ros::run(cfg, args.to_options()?),
+        None => crate::ros::run(cfg, run::RunArgs::from_env()?.to_options()?),
     }
 }

@@ -20,9 +20,6 @@ pub struct RunArgs {
     /// DDS domain id, 0..=232 (default: `ROS_DOMAIN_ID`, else 0).
     #[arg(long, env = "ROS_DOMAIN_ID", value_name = "ID")]
     pub domain_id: Option<u16>,
-    /// Parameter override `name:=value` (value in YAML syntax); repeatable.
-    #[arg(short = 'p', long = "param", value_name = "NAME:=VALUE")]
-    pub params: Vec<String>,
     /// A ROS 2 parameter file (`<node>: ros__parameters: …`); repeatable, applied in order
     /// before the `-p` overrides.
     #[arg(long = "params-file", value_name = "FILE")]
@@ -125,6 +122,26 @@ fn check_node_name(name: &str) -> Result<String> {
 pub const MAX_DOMAIN_ID: u16 = 232;
 
 impl RunArgs {
+    /// The arguments of `sff_twin` started without a command: all defaults, the domain from
+    /// `ROS_DOMAIN_ID` when set.
+    ///
+    /// # Errors
+    /// [`Error::Usage`] when `ROS_DOMAIN_ID` is not a number.
+    pub fn from_env() -> Result<Self> {
+        let domain_id = match std::env::var("ROS_DOMAIN_ID") {
+            Ok(v) if !v.trim().is_empty() => Some(v.trim().parse::<u16>().map_err(|_| {
+                Error::Usage(format!(
+                    "invalid ROS_DOMAIN_ID: allowed 0..={MAX_DOMAIN_ID}, got `{v}`"
+                ))
+            })?),
+            _ => None,
+        };
+        Ok(Self {
+            domain_id,
+            ..Self::default()
+        })
+    }
+
     /// Resolves the arguments into [`RunOptions`]: `--ros-args` remaps win over `--name` /
     /// `--namespace`; parameter files apply in order, then `-p` overrides in order (the last
     /// one wins).
@@ -155,12 +172,9 @@ impl RunArgs {
         }
         let mut params_files = self.params_files.clone();
         params_files.extend(ros.params_files);
-        let overrides: Vec<String> = self
-            .params
-            .iter()
-            .chain(ros.params.iter())
-            .cloned()
-            .collect();
+        // Plain `-p` overrides are the global configuration arguments; these are the ones of
+        // the `--ros-args` block.
+        let overrides = ros.params;
         // Each override is checked (form, name, type, range) here, so a typo fails before any
         // DDS traffic; the relations between values are checked once all are applied.
         let mut probe = Config::default();
@@ -231,18 +245,10 @@ mod tests {
 
     #[test]
     fn plain_options_and_domain() {
-        let o = parse(&[
-            "--namespace",
-            "arm2",
-            "--domain-id",
-            "42",
-            "-p",
-            "sim.clock_mode:=fast",
-        ])
-        .unwrap();
+        let o = parse(&["--namespace", "arm2", "--domain-id", "42"]).unwrap();
         assert_eq!(o.namespace, "/arm2");
         assert_eq!(o.domain_id, 42);
-        assert_eq!(o.overrides, vec!["sim.clock_mode:=fast".to_string()]);
+        assert!(o.overrides.is_empty());
     }
 
     #[test]
@@ -259,9 +265,13 @@ mod tests {
         assert!(e.contains("0..=232") && e.contains("300"), "{e}");
         let e = parse(&["--namespace", "/a//b"]).unwrap_err().to_string();
         assert!(e.contains("/a//b"), "{e}");
-        let e = parse(&["-p", "payload.mass=0.7"]).unwrap_err().to_string();
+        let e = parse(&["--ros-args", "-p", "payload.mass=0.7"])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("payload.mass=0.7"), "{e}");
-        let e = parse(&["-p", "payload.mass:=-1"]).unwrap_err().to_string();
+        let e = parse(&["--ros-args", "-p", "payload.mass:=-1"])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("payload.mass") && e.contains("-1"), "{e}");
     }
 }

@@ -3,7 +3,7 @@
 //! - [`node`]: [`run`] — context, node, topics, services, parameters and the tasks around
 //!   the real-time loop;
 //! - [`realtime`]: the loop thread that steps the physics on absolute deadlines;
-
+//! - [`plant`]: the twin as the loop sees it;
 //! - [`params`]: the configuration table as declared ROS parameters, and live changes;
 //! - [`services`]: the frequency service (off the real-time path, cached) and the command
 //!   services;
@@ -12,8 +12,8 @@
 pub mod msgs;
 pub mod node;
 pub mod params;
-
+pub mod plant;
 pub mod realtime;
 pub mod services;
 
-pub use node::{RunOptions, run_with};
+pub use node::{RunOptions, run, run_with};

@@ -26,7 +26,9 @@ use ros2_client::{
 };
 
 use crate::config::{ClockMode, Config};
-use crate::model::{Boundary, Centrifugal, ModelError};
+use crate::model::{
+    Boundary, Centrifugal, FrequencyRequest, ModelError, Spectrum, natural_frequencies,
+};
 use crate::ros::msgs::{
     Clock, DiagnosticArray, DiagnosticStatus, Float64, Float64MultiArray,
     GetNaturalFrequenciesRequest, GetNaturalFrequenciesResponse, Header, JointState, KeyValue,
@@ -35,6 +37,7 @@ use crate::ros::msgs::{
     TriggerResponse,
 };
 use crate::ros::params::{self, Effect, LiveConfig};
+use crate::ros::plant;
 use crate::ros::realtime::{
     CommandLimits, Control, Drive, Hold, Pacing, Plant, Rejected, RtLoop, Sample, Sink, Stats,
     Timing, check_speed, check_torque, monotonic_ns,
@@ -420,6 +423,42 @@ where
             Err(e) => log::warn!("{what}: bad request: {e:?}"),
         }
     }
+}
+
+/// The frequency front the node answers with: [`natural_frequencies`] with the configured
+/// element count and the method it picks (exact at rest, FEM when rotating), exactly as
+/// `sff_twin frequencies` asks it.
+///
+/// # Errors
+/// The front's refusal (an absurd speed, an invalid arm) or a solver failure.
+pub fn frequency_front(
+    cfg: &Config,
+    hub_speed_rad_s: f64,
+    boundary: Boundary,
+    centrifugal: Centrifugal,
+    modes: usize,
+) -> std::result::Result<Spectrum, ModelError> {
+    natural_frequencies(
+        &cfg.arm,
+        &FrequencyRequest {
+            hub_speed_rad_s,
+            boundary,
+            centrifugal,
+            modes,
+            elements: cfg.model.elements,
+            method: None,
+        },
+    )
+}
+
+/// Starts the twin's node on `cfg` (the default configuration with `--config` and `-p`
+/// applied) with `opts`, and runs until SIGINT or SIGTERM.
+///
+/// # Errors
+/// Invalid options or configuration, a model that cannot be built, or a DDS failure while
+/// setting up.
+pub fn run(cfg: Config, opts: RunOptions) -> Result<()> {
+    run_with(cfg, opts, plant::build, Box::new(frequency_front))
 }
 
 /// Starts the node on `cfg` (the base configuration) with `opts`, and runs until SIGINT or
