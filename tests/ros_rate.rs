@@ -9,14 +9,18 @@
 //! fails silently) or publishes at the physics rate instead of the publish rate moves one of
 //! these numbers well past its bound. The subscriber runs under `SCHED_FIFO` where allowed and
 //! with a deep queue, so its own scheduling noise (a few hundred µs at p99 on this machine,
-//! MEASURING.md) stays far below the 3-period bound at 1 kHz.
+//! MEASURING.md) stays far below the 3-period bound at 1 kHz. Where `tcpdump` is installed,
+//! the packet timestamps of the same stream are reported beside the received ones (`wire`),
+//! so a failure shows whether the twin sent late or the subscriber read late.
 
 mod common;
 
+use std::collections::HashMap;
+use std::path::Path;
 use std::sync::Mutex;
 
-use common::{Bench, ensure_rclpy, secs};
-use serde_json::Value;
+use common::{Bench, Proc, ensure_rclpy, secs};
+use serde_json::{Value, json};
 
 const BIN: &str = env!("CARGO_BIN_EXE_sff_twin");
 
@@ -39,6 +43,7 @@ fn measure(rate_hz: f64, extra: &[&str]) -> Value {
     let bench = Bench::new(rclpy);
     let mut args = vec!["run"];
     args.extend_from_slice(extra);
+    let mut wire = capture(&bench);
     let mut twin = bench.node(BIN, &args);
     let window = WINDOW_S.to_string();
     // A deep reader queue: a subscriber that falls behind for a moment must not overwrite
@@ -60,8 +65,69 @@ fn measure(rate_hz: f64, extra: &[&str]) -> Value {
     peer.expect_success(secs(10.0));
     assert!(twin.is_running(), "the twin stopped while measured");
     twin.stop();
+    let mut stats = stats;
+    if let Some(w) = wire.as_mut().and_then(wire_gaps) {
+        stats["wire"] = w;
+    }
     eprintln!("joint_states at {rate_hz} Hz: {stats}");
     stats
+}
+
+/// Starts `tcpdump` on the namespace's loopback, when it is installed, to tell the twin's
+/// send times from the subscriber's receive times (MEASURING.md). Diagnostic only.
+fn capture(bench: &Bench) -> Option<Proc> {
+    let tcpdump = ["/usr/bin/tcpdump", "/usr/sbin/tcpdump"]
+        .into_iter()
+        .find(|p| Path::new(p).exists())?;
+    let mut dump = bench.spawn(
+        "tcpdump",
+        Path::new(tcpdump),
+        &["-i", "lo", "-n", "-tt", "-q", "-l", "udp"],
+        &[],
+    );
+    // tcpdump says "listening on lo" on stderr once it captures.
+    for _ in 0..100 {
+        if dump.stderr_text().contains("listening") || !dump.is_running() {
+            break;
+        }
+        std::thread::sleep(secs(0.02));
+    }
+    dump.is_running().then_some(dump)
+}
+
+/// Gap statistics of the busiest UDP flow (the twin's joint_states writer to the subscriber),
+/// from packet timestamps, leaving out the first 2 s (discovery, warm-up) and the last 0.5 s.
+fn wire_gaps(dump: &mut Proc) -> Option<Value> {
+    dump.stop();
+    let mut flows: HashMap<(String, String, String), Vec<f64>> = HashMap::new();
+    while let Some(line) = dump.next_line(secs(0.5)) {
+        // "1797150090.335608 IP 127.0.0.1.45929 > 127.0.0.1.30163: UDP, length 212"
+        let f: Vec<&str> = line.split_whitespace().collect();
+        if f.len() < 7 || f[1] != "IP" {
+            continue;
+        }
+        let Ok(t) = f[0].parse::<f64>() else { continue };
+        let key = (
+            f[2].to_owned(),
+            f[4].trim_end_matches(':').to_owned(),
+            f[f.len() - 1].to_owned(),
+        );
+        flows.entry(key).or_default().push(t);
+    }
+    let (flow, times) = flows.into_iter().max_by_key(|(_, v)| v.len())?;
+    let (first, last) = (*times.first()?, *times.last()?);
+    let kept: Vec<f64> = times
+        .into_iter()
+        .filter(|&t| t > first + 2.0 && t < last - 0.5)
+        .collect();
+    let mut gaps: Vec<f64> = kept.windows(2).map(|w| w[1] - w[0]).collect();
+    gaps.sort_by(f64::total_cmp);
+    let at = |q: f64| gaps[((gaps.len() - 1) as f64 * q) as usize];
+    (gaps.len() > 10).then(|| {
+        json!({"flow": format!("{} > {} length {}", flow.0, flow.1, flow.2),
+               "packets": kept.len(), "p50_gap_s": at(0.5), "p99_gap_s": at(0.99),
+               "max_gap_s": at(1.0)})
+    })
 }
 
 fn check(stats: &Value, rate_hz: f64) {
