@@ -318,11 +318,13 @@ impl Bench {
         self.spawn(script, Path::new("chrt"), &all, &[])
     }
 
-    /// Starts the twin (`bin` is `env!("CARGO_BIN_EXE_sff_twin")` of the calling test) with
-    /// `args` and `--domain-id` of this test.
+    /// Starts the twin (`bin` is `env!("CARGO_BIN_EXE_sff_twin")` of the calling test) as
+    /// `sff_twin run <args> --domain-id <this test's id>` (`args` may start with `run`).
     pub(crate) fn node(&self, bin: &str, args: &[&str]) -> Proc {
         let domain = self.domain_id.to_string();
-        let mut all: Vec<&str> = args.to_vec();
+        let args = args.strip_prefix(&["run"]).unwrap_or(args);
+        let mut all: Vec<&str> = vec!["run"];
+        all.extend_from_slice(args);
         all.extend_from_slice(&["--domain-id", &domain]);
         self.spawn("sff_twin", Path::new(bin), &all, &[])
     }
