@@ -69,6 +69,13 @@ fn is_usage_error(e: &crate::Error) -> bool {
 
 /// Parses `std::env::args`, runs the command and maps the outcome to an exit status.
 pub fn main() -> ExitCode {
+    // `RUST_LOG` overrides; by default the twin's own messages (command rejections, real-time
+    // scheduling, model rebuilds) and only the middleware's errors.
+    env_logger::Builder::from_env(
+        env_logger::Env::default()
+            .default_filter_or("sff_twin=info,ros2_client=warn,rustdds=error"),
+    )
+    .init();
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,

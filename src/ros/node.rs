@@ -40,7 +40,7 @@ use crate::ros::params::{self, Effect, LiveConfig};
 use crate::ros::plant;
 use crate::ros::realtime::{
     CommandLimits, Control, Drive, Hold, Pacing, Plant, Rejected, RtLoop, Sample, Sink, Stats,
-    Timing, check_speed, check_torque, monotonic_ns,
+    TRANSPORT_PRIORITY, Timing, check_speed, check_torque, monotonic_ns, request_fifo_for_threads,
 };
 use crate::ros::services::{Frequencies, Query, Solver};
 use crate::{Error, Result};
@@ -521,6 +521,15 @@ async fn serve_node<P: Plant + 'static>(
 
     let context =
         Context::with_options(ContextOptions::new().domain_id(opts.domain_id)).map_err(ros_err)?;
+    // RustDDS sends every sample from its participant event-loop thread: at normal priority
+    // on a loaded machine that thread, not the loop, decides when samples reach the wire.
+    match request_fifo_for_threads("RustDDS", TRANSPORT_PRIORITY) {
+        Ok(n) => log::info!("{n} middleware threads run under SCHED_FIFO {TRANSPORT_PRIORITY}"),
+        Err(e) => log::warn!(
+            "SCHED_FIFO {TRANSPORT_PRIORITY} refused for the middleware threads ({e}); samples \
+             may reach the wire late under load"
+        ),
+    }
     let mut node_options = NodeOptions::new().enable_rosout(true);
     for (name, value) in params::declared(&cfg) {
         node_options = node_options.declare_parameter(name, value);

@@ -386,6 +386,44 @@ pub fn request_fifo(priority: i32) -> std::io::Result<()> {
 /// `SCHED_FIFO` priority of the loop, as ros2_control's controller manager uses.
 pub const FIFO_PRIORITY: i32 = 50;
 
+/// `SCHED_FIFO` priority of the middleware threads that put the loop's samples on the wire:
+/// just below the loop, so a send never waits behind ordinary work but never delays a step.
+pub const TRANSPORT_PRIORITY: i32 = 49;
+
+/// Asks for `SCHED_FIFO` `priority` on every thread of this process whose name starts with
+/// `prefix` (Linux names are at most 15 bytes); returns how many threads got it.
+///
+/// # Errors
+/// The first refusal (no privilege); threads already changed keep their new policy.
+pub fn request_fifo_for_threads(prefix: &str, priority: i32) -> std::io::Result<usize> {
+    let mut changed = 0;
+    for entry in std::fs::read_dir("/proc/self/task")? {
+        let entry = entry?;
+        let Ok(name) = std::fs::read_to_string(entry.path().join("comm")) else {
+            continue;
+        };
+        if !name.trim_end().starts_with(prefix) {
+            continue;
+        }
+        let Some(tid) = entry
+            .file_name()
+            .to_str()
+            .and_then(|t| t.parse::<libc::pid_t>().ok())
+        else {
+            continue;
+        };
+        let param = libc::sched_param {
+            sched_priority: priority,
+        };
+        // SAFETY: `tid` is a thread of this process; `param` is a valid sched_param.
+        if unsafe { libc::sched_setscheduler(tid, libc::SCHED_FIFO, &param) } != 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        changed += 1;
+    }
+    Ok(changed)
+}
+
 /// The loop falls this far behind its deadlines before it stops catching up and re-anchors
 /// (a stalled machine must not make the twin race through the backlog) [ns].
 const MAX_LAG_NS: i64 = 100_000_000;
