@@ -8,6 +8,7 @@
 //! - [`model`]: the pure physics (parameters, exact and FEM natural frequencies, the reduced
 //!   modal model and its integrator). No I/O.
 //! - [`config`]: the ROS-parameter-file configuration, its validation and `-p` overrides.
+//! - [`ros`]: the ROS 2 node (topics, services, parameters, the real-time loop).
 //! - [`cli`]: the command line of the `sff_twin` binary.
 //! - [`error`]: the crate's error type.
 
@@ -16,5 +17,6 @@ pub mod config;
 pub mod error;
 pub mod model;
 pub mod profile;
+pub mod ros;
 
 pub use error::{Error, Result};

@@ -12,6 +12,7 @@ use crate::config::Config;
 use crate::model::ModelError;
 
 pub mod frequencies;
+pub mod run;
 pub mod simulate;
 
 /// `--config FILE` and `-p name:=value`, shared by every subcommand.
@@ -49,6 +50,8 @@ pub struct Cli {
 enum Command {
     /// Natural frequencies (exact at rest, FEM with centrifugal stiffening when rotating).
     Frequencies(frequencies::FrequenciesArgs),
+    /// The ROS 2 node (also what `sff_twin` with no command starts).
+    Run(run::RunArgs),
 }
 
 /// Whether an error is the user's input (exit status 2) rather than a failure (1).
@@ -67,6 +70,13 @@ fn is_usage_error(e: &crate::Error) -> bool {
 
 /// Parses `std::env::args`, runs the command and maps the outcome to an exit status.
 pub fn main() -> ExitCode {
+    // `RUST_LOG` overrides; by default the twin's own messages (command rejections, real-time
+    // scheduling, model rebuilds) and only the middleware's errors.
+    env_logger::Builder::from_env(
+        env_logger::Env::default()
+            .default_filter_or("sff_twin=info,ros2_client=warn,rustdds=error"),
+    )
+    .init();
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
@@ -85,6 +95,7 @@ fn run(cli: Cli) -> crate::Result<()> {
     let cfg = cli.config.load()?;
     match cli.command {
         Some(Command::Frequencies(args)) => frequencies::run(&cfg, &args),
-        None => Err(crate::Error::Usage("no command given".into())),
+        Some(Command::Run(args)) => crate::ros::run(cfg, args.to_options()?),
+        None => crate::ros::run(cfg, run::RunArgs::from_env()?.to_options()?),
     }
 }
