@@ -25,7 +25,7 @@ pub use frequencies::{FrequencyRequest, MAX_HUB_SPEED_RAD_S, natural_frequencies
 pub use integrator::{Integrator, MAX_H_OMEGA, StepReport};
 pub use modal::{ModalSolution, PencilSolution, SystemMatrices, solve_symmetric_definite};
 pub use params::{ArmParams, Boundary, Centrifugal, Damping, ServoGains};
-pub use reduced::{DampingForces, EvalWorkspace, ReducedModel, TipState};
+pub use reduced::{DampingForces, EvalWorkspace, ModalTensors, ReducedModel, TipState};
 pub use servo::SpeedServo;
 pub use spectrum::{Method, Spectrum};
 pub use twin::{Balance, Command, Outputs, Twin, TwinSettings};

@@ -319,6 +319,35 @@ impl DampingForces {
     }
 }
 
+/// Read-only view of the precomputed tensors of a [`ReducedModel`] (MODEL.md §5.2), for
+/// re-implementing or exporting the same equations of motion elsewhere.
+///
+/// Every array is row-major with `n` = [`ReducedModel::flexible_coordinates`]; the mass matrix
+/// of the arm part `[θ, z]` is `M_θθ = J0 + zᵀ(Mw − G)z + ¼ Σ Q4_ijkl z_i z_j z_k z_l`,
+/// `M_θz_k = c_k + Σ S_kjm z_j z_m`, `M_zz_ij = Mj_ij + Σ Q4_ikjl z_k z_l`, and
+/// `V = ½ zᵀKz z + ½ k (θm − θ)²`.
+#[derive(Debug, Clone, Copy)]
+pub struct ModalTensors<'a> {
+    /// `J0`, the hub-side inertia of the undeformed arm, in kg·m².
+    pub j0: f64,
+    /// `c` (n): rigid–flexible coupling.
+    pub c: &'a [f64],
+    /// `Mw − G` (n²).
+    pub mw_minus_g: &'a [f64],
+    /// `Mw + Jp ψ'(L)ψ'(L)ᵀ` (n²).
+    pub mj: &'a [f64],
+    /// `Kz = ∫EI ψ''ψ''ᵀ` (n²), in N·m.
+    pub kz: &'a [f64],
+    /// `S_kjm` (n³), index `(k·n + j)·n + m`.
+    pub s3: &'a [f64],
+    /// `Q4_ijkl` (n⁴), index `((i·n + j)·n + k)·n + l`.
+    pub q4: &'a [f64],
+    /// `ψ(L)` (n): tip deflection per coordinate.
+    pub tip_w: &'a [f64],
+    /// `ψ'(L)` (n): tip slope per coordinate.
+    pub tip_slope: &'a [f64],
+}
+
 /// Reusable buffers for one evaluation of the equations of motion (no allocation per call).
 #[derive(Debug, Clone)]
 pub struct EvalWorkspace {
@@ -597,6 +626,21 @@ impl ReducedModel {
     /// The arm parameters the model was built for.
     pub fn arm(&self) -> &ArmParams {
         &self.arm
+    }
+
+    /// The precomputed tensors of the equations of motion.
+    pub fn tensors(&self) -> ModalTensors<'_> {
+        ModalTensors {
+            j0: self.j0,
+            c: &self.c,
+            mw_minus_g: &self.mwg,
+            mj: &self.mj,
+            kz: &self.kz,
+            s3: &self.s3,
+            q4: &self.q4,
+            tip_w: &self.tip_w,
+            tip_slope: &self.tip_slope,
+        }
     }
 
     /// Number of link elements of the underlying FEM mesh.
