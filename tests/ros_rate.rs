@@ -46,6 +46,8 @@ fn measure(rate_hz: f64, extra: &[&str]) -> Value {
     let mut wire = capture(&bench);
     let mut twin = bench.node(BIN, &args);
     let window = WINDOW_S.to_string();
+    let nominal = rate_hz.to_string();
+    let long_gap = MAX_GAP_PERIODS.to_string();
     // A deep reader queue: a subscriber that falls behind for a moment must not overwrite
     // samples and report the twin's loop as the culprit.
     let mut peer = bench.peer_realtime(
@@ -57,6 +59,10 @@ fn measure(rate_hz: f64, extra: &[&str]) -> Value {
             "1.0",
             "--depth",
             "1000",
+            "--nominal-hz",
+            &nominal,
+            "--long-gap-periods",
+            &long_gap,
             "--max-seconds",
             "60",
         ],

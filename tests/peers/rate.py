@@ -13,11 +13,12 @@ import rclpy
 import peerlib
 
 
-def gap_stats(times):
+def gap_stats(times, long_gap):
     gaps = sorted(b - a for a, b in zip(times, times[1:]))
     if not gaps:
-        return {"max_gap_s": None, "p50_gap_s": None, "p99_gap_s": None}
+        return {"max_gap_s": None, "p50_gap_s": None, "p99_gap_s": None, "long_gaps": 0}
     return {
+        "long_gaps": sum(g > long_gap for g in gaps),
         "max_gap_s": gaps[-1],
         "p50_gap_s": gaps[len(gaps) // 2],
         "p99_gap_s": gaps[min(len(gaps) - 1, int(0.99 * len(gaps)))],
@@ -47,8 +48,9 @@ def main(node, args):
     state["recording"] = False
     span = recv[-1] - recv[0] if len(recv) > 1 else 0.0
     stamp_span = stamps[-1] - stamps[0] if len(stamps) > 1 else 0.0
-    recv_gaps = gap_stats(recv)
-    stamp_gaps = gap_stats(stamps)
+    long_gap = args.long_gap_periods / args.nominal_hz if args.nominal_hz else float("inf")
+    recv_gaps = gap_stats(recv, long_gap)
+    stamp_gaps = gap_stats(stamps, long_gap)
     peerlib.emit(
         "stats", count=len(recv), span_s=span,
         rate_hz=(len(recv) - 1) / span if span > 0 else 0.0,
@@ -67,6 +69,9 @@ if __name__ == "__main__":
     p.add_argument("--duration", type=float, default=10.0)
     p.add_argument("--warmup", type=float, default=1.0)
     p.add_argument("--depth", type=int, default=10)
+    p.add_argument("--nominal-hz", type=float, default=0.0,
+                   help="the set rate: gaps over --long-gap-periods of it are counted")
+    p.add_argument("--long-gap-periods", type=float, default=3.0)
     p.add_argument("--match-timeout", type=float, default=20.0)
     a = p.parse_args()
     peerlib.run(main, a, "rate")
