@@ -5,24 +5,24 @@
 pub mod assembly;
 pub mod beam;
 mod error;
-mod integrator;
 mod exact;
 mod frequencies;
+mod integrator;
 pub mod modal;
 mod params;
 mod reduced;
 mod servo;
 mod spectrum;
-mod twin;
 #[doc(hidden)]
 pub mod test_models;
+mod twin;
 
 pub use assembly::{FemModel, QuadraturePoint};
 pub use beam::{HermiteElement, ShapeValues};
 pub use error::ModelError;
-pub use integrator::{Integrator, MAX_H_OMEGA, StepReport};
 pub use exact::{ExactMode, MAX_EXACT_MODES, exact_modes, exact_spectrum};
 pub use frequencies::{FrequencyRequest, MAX_HUB_SPEED_RAD_S, natural_frequencies};
+pub use integrator::{Integrator, MAX_H_OMEGA, StepReport};
 pub use modal::{ModalSolution, PencilSolution, SystemMatrices, solve_symmetric_definite};
 pub use params::{ArmParams, Boundary, Centrifugal, Damping, ServoGains};
 pub use reduced::{DampingForces, EvalWorkspace, ReducedModel, TipState};

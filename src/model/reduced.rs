@@ -49,7 +49,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::model::{ArmParams, Damping, FemModel, ModelError};
+use crate::model::{ArmParams, Boundary, Centrifugal, Damping, FemModel, ModelError};
 
 /// Largest number of link elements accepted.
 pub(crate) const MAX_ELEMENTS: usize = 200;
@@ -118,6 +118,7 @@ pub(crate) struct FemLinear {
     /// Mass matrix `M`.
     pub(crate) mass: DMatrix<f64>,
     /// Stiffness `K(0)`.
+    #[cfg_attr(not(test), allow(dead_code))]
     pub(crate) stiffness: DMatrix<f64>,
     /// Geometric stiffness `G = ∫P̂ N'N'ᵀ` on the beam block (η × η).
     #[cfg_attr(not(test), allow(dead_code))]
@@ -377,7 +378,8 @@ pub struct ReducedModel {
 
 impl ReducedModel {
     /// Builds the reduced model on the rigid-body mode plus the `modes` lowest flexible modes of
-    /// the speed-0 free-motor FEM with `elements` link elements (MODEL.md §5.2).
+    /// the speed-0 free-motor FEM with `elements` link elements (MODEL.md §5.2), as solved by
+    /// [`FemModel::modes`].
     ///
     /// # Errors
     /// [`ModelError::InvalidParameter`] for invalid arm parameters, `model.elements` outside
@@ -393,20 +395,41 @@ impl ReducedModel {
                 value: modes as f64,
             });
         }
-        let fem = fem_linear(arm, elements)?;
-        let (values, vectors) = generalized_eigen(&fem.stiffness, &fem.mass, "FEM mass matrix")?;
+        let modal = FemModel::new(arm, elements)?.modes(
+            0.0,
+            Boundary::FreeMotor,
+            Centrifugal::StiffeningSoftening,
+        )?;
         let nb = 2 * elements;
+        if modal.omega_sq.len() < modes {
+            return Err(ModelError::InvalidParameter {
+                name: "model.modes",
+                range: "at most the FEM's flexible free-motor modes",
+                value: modes as f64,
+            });
+        }
         let mut basis = vec![0.0; nb * modes];
         let mut retained = Vec::with_capacity(modes);
+        let fem = fem_linear(arm, elements)?;
         for i in 0..modes {
-            // Index 0 is the rigid-body mode (ω = 0); flexible modes follow.
-            let col = vectors.column(i + 1);
-            // Sign convention: positive tip deflection.
-            let sign = if col[2 + nb - 2] < 0.0 { -1.0 } else { 1.0 };
-            for dof in 0..nb {
-                basis[dof * modes + i] = sign * col[2 + dof];
+            // Columns are the flexible modes (the rigid-body mode is deflated), [θm, θ, η];
+            // their beam parts, scaled to unit link mass (the Ritz space does not depend on
+            // the scaling; unit columns keep the tensors well conditioned), positive tip.
+            let col = DVector::from_fn(nb, |dof, _| modal.vectors[(2 + dof, i)]);
+            let mass = col.dot(&(fem.mass.view((2, 2), (nb, nb)) * &col));
+            if !(mass.is_finite() && mass > 1e-300) {
+                return Err(ModelError::InvalidParameter {
+                    name: "model.modes",
+                    range: "modes that deflect the link",
+                    value: (i + 1) as f64,
+                });
             }
-            retained.push(values[i + 1].max(0.0).sqrt() / (2.0 * std::f64::consts::PI));
+            let sign = if col[nb - 2] < 0.0 { -1.0 } else { 1.0 };
+            let scale = sign / mass.sqrt();
+            for dof in 0..nb {
+                basis[dof * modes + i] = scale * col[dof];
+            }
+            retained.push(modal.omega_sq[i].max(0.0).sqrt() / (2.0 * std::f64::consts::PI));
         }
         Self::build(arm, elements, modes, basis, retained)
     }
@@ -1041,27 +1064,25 @@ mod tests {
     }
 
     #[test]
-    fn clamped_cantilever_limit_matches_textbook() {
-        // Hub locked, mp = Jp = 0: βL = 1.87510, 4.69409 (Meirovitch, Table 8.1). With the
-        // hub and motor inertias huge, the free-motor FEM modes tend to the clamped ones (after
-        // the slow motor-against-hub mode on the joint spring, ω² = k(1/Jm + 1/Jh) ≈ 0).
+    fn clamped_link_modes_match_the_textbook_cantilever() {
+        // Hub-clamped link modes of the full basis, from this module's own quadrature of
+        // Kz and Mw: with mp = Jp = 0 they are the cantilever's, βL = 1.87510, 4.69409,
+        // 7.85476 (Meirovitch, Elements of Vibration Analysis, Table 8.1), to the accuracy of
+        // 20 Hermite elements (error ∝ N⁻⁴: 1.6e-5 on the third mode).
         let arm = ArmParams {
             payload_mass: 0.0,
             payload_inertia: 0.0,
-            hub_inertia: 1e9,
-            motor_inertia: 1e9,
             ..ArmParams::default()
         };
-        let m = ReducedModel::new(&arm, 3, 20).unwrap();
-        assert!(m.retained_frequencies_hz()[0] < 1e-3);
-        let scale =
-            (arm.flexural_rigidity / arm.mass_per_length).sqrt() / (2.0 * std::f64::consts::PI);
-        for (f, bl) in m.retained_frequencies_hz()[1..]
+        let m = ReducedModel::with_full_fem_basis(&arm, 20).unwrap();
+        let scale = (arm.flexural_rigidity / arm.mass_per_length).sqrt();
+        for (w, bl) in m
+            .clamped_omega
             .iter()
-            .zip([1.875_104_07, 4.694_091_13])
+            .zip([1.875_104_07, 4.694_091_13, 7.854_757_44])
         {
             let exact = bl * bl * scale;
-            assert!((f / exact - 1.0).abs() < 1e-5, "{f} vs {exact}");
+            assert!((w / exact - 1.0).abs() < 3e-5, "{w} vs {exact}");
         }
     }
 
