@@ -2,8 +2,20 @@
 //! at 2, 4 and 8 retained modes, in the free-vibration state after a 3 N·m × 2 s spin-up
 //! (hub at ≈ 8.6 rad/s, tip swinging ≈ 0.1 m): the state the node spends its time in.
 //!
-//! Results (2-core shared machine, load average ≈ 11 from parallel builds; medians):
-//! see the project report; absolute numbers swing with load, compare modes side by side.
+//! Results, 2026-12-13, 2-core shared machine under load average ≈ 10–12 from parallel
+//! builds (criterion medians; absolute numbers swing with load, compare side by side):
+//!
+//! | modes | sub-steps | time per 1 ms step | steps/s |
+//! |---|---|---|---|
+//! | 2 | 1 | 4.9–7.6 µs | ≈ 1.5e5 |
+//! | 4 | 1 | 12.3 µs | ≈ 8e4 |
+//! | 8 | 3 | 147 µs | ≈ 7e3 |
+//!
+//! The 1e6 steps/s target at 4 modes is missed: each step is an implicit Gauss–Legendre
+//! solve converged to round-off (≈ 7 simplified-Newton iterations, 2 model evaluations each,
+//! plus an occasional Jacobian refresh); 80 % of the time is in the model evaluation (the
+//! `n⁴` quartic-tensor contraction and the mass-matrix Cholesky). 8 modes also pay 3 sub-steps
+//! (`hω ≤ 0.6` for the 216 Hz mode) and a 40 × 40 iteration matrix.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use sff_twin::model::{Command, Twin, TwinSettings};

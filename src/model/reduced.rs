@@ -692,7 +692,20 @@ impl ReducedModel {
     /// `M(z)` (row-major `(n+1)²`, index 0 = θ) into `w.m`.
     #[inline]
     fn fill_mass(&self, z: &[f64], w: &mut EvalWorkspace) {
-        let n = self.n;
+        match self.n {
+            2 => self.fill_mass_n::<2>(z, w),
+            4 => self.fill_mass_n::<4>(z, w),
+            6 => self.fill_mass_n::<6>(z, w),
+            8 => self.fill_mass_n::<8>(z, w),
+            _ => self.fill_mass_n::<0>(z, w),
+        }
+    }
+
+    /// [`ReducedModel::fill_mass`] with the size `N` known at compile time (`0`: runtime `n`),
+    /// so that the small inner loops unroll.
+    #[inline(always)]
+    fn fill_mass_n<const N: usize>(&self, z: &[f64], w: &mut EvalWorkspace) {
+        let n = if N == 0 { self.n } else { N };
         let n1 = n + 1;
         let z = &z[..n];
         for (r, row) in w.r.iter_mut().zip(self.q4.chunks_exact(n)) {
@@ -803,10 +816,31 @@ impl ReducedModel {
         pdot: &mut [f64],
         w: &mut EvalWorkspace,
     ) -> Option<Powers> {
-        let n = self.n;
+        match self.n {
+            2 => self.derivatives_n::<2>(q, p, torque, forces, qdot, pdot, w),
+            4 => self.derivatives_n::<4>(q, p, torque, forces, qdot, pdot, w),
+            6 => self.derivatives_n::<6>(q, p, torque, forces, qdot, pdot, w),
+            8 => self.derivatives_n::<8>(q, p, torque, forces, qdot, pdot, w),
+            _ => self.derivatives_n::<0>(q, p, torque, forces, qdot, pdot, w),
+        }
+    }
+
+    /// [`ReducedModel::derivatives`] with the size known at compile time (`0`: runtime).
+    #[inline(always)]
+    fn derivatives_n<const N: usize>(
+        &self,
+        q: &[f64],
+        p: &[f64],
+        torque: f64,
+        forces: &DampingForces,
+        qdot: &mut [f64],
+        pdot: &mut [f64],
+        w: &mut EvalWorkspace,
+    ) -> Option<Powers> {
+        let n = if N == 0 { self.n } else { N };
         let n1 = n + 1;
-        let z = &q[2..];
-        self.fill_mass(z, w);
+        let z = &q[2..2 + n];
+        self.fill_mass_n::<N>(z, w);
         if !cholesky_in_place(&mut w.m, n1) {
             return None;
         }
