@@ -13,6 +13,7 @@ use crate::model::ModelError;
 
 pub mod frequencies;
 pub mod run;
+pub mod simulate;
 
 /// `--config FILE` and `-p name:=value`, shared by every subcommand.
 #[derive(Debug, Clone, Default, clap::Args)]
@@ -49,6 +50,8 @@ pub struct Cli {
 enum Command {
     /// Natural frequencies (exact at rest, FEM with centrifugal stiffening when rotating).
     Frequencies(frequencies::FrequenciesArgs),
+    /// Simulate a torque or speed profile offline (CSV samples, JSON summary).
+    Simulate(simulate::SimulateArgs),
     /// The ROS 2 node (also what `sff_twin` with no command starts).
     Run(run::RunArgs),
 }
@@ -94,6 +97,7 @@ fn run(cli: Cli) -> crate::Result<()> {
     let cfg = cli.config.load()?;
     match cli.command {
         Some(Command::Frequencies(args)) => frequencies::run(&cfg, &args),
+        Some(Command::Simulate(args)) => simulate::run(&cfg, &args),
         Some(Command::Run(args)) => crate::ros::run(cfg, args.to_options()?),
         None => crate::ros::run(cfg, run::RunArgs::from_env()?.to_options()?),
     }

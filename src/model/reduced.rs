@@ -49,7 +49,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::model::{ArmParams, Damping, FemModel, ModelError};
+use crate::model::{ArmParams, Boundary, Centrifugal, Damping, FemModel, ModelError};
 
 /// Largest number of link elements accepted.
 pub(crate) const MAX_ELEMENTS: usize = 200;
@@ -118,6 +118,7 @@ pub(crate) struct FemLinear {
     /// Mass matrix `M`.
     pub(crate) mass: DMatrix<f64>,
     /// Stiffness `K(0)`.
+    #[cfg_attr(not(test), allow(dead_code))]
     pub(crate) stiffness: DMatrix<f64>,
     /// Geometric stiffness `G = ∫P̂ N'N'ᵀ` on the beam block (η × η).
     #[cfg_attr(not(test), allow(dead_code))]
@@ -229,6 +230,12 @@ fn first_bad_pivot(m: &DMatrix<f64>) -> usize {
         }
     }
     n
+}
+
+/// `Σ aᵢbᵢ` over the common length.
+#[inline(always)]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 /// In-place Cholesky `a = LLᵀ` of a row-major `n × n` SPD matrix (lower triangle written).
@@ -371,7 +378,8 @@ pub struct ReducedModel {
 
 impl ReducedModel {
     /// Builds the reduced model on the rigid-body mode plus the `modes` lowest flexible modes of
-    /// the speed-0 free-motor FEM with `elements` link elements (MODEL.md §5.2).
+    /// the speed-0 free-motor FEM with `elements` link elements (MODEL.md §5.2), as solved by
+    /// [`FemModel::modes`].
     ///
     /// # Errors
     /// [`ModelError::InvalidParameter`] for invalid arm parameters, `model.elements` outside
@@ -387,20 +395,41 @@ impl ReducedModel {
                 value: modes as f64,
             });
         }
-        let fem = fem_linear(arm, elements)?;
-        let (values, vectors) = generalized_eigen(&fem.stiffness, &fem.mass, "FEM mass matrix")?;
+        let modal = FemModel::new(arm, elements)?.modes(
+            0.0,
+            Boundary::FreeMotor,
+            Centrifugal::StiffeningSoftening,
+        )?;
         let nb = 2 * elements;
+        if modal.omega_sq.len() < modes {
+            return Err(ModelError::InvalidParameter {
+                name: "model.modes",
+                range: "at most the FEM's flexible free-motor modes",
+                value: modes as f64,
+            });
+        }
         let mut basis = vec![0.0; nb * modes];
         let mut retained = Vec::with_capacity(modes);
+        let fem = fem_linear(arm, elements)?;
         for i in 0..modes {
-            // Index 0 is the rigid-body mode (ω = 0); flexible modes follow.
-            let col = vectors.column(i + 1);
-            // Sign convention: positive tip deflection.
-            let sign = if col[2 + nb - 2] < 0.0 { -1.0 } else { 1.0 };
-            for dof in 0..nb {
-                basis[dof * modes + i] = sign * col[2 + dof];
+            // Columns are the flexible modes (the rigid-body mode is deflated), [θm, θ, η];
+            // their beam parts, scaled to unit link mass (the Ritz space does not depend on
+            // the scaling; unit columns keep the tensors well conditioned), positive tip.
+            let col = DVector::from_fn(nb, |dof, _| modal.vectors[(2 + dof, i)]);
+            let mass = col.dot(&(fem.mass.view((2, 2), (nb, nb)) * &col));
+            if !(mass.is_finite() && mass > 1e-300) {
+                return Err(ModelError::InvalidParameter {
+                    name: "model.modes",
+                    range: "modes that deflect the link",
+                    value: (i + 1) as f64,
+                });
             }
-            retained.push(values[i + 1].max(0.0).sqrt() / (2.0 * std::f64::consts::PI));
+            let sign = if col[nb - 2] < 0.0 { -1.0 } else { 1.0 };
+            let scale = sign / mass.sqrt();
+            for dof in 0..nb {
+                basis[dof * modes + i] = scale * col[dof];
+            }
+            retained.push(modal.omega_sq[i].max(0.0).sqrt() / (2.0 * std::f64::consts::PI));
         }
         Self::build(arm, elements, modes, basis, retained)
     }
@@ -663,51 +692,59 @@ impl ReducedModel {
     /// `M(z)` (row-major `(n+1)²`, index 0 = θ) into `w.m`.
     #[inline]
     fn fill_mass(&self, z: &[f64], w: &mut EvalWorkspace) {
-        let n = self.n;
+        match self.n {
+            2 => self.fill_mass_n::<2>(z, w),
+            4 => self.fill_mass_n::<4>(z, w),
+            6 => self.fill_mass_n::<6>(z, w),
+            8 => self.fill_mass_n::<8>(z, w),
+            _ => self.fill_mass_n::<0>(z, w),
+        }
+    }
+
+    /// [`ReducedModel::fill_mass`] with the size `N` known at compile time (`0`: runtime `n`),
+    /// so that the small inner loops unroll.
+    #[inline(always)]
+    fn fill_mass_n<const N: usize>(&self, z: &[f64], w: &mut EvalWorkspace) {
+        let n = if N == 0 { self.n } else { N };
         let n1 = n + 1;
-        for (ijk, r) in w.r.iter_mut().enumerate() {
-            let row = &self.q4[ijk * n..ijk * n + n];
-            *r = row.iter().zip(z).map(|(q, z)| q * z).sum();
+        let z = &z[..n];
+        for (r, row) in w.r.iter_mut().zip(self.q4.chunks_exact(n)) {
+            *r = dot(row, z);
         }
-        for (kj, s) in w.sz.iter_mut().enumerate() {
-            let row = &self.s3[kj * n..kj * n + n];
-            *s = row.iter().zip(z).map(|(q, z)| q * z).sum();
+        for (s, row) in w.sz.iter_mut().zip(self.s3.chunks_exact(n)) {
+            *s = dot(row, z);
         }
-        // M_θθ = J0 + zᵀ(Mw − G)z + ¼ zᵀHz, H_ij = Σ_k R_ijk z_k.
+        // M_θθ = J0 + zᵀ(Mw − G)z + ¼ zᵀHz, H_aj = Σ_k R_ajk z_k.
         let mut quad = 0.0;
         let mut quart = 0.0;
-        for a in 0..n {
+        for (a, ((ra, mwg), hz_out)) in
+            w.r.chunks_exact(n * n)
+                .zip(self.mwg.chunks_exact(n))
+                .zip(w.hz.iter_mut())
+                .enumerate()
+        {
             let mut hz = 0.0;
-            let mut mz = 0.0;
-            for j in 0..n {
-                let mut h = 0.0;
-                for k in 0..n {
-                    h += w.r[(a * n + j) * n + k] * z[k];
-                }
-                hz += h * z[j];
-                mz += self.mwg[a * n + j] * z[j];
+            for (raj, zj) in ra.chunks_exact(n).zip(z) {
+                hz += dot(raj, z) * zj;
             }
-            w.hz[a] = hz;
-            quad += mz * z[a];
+            *hz_out = hz;
+            quad += dot(mwg, z) * z[a];
             quart += hz * z[a];
         }
         w.m[0] = self.j0 + quad + 0.25 * quart;
-        for k in 0..n {
-            let mut s = self.c[k];
-            for j in 0..n {
-                s += w.sz[k * n + j] * z[j];
-            }
+        for (k, szk) in w.sz.chunks_exact(n).enumerate() {
+            let s = self.c[k] + dot(szk, z);
             w.m[1 + k] = s;
             w.m[(1 + k) * n1] = s;
         }
-        // M_zz = Mj + Y, Y_ij = Σ_k R_ikj z_k.
-        for i in 0..n {
-            for j in 0..n {
-                let mut y = 0.0;
-                for k in 0..n {
-                    y += w.r[(i * n + k) * n + j] * z[k];
+        // M_zz = Mj + Y, Y_ij = Σ_k z_k R_ikj.
+        for (i, ri) in w.r.chunks_exact(n * n).enumerate() {
+            let row = &mut w.m[(1 + i) * n1 + 1..(1 + i) * n1 + 1 + n];
+            row.copy_from_slice(&self.mj[i * n..(i + 1) * n]);
+            for (rik, zk) in ri.chunks_exact(n).zip(z) {
+                for (m, r) in row.iter_mut().zip(rik) {
+                    *m += zk * r;
                 }
-                w.m[(1 + i) * n1 + 1 + j] = self.mj[i * n + j] + y;
             }
         }
     }
@@ -779,10 +816,31 @@ impl ReducedModel {
         pdot: &mut [f64],
         w: &mut EvalWorkspace,
     ) -> Option<Powers> {
-        let n = self.n;
+        match self.n {
+            2 => self.derivatives_n::<2>(q, p, torque, forces, qdot, pdot, w),
+            4 => self.derivatives_n::<4>(q, p, torque, forces, qdot, pdot, w),
+            6 => self.derivatives_n::<6>(q, p, torque, forces, qdot, pdot, w),
+            8 => self.derivatives_n::<8>(q, p, torque, forces, qdot, pdot, w),
+            _ => self.derivatives_n::<0>(q, p, torque, forces, qdot, pdot, w),
+        }
+    }
+
+    /// [`ReducedModel::derivatives`] with the size known at compile time (`0`: runtime).
+    #[inline(always)]
+    fn derivatives_n<const N: usize>(
+        &self,
+        q: &[f64],
+        p: &[f64],
+        torque: f64,
+        forces: &DampingForces,
+        qdot: &mut [f64],
+        pdot: &mut [f64],
+        w: &mut EvalWorkspace,
+    ) -> Option<Powers> {
+        let n = if N == 0 { self.n } else { N };
         let n1 = n + 1;
-        let z = &q[2..];
-        self.fill_mass(z, w);
+        let z = &q[2..2 + n];
+        self.fill_mass_n::<N>(z, w);
         if !cholesky_in_place(&mut w.m, n1) {
             return None;
         }
@@ -802,30 +860,23 @@ impl ReducedModel {
         pdot[1] = spring + joint;
         let mut dissipated = joint * rel + motor * thm_dot;
         let half_w2 = 0.5 * th_dot * th_dot;
+        let nn = n * n;
         for a in 0..n {
             // ½θ̇² ∂M_θθ/∂z_a = ½θ̇² (2 (Mw−G)z + Hz)_a
-            let mut mz = 0.0;
-            let mut kzz = 0.0;
-            for j in 0..n {
-                mz += self.mwg[a * n + j] * z[j];
-                kzz += self.kz[a * n + j] * z[j];
-            }
+            let mz = dot(&self.mwg[a * n..(a + 1) * n], z);
+            let kzz = dot(&self.kz[a * n..(a + 1) * n], z);
             let mut g = half_w2 * (2.0 * mz + w.hz[a]);
             // θ̇ ż·∂M_θz/∂z_a = 2θ̇ Σ_k ż_k Sz_ka
             let mut s = 0.0;
-            for kk in 0..n {
-                s += zd[kk] * w.sz[kk * n + a];
+            for (szk, zdk) in w.sz.chunks_exact(n).zip(zd) {
+                s += zdk * szk[a];
             }
             g += 2.0 * th_dot * s;
-            // ½ żᵀ ∂Y/∂z_a ż = Σ_ij ż_i ż_j R_iaj
+            // ½ żᵀ ∂Y/∂z_a ż = Σ_i ż_i Σ_j R_iaj ż_j
             let mut y = 0.0;
-            for i in 0..n {
-                let base = (i * n + a) * n;
-                let mut t = 0.0;
-                for j in 0..n {
-                    t += w.r[base + j] * zd[j];
-                }
-                y += t * zd[i];
+            for (i, zdi) in zd.iter().enumerate() {
+                let base = i * nn + a * n;
+                y += zdi * dot(&w.r[base..base + n], zd);
             }
             g += y;
             pdot[2 + a] = g - kzz;
@@ -1047,27 +1098,25 @@ mod tests {
     }
 
     #[test]
-    fn clamped_cantilever_limit_matches_textbook() {
-        // Hub locked, mp = Jp = 0: βL = 1.87510, 4.69409 (Meirovitch, Table 8.1). With the
-        // hub and motor inertias huge, the free-motor FEM modes tend to the clamped ones (after
-        // the slow motor-against-hub mode on the joint spring, ω² = k(1/Jm + 1/Jh) ≈ 0).
+    fn clamped_link_modes_match_the_textbook_cantilever() {
+        // Hub-clamped link modes of the full basis, from this module's own quadrature of
+        // Kz and Mw: with mp = Jp = 0 they are the cantilever's, βL = 1.87510, 4.69409,
+        // 7.85476 (Meirovitch, Elements of Vibration Analysis, Table 8.1), to the accuracy of
+        // 20 Hermite elements (error ∝ N⁻⁴: 1.6e-5 on the third mode).
         let arm = ArmParams {
             payload_mass: 0.0,
             payload_inertia: 0.0,
-            hub_inertia: 1e9,
-            motor_inertia: 1e9,
             ..ArmParams::default()
         };
-        let m = ReducedModel::new(&arm, 3, 20).unwrap();
-        assert!(m.retained_frequencies_hz()[0] < 1e-3);
-        let scale =
-            (arm.flexural_rigidity / arm.mass_per_length).sqrt() / (2.0 * std::f64::consts::PI);
-        for (f, bl) in m.retained_frequencies_hz()[1..]
+        let m = ReducedModel::with_full_fem_basis(&arm, 20).unwrap();
+        let scale = (arm.flexural_rigidity / arm.mass_per_length).sqrt();
+        for (w, bl) in m
+            .clamped_omega
             .iter()
-            .zip([1.875_104_07, 4.694_091_13])
+            .zip([1.875_104_07, 4.694_091_13, 7.854_757_44])
         {
             let exact = bl * bl * scale;
-            assert!((f / exact - 1.0).abs() < 1e-5, "{f} vs {exact}");
+            assert!((w / exact - 1.0).abs() < 3e-5, "{w} vs {exact}");
         }
     }
 
@@ -1144,6 +1193,86 @@ mod tests {
             for (i, f) in model.retained_frequencies_hz().iter().enumerate() {
                 let fr = w2[i + 1].sqrt() / (2.0 * std::f64::consts::PI);
                 assert!((fr / f - 1.0).abs() < 1e-9, "mode {i}: {fr} vs {f}");
+            }
+        }
+    }
+
+    #[test]
+    fn linearisation_about_steady_rotation_is_the_fem_with_softening() {
+        // Finite-difference Jacobian of the Hamiltonian equations at θ̇ = Ω, z = 0 must be
+        // [[0, M0⁻¹], [−K(Ω), 0]] with K_zz(Ω) = Eᵀ(Kb + Ω²(G − Mw))E, the §4.2 FEM with
+        // softening projected on the basis E (matrices from the link assembly).
+        let arm = ArmParams::default();
+        let elements = 8;
+        let model = ReducedModel::new(&arm, 4, elements).unwrap();
+        let fem = fem_linear(&arm, elements).unwrap();
+        let n = model.n;
+        let d = model.dofs();
+        let e = DMatrix::from_row_slice(2 * elements, n, &model.basis);
+        let omega = 10.0;
+        let kb = fem
+            .stiffness
+            .view((2, 2), (2 * elements, 2 * elements))
+            .into_owned();
+        let kzz = e.transpose() * (kb + omega * omega * (&fem.geometric - &fem.mass_w)) * &e;
+        let mut full = DMatrix::zeros(2 + 2 * elements, d);
+        full[(0, 0)] = 1.0;
+        full[(1, 1)] = 1.0;
+        full.view_mut((2, 2), (2 * elements, n)).copy_from(&e);
+        let m0 = full.transpose() * &fem.mass * &full;
+        let minv = m0.clone().try_inverse().unwrap();
+        // Steady rotation state.
+        let mut y = vec![0.0; 2 * d];
+        let mut qdot = vec![0.0; d];
+        qdot[0] = omega;
+        qdot[1] = omega;
+        let mut p = vec![0.0; d];
+        model.momenta(&y[..d], &qdot, &mut p);
+        y[d..].copy_from_slice(&p);
+        let forces = model.damping_forces(&Damping::default()).unwrap();
+        let mut w = model.workspace();
+        let f = |y: &[f64], w: &mut EvalWorkspace| {
+            let mut out = vec![0.0; 2 * d];
+            let (fq, fp) = out.split_at_mut(d);
+            model
+                .derivatives(&y[..d], &y[d..], 0.0, &forces, fq, fp, w)
+                .unwrap();
+            out
+        };
+        let f0 = f(&y, &mut w);
+        // Steady rotation is an equilibrium of the deformation.
+        for a in 0..n {
+            assert!(f0[d + 2 + a].abs() < 1e-12);
+        }
+        let h = 1e-6;
+        for j in 0..2 * d {
+            let mut yp = y.clone();
+            let mut ym = y.clone();
+            yp[j] += h;
+            ym[j] -= h;
+            let (fp, fm) = (f(&yp, &mut w), f(&ym, &mut w));
+            for i in 0..2 * d {
+                let num = (fp[i] - fm[i]) / (2.0 * h);
+                let exact = match (i < d, j < d) {
+                    (true, true) => 0.0,
+                    (true, false) => minv[(i, j - d)],
+                    (false, true) => {
+                        let (r, c) = (i - d, j);
+                        if r < 2 || c < 2 {
+                            let k = arm.joint_stiffness;
+                            let kk = [[k, -k], [-k, k]];
+                            if r < 2 && c < 2 { -kk[r][c] } else { 0.0 }
+                        } else {
+                            -kzz[(r - 2, c - 2)]
+                        }
+                    }
+                    (false, false) => 0.0,
+                };
+                let scale = 1.0 + exact.abs();
+                assert!(
+                    (num - exact).abs() < 1e-5 * scale,
+                    "J[{i}][{j}] = {num}, §4.2 gives {exact}"
+                );
             }
         }
     }
