@@ -8,6 +8,7 @@
 //! - [`model`]: the pure physics (parameters, exact and FEM natural frequencies, the reduced
 //!   modal model and its integrator). No I/O.
 //! - [`config`]: the ROS-parameter-file configuration, its validation and `-p` overrides.
+//! - [`plot`]: Campbell diagrams, mode shapes and time histories as SVG or PNG.
 //! - [`cli`]: the command line of the `sff_twin` binary.
 //! - [`error`]: the crate's error type.
 
@@ -15,5 +16,6 @@ pub mod cli;
 pub mod config;
 pub mod error;
 pub mod model;
+pub mod plot;
 
 pub use error::{Error, Result};

@@ -11,7 +11,9 @@ use clap::{Parser, Subcommand};
 use crate::config::Config;
 use crate::model::ModelError;
 
+pub mod campbell;
 pub mod frequencies;
+pub mod modes;
 
 /// `--config FILE` and `-p name:=value`, shared by every subcommand.
 #[derive(Debug, Clone, Default, clap::Args)]
@@ -48,6 +50,10 @@ pub struct Cli {
 enum Command {
     /// Natural frequencies (exact at rest, FEM with centrifugal stiffening when rotating).
     Frequencies(frequencies::FrequenciesArgs),
+    /// Campbell diagram: natural frequencies against hub speed, as SVG or PNG.
+    Campbell(campbell::CampbellArgs),
+    /// Mode shapes of the arm at rest (exact solution), as SVG or PNG.
+    Modes(modes::ModesArgs),
 }
 
 /// Whether an error is the user's input (exit status 2) rather than a failure (1).
@@ -84,6 +90,8 @@ fn run(cli: Cli) -> crate::Result<()> {
     let cfg = cli.config.load()?;
     match cli.command {
         Some(Command::Frequencies(args)) => frequencies::run(&cfg, &args),
+        Some(Command::Campbell(args)) => campbell::run(&cfg, &args),
+        Some(Command::Modes(args)) => modes::run(&cfg, &args),
         None => Err(crate::Error::Usage("no command given".into())),
     }
 }
