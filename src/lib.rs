@@ -17,5 +17,6 @@ pub mod config;
 pub mod error;
 pub mod model;
 pub mod plot;
+pub mod profile;
 
 pub use error::{Error, Result};

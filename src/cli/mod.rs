@@ -14,6 +14,7 @@ use crate::model::ModelError;
 pub mod campbell;
 pub mod frequencies;
 pub mod modes;
+pub mod simulate;
 
 /// `--config FILE` and `-p name:=value`, shared by every subcommand.
 #[derive(Debug, Clone, Default, clap::Args)]
