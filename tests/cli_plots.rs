@@ -659,3 +659,55 @@ fn bad_flags_exit_2_naming_flag_range_and_value() {
         &["modes", "3"],
     );
 }
+
+#[test]
+fn simulate_plot_draws_every_sample_of_the_run() {
+    use sff_twin::cli::simulate::{SimulateArgs, simulate};
+    use sff_twin::profile::TorqueProfile;
+    let dir = Scratch::new("simulate");
+    let csv = dir.file("run.csv");
+    let svg_path = dir.file("run.svg");
+    let mut args = SimulateArgs {
+        duration: 2.0,
+        torque: Some(TorqueProfile::parse("pulse:1:0.5").unwrap()),
+        speed: None,
+        out: Some(csv.clone()),
+        sample_rate: Some(100.0),
+        json: true,
+        plot: Some(dir.file("run.gif")),
+    };
+    let cfg = Config::default();
+    let e = simulate(&cfg, &args).unwrap_err().to_string();
+    assert!(
+        e.contains("--plot") && e.contains("run.gif") && e.contains(".svg or .png"),
+        "{e}"
+    );
+    assert!(
+        !csv.exists(),
+        "a refused --plot must stop the run before it writes"
+    );
+
+    args.plot = Some(svg_path.clone());
+    simulate(&cfg, &args).unwrap();
+    let (w, h) = sff_twin::plot::HistoryPlot::SIZE_PX;
+    let svg = Svg::load(&svg_path, w, h);
+    let rows = std::fs::read_to_string(&csv).unwrap().lines().count() - 1;
+    assert_eq!(rows, 201);
+    for c in &SERIES_COLOURS[..3] {
+        let curves = svg.curves(&hex(*c), 100);
+        assert_eq!(curves.len(), 1, "{c:?}");
+        // The plot holds the CSV's samples: the same count, so the same instants.
+        assert_eq!(curves[0].len(), rows);
+    }
+    // The torque panel shows the pulse: two levels, 1 N·m for t < 0.5 s and 0 after, so the
+    // curve's pixels take two heights with the step after the first quarter of the samples
+    // (sample 0 is the state before the first step, when no torque has been applied yet).
+    let torque = &svg.curves(&hex(SERIES_COLOURS[2]), 100)[0];
+    let high = torque[1].1;
+    let low = torque[rows - 1].1;
+    assert_eq!(torque[0].1, low);
+    assert!(low > high + 50.0, "1 N·m above 0 N·m: {high} vs {low}");
+    assert!(torque[1..].iter().all(|p| p.1 == high || p.1 == low));
+    let step = 1 + torque[1..].iter().position(|p| p.1 == low).unwrap();
+    assert!((50..=51).contains(&step), "step at sample {step}");
+}

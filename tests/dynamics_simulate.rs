@@ -14,6 +14,7 @@ fn args(duration: f64, torque: &str) -> SimulateArgs {
         out: None,
         sample_rate: None,
         json: true,
+        plot: None,
     }
 }
 
@@ -91,6 +92,7 @@ fn speed_command_reaches_the_setpoint() {
         out: None,
         sample_rate: None,
         json: false,
+        plot: None,
     };
     let s = simulate(&cfg, &a).unwrap();
     assert!(

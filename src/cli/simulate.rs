@@ -11,6 +11,7 @@ use std::time::Instant;
 
 use crate::config::Config;
 use crate::model::{Command, Twin, TwinSettings};
+use crate::plot::HistoryPlot;
 use crate::profile::{SpeedProfile, TorqueProfile};
 use crate::{Error, Result};
 
@@ -36,6 +37,10 @@ pub struct SimulateArgs {
     /// Print a JSON summary on stdout.
     #[arg(long)]
     pub json: bool,
+    /// Plot hub angle, tip deflection and torque against time (at the CSV sample rate) to
+    /// this file: .svg or .png.
+    #[arg(long, value_name = "FILE")]
+    pub plot: Option<PathBuf>,
 }
 
 /// The JSON summary of a run.
@@ -129,6 +134,7 @@ pub fn simulate(cfg: &Config, args: &SimulateArgs) -> Result<Summary> {
         )));
     }
     let decimation = ((rate / sample_rate).round() as u64).max(1);
+    let mut plot = args.plot.as_deref().map(HistoryPlot::new).transpose()?;
     let steps = (args.duration * rate).round() as u64;
     let mut writer = match &args.out {
         Some(path) => {
@@ -149,6 +155,13 @@ pub fn simulate(cfg: &Config, args: &SimulateArgs) -> Result<Summary> {
             .and_then(|_| row(w, &twin))
             .map_err(|e| io_err(path, e))?;
     }
+    let mut record = |twin: &Twin| {
+        if let Some(p) = plot.as_mut() {
+            let o = twin.outputs();
+            p.push(o.time, o.hub_angle, o.tip_deflection, o.torque);
+        }
+    };
+    record(&twin);
     let e0 = twin.energy();
     let mut e_max = e0.abs();
     let mut peak = 0.0f64;
@@ -175,15 +188,19 @@ pub fn simulate(cfg: &Config, args: &SimulateArgs) -> Result<Summary> {
             let scale = if p_ref > 0.0 { p_ref } else { 1.0 };
             drift = drift.max((twin.momentum_residual() - p_ref_res).abs() / scale);
         }
-        if (k + 1) % decimation == 0
-            && let Some((w, path)) = writer.as_mut()
-        {
-            row(w, &twin).map_err(|e| io_err(path, e))?;
+        if (k + 1) % decimation == 0 {
+            record(&twin);
+            if let Some((w, path)) = writer.as_mut() {
+                row(w, &twin).map_err(|e| io_err(path, e))?;
+            }
         }
     }
     let wall = start.elapsed().as_secs_f64();
     if let Some((w, path)) = writer.as_mut() {
         w.flush().map_err(|e| io_err(path, e))?;
+    }
+    if let Some(p) = &plot {
+        p.write()?;
     }
     let scale = if e_max > 0.0 { e_max } else { 1.0 };
     Ok(Summary {

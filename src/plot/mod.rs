@@ -13,7 +13,7 @@ mod shapes;
 use plotters::style::RGBColor;
 
 pub use campbell::{CampbellCurves, CampbellDiagram, MAX_CAMPBELL_POINTS, SpeedRange, campbell};
-pub use history::{TimeHistory, time_history};
+pub use history::{HistoryPlot, TimeHistory, time_history};
 pub use output::{ImageFormat, MAX_SIZE_PX, MIN_SIZE_PX, PlotFile, parse_size};
 pub use shapes::{ModeShape, ModeShapes, SHAPE_SAMPLES, mode_shapes};
 
