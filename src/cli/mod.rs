@@ -11,8 +11,10 @@ use clap::{Parser, Subcommand};
 use crate::config::Config;
 use crate::model::ModelError;
 
+pub mod campbell;
 pub mod frequencies;
 pub mod run;
+pub mod modes;
 pub mod simulate;
 
 /// `--config FILE` and `-p name:=value`, shared by every subcommand.
@@ -54,6 +56,10 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// The ROS 2 node (also what `sff_twin` with no command starts).
     Run(run::RunArgs),
+    /// Campbell diagram: natural frequencies against hub speed, as SVG or PNG.
+    Campbell(campbell::CampbellArgs),
+    /// Mode shapes of the arm at rest (exact solution), as SVG or PNG.
+    Modes(modes::ModesArgs),
 }
 
 /// Whether an error is the user's input (exit status 2) rather than a failure (1).
@@ -100,5 +106,7 @@ fn run(cli: Cli) -> crate::Result<()> {
         Some(Command::Simulate(args)) => simulate::run(&cfg, &args),
         Some(Command::Run(args)) => crate::ros::run(cfg, args.to_options()?),
         None => crate::ros::run(cfg, run::RunArgs::from_env()?.to_options()?),
+        Some(Command::Campbell(args)) => campbell::run(&cfg, &args),
+        Some(Command::Modes(args)) => modes::run(&cfg, &args),
     }
 }
