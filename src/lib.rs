@@ -16,6 +16,7 @@ pub mod cli;
 pub mod config;
 pub mod error;
 pub mod model;
+pub mod profile;
 pub mod ros;
 
 pub use error::{Error, Result};

@@ -13,6 +13,7 @@ use crate::model::ModelError;
 
 pub mod frequencies;
 pub mod run;
+pub mod simulate;
 
 /// `--config FILE` and `-p name:=value`, shared by every subcommand.
 #[derive(Debug, Clone, Default, clap::Args)]

@@ -609,3 +609,6 @@ pub(crate) fn is_root() -> bool {
 pub(crate) fn secs(s: f64) -> Duration {
     Duration::from_secs_f64(s)
 }
+
+mod dynamics;
+pub(crate) use dynamics::*;
