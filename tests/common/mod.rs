@@ -611,4 +611,8 @@ pub(crate) fn secs(s: f64) -> Duration {
 }
 
 mod dynamics;
+#[allow(
+    unused_imports,
+    reason = "the spectral helpers are used by the dynamics tests only"
+)]
 pub(crate) use dynamics::*;
