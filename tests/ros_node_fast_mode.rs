@@ -13,29 +13,11 @@ use common::{Bench, ensure_rclpy};
 use node_support::*;
 use serde_json::json;
 
-/// Simulation time covered, wall time covered (receive times) and count of the `n`-th dump.
-fn clock_span(ev: &[serde_json::Value], n: usize) -> (f64, f64, usize) {
-    let all = dump(ev, "/clock", n);
-    let c = |m: &serde_json::Value| num(&m["clock"]["sec"]) + num(&m["clock"]["nanosec"]) * 1e-9;
-    let times: Vec<f64> = all.iter().map(|m| c(m)).collect();
-    assert!(times.windows(2).all(|w| w[1] >= w[0]), "clock went back");
-    let stamps: Vec<f64> = ev
-        .iter()
-        .filter(|e| e["event"] == "messages" && e["topic"] == "/clock")
-        .nth(n)
-        .unwrap()["messages"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|m| num(&m["t"]))
-        .collect();
-    (
-        times.last().unwrap() - times[0],
-        stamps.last().unwrap() - stamps[0],
-        times.len(),
-    )
-}
-
+/// Simulation time and wall time between two reads of the latest `/clock`, 3 s apart, and
+/// the number of `/clock` messages received.
+///
+/// The subscription keeps only the newest message (reliable, depth 1), so what is read is
+/// current, not a backlog a loaded subscriber is still working through.
 fn run(args: &[&str]) -> (f64, f64, usize) {
     let Some(rclpy) = ensure_rclpy() else {
         return (f64::NAN, f64::NAN, 0);
@@ -44,15 +26,28 @@ fn run(args: &[&str]) -> (f64, f64, usize) {
     let _twin = start_twin(&bench, args);
     let steps = vec![
         json!({"op": "subscribe", "topic": "/clock", "type": "rosgraph_msgs/msg/Clock",
-               "reliability": "best_effort", "depth": 10}),
+               "reliability": "reliable", "depth": 1}),
         json!({"op": "wait_topic", "topic": "/clock", "count": 5, "timeout": 30.0}),
-        json!({"op": "dump", "topic": "/clock"}),
+        spin(0.5),
+        last("/clock"),
         spin(3.0),
+        last("/clock"),
         json!({"op": "dump", "topic": "/clock"}),
     ];
     let ev = session(&bench, &steps, 60.0);
-    // The second dump: three seconds of steady running.
-    clock_span(&ev, 1)
+    let reads: Vec<&serde_json::Value> = ev
+        .iter()
+        .filter(|e| e["event"] == "message" && e["topic"] == "/clock")
+        .collect();
+    let c = |m: &serde_json::Value| num(&m["clock"]["sec"]) + num(&m["clock"]["nanosec"]) * 1e-9;
+    let between = dump(&ev, "/clock", 0);
+    let times: Vec<f64> = between.iter().map(|m| c(m)).collect();
+    assert!(times.windows(2).all(|w| w[1] >= w[0]), "clock went back");
+    (
+        c(&reads[1]["message"]) - c(&reads[0]["message"]),
+        num(&reads[1]["t"]) - num(&reads[0]["t"]),
+        times.len(),
+    )
 }
 
 #[test]

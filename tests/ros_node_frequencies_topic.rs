@@ -1,11 +1,13 @@
 //! `natural_frequencies` follows the arm: a late subscriber gets the current message at once
 //! (transient-local), and while the speed servo spins the hub up the message is re-published
 //! whenever the hub speed has moved by more than `frequencies.republish_step` (0.1 rad/s by
-//! default), with the frequencies the service gives for that speed and centrifugal
-//! stiffening raising them above the speed-0 values.
+//! default) since the last one, for exactly the speed the twin is at, with centrifugal
+//! stiffening raising every frequency above its speed-0 value.
 //!
-//! A topic published once at start (or volatile), one that missed speed changes, or one
-//! computed with another model than the service fails here.
+//! The twin is paused and stepped in 0.1 s chunks with wall time in between, so what is
+//! checked is the re-publication rule, not how soon a normal-priority task gets the CPU on a
+//! loaded machine. A topic published once at start (or volatile), one that missed a speed
+//! change or reported another speed, or one computed without the rotation fails here.
 
 mod common;
 mod node_support;
@@ -16,13 +18,15 @@ use serde_json::json;
 
 /// `frequencies.republish_step` default (config/default.yaml) [rad/s].
 const STEP: f64 = 0.1;
+/// Chunks of 100 physics steps the hub is spun up in.
+const CHUNKS: usize = 12;
 
 #[test]
 fn frequencies_are_latched_and_follow_the_hub_speed() {
     let Some(rclpy) = ensure_rclpy() else { return };
     let bench = Bench::new(rclpy);
-    let _twin = start_twin(&bench, &[]);
-    let speed_cmds: Vec<_> = (0..60).map(|_| json!({"data": 5.0})).collect();
+    // The speed command is held while the twin is stepped (no deadman for this test).
+    let _twin = start_twin(&bench, &["-p", "command.timeout_s:=0.0"]);
     let mut steps = opening();
     steps.extend([
         spin(1.0),
@@ -31,10 +35,19 @@ fn frequencies_are_latched_and_follow_the_hub_speed() {
                "depth": 1}),
         json!({"op": "wait_topic", "topic": "/natural_frequencies", "count": 1, "timeout": 5.0}),
         json!({"op": "dump", "topic": "/natural_frequencies"}),
+        pause(true),
         json!({"op": "publish", "topic": "/hub_speed_cmd", "type": "std_msgs/msg/Float64",
-               "messages": speed_cmds, "period": 0.05}),
-        json!({"op": "dump", "topic": "/natural_frequencies"}),
+               "messages": [{"data": 5.0}, {"data": 5.0}, {"data": 5.0}], "period": 0.05}),
+        spin(0.3),
     ]);
+    // Spin up in chunks of 100 steps (0.1 s, the hub gaining at most ~0.4 rad/s each), with
+    // wall time in between for the publisher, which looks at the hub speed every 50 ms.
+    for _ in 0..CHUNKS {
+        steps.push(step(100));
+        steps.push(spin(0.4));
+        steps.push(last("/joint_states"));
+    }
+    steps.push(json!({"op": "dump", "topic": "/natural_frequencies"}));
     let ev = session(&bench, &steps, 60.0);
     let latched = dump(&ev, "/natural_frequencies", 0);
     assert!(
@@ -64,13 +77,28 @@ fn frequencies_are_latched_and_follow_the_hub_speed() {
         moving.len()
     );
     let top = speeds.iter().cloned().fold(f64::MIN, f64::max);
-    assert!(top > 2.0, "hub never spun up: {speeds:?}");
-    // Re-published on every move beyond the step: no two consecutive messages further apart
-    // than the step plus what the hub gains between two 50 ms polls at this acceleration.
-    for w in moving.windows(2) {
-        let (a, b) = (num(&w[0]["hub_speed"]), num(&w[1]["hub_speed"]));
-        assert!((b - a).abs() < 10.0 * STEP, "jump {a} -> {b} rad/s");
+    assert!(top > 1.0, "hub never spun up: {speeds:?}");
+    // Re-published after every chunk that moved the hub by more than the step since the last
+    // message, with exactly the hub speed the twin stopped at (joint_states velocity[1]).
+    let ends: Vec<f64> = messages(&ev, "/joint_states")
+        .iter()
+        .map(|m| num(&m["velocity"][1]))
+        .collect();
+    assert_eq!(ends.len(), CHUNKS);
+    let mut published = 0.0;
+    let mut due = 0;
+    for h in &ends {
+        if (h - published).abs() > STEP {
+            due += 1;
+            assert!(
+                speeds.contains(h),
+                "hub at {h} rad/s ({} from the last message) not re-published: {speeds:?}",
+                h - published
+            );
+            published = *h;
+        }
     }
+    assert!(due >= 5, "the hub hardly moved: {ends:?}");
     // Stiffening: at the highest speed every frequency is above its speed-0 value.
     let fastest = moving
         .iter()

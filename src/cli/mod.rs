@@ -52,6 +52,8 @@ enum Command {
     Frequencies(frequencies::FrequenciesArgs),
     /// The ROS 2 node (also what `sff_twin` with no command starts).
     Run(run::RunArgs),
+    /// Runs the twin offline under a torque profile or a speed set-point.
+    Simulate(simulate::SimulateArgs),
 }
 
 /// Whether an error is the user's input (exit status 2) rather than a failure (1).
@@ -96,6 +98,7 @@ fn run(cli: Cli) -> crate::Result<()> {
     match cli.command {
         Some(Command::Frequencies(args)) => frequencies::run(&cfg, &args),
         Some(Command::Run(args)) => crate::ros::run(cfg, args.to_options()?),
+        Some(Command::Simulate(args)) => simulate::run(&cfg, &args),
         None => crate::ros::run(cfg, run::RunArgs::from_env()?.to_options()?),
     }
 }

@@ -522,13 +522,19 @@ async fn serve_node<P: Plant + 'static>(
     let context =
         Context::with_options(ContextOptions::new().domain_id(opts.domain_id)).map_err(ros_err)?;
     // RustDDS sends every sample from its participant event-loop thread: at normal priority
-    // on a loaded machine that thread, not the loop, decides when samples reach the wire.
-    match request_fifo_for_threads("RustDDS", TRANSPORT_PRIORITY) {
-        Ok(n) => log::info!("{n} middleware threads run under SCHED_FIFO {TRANSPORT_PRIORITY}"),
-        Err(e) => log::warn!(
-            "SCHED_FIFO {TRANSPORT_PRIORITY} refused for the middleware threads ({e}); samples \
-             may reach the wire late under load"
-        ),
+    // on a loaded machine that thread, not the loop, decides when samples reach the wire. Not
+    // when the loop runs unthrottled: the middleware is then busy all the time, and a
+    // real-time thread that never rests would starve the machine.
+    if !matches!(pacing_of(&cfg), Pacing::Fast { factor } if factor == 0.0) {
+        match request_fifo_for_threads("RustDDS", TRANSPORT_PRIORITY) {
+            Ok(n) => {
+                log::info!("{n} middleware threads run under SCHED_FIFO {TRANSPORT_PRIORITY}")
+            }
+            Err(e) => log::warn!(
+                "SCHED_FIFO {TRANSPORT_PRIORITY} refused for the middleware threads ({e}); \
+                 samples may reach the wire late under load"
+            ),
+        }
     }
     let mut node_options = NodeOptions::new().enable_rosout(true);
     for (name, value) in params::declared(&cfg) {

@@ -177,8 +177,8 @@ pub enum Control<M> {
     Reset,
     /// `true` pauses, `false` resumes.
     Pause(bool),
-    /// While paused, advance exactly `steps` steps; the reply is the new simulation time [s]
-    /// or the reason for refusing.
+    /// While paused, advance exactly `steps` steps and publish the state reached (once); the
+    /// reply is the new simulation time [s] or the reason for refusing.
     Step {
         /// Number of physics steps.
         steps: u32,
@@ -383,6 +383,22 @@ pub fn request_fifo(priority: i32) -> std::io::Result<()> {
     }
 }
 
+/// Returns the calling thread to normal (`SCHED_OTHER`) scheduling.
+///
+/// # Errors
+/// The OS error when refused.
+pub fn request_normal() -> std::io::Result<()> {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: `pthread_self` is the calling thread; `param` is a valid sched_param.
+    let rc =
+        unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_OTHER, &param) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::from_raw_os_error(rc))
+    }
+}
+
 /// `SCHED_FIFO` priority of the loop, as ros2_control's controller manager uses.
 pub const FIFO_PRIORITY: i32 = 50;
 
@@ -506,20 +522,7 @@ impl<P: Plant, S: Sink> RtLoop<P, S> {
 
     /// Runs until [`Control::Shutdown`] or until every sender is gone.
     pub fn run(mut self) {
-        if self.timing.realtime_priority {
-            match request_fifo(FIFO_PRIORITY) {
-                Ok(()) => {
-                    self.stats
-                        .realtime_scheduling
-                        .store(true, Ordering::Relaxed);
-                    log::info!("real-time loop runs under SCHED_FIFO priority {FIFO_PRIORITY}");
-                }
-                Err(e) => log::warn!(
-                    "SCHED_FIFO priority {FIFO_PRIORITY} refused ({e}); the loop runs at normal \
-                     priority and its timing jitter will be larger"
-                ),
-            }
-        }
+        self.apply_scheduling();
         self.publish_now();
         self.anchor(monotonic_ns());
         let mut last_paused_clock = 0_i64;
@@ -550,7 +553,7 @@ impl<P: Plant, S: Sink> RtLoop<P, S> {
             if self.paused {
                 continue;
             }
-            self.tick();
+            self.tick(true);
             if let Some(period) = self.period_ns() {
                 let due = self.anchor_ns + (self.anchor_steps as f64 * period) as i64;
                 let now = monotonic_ns();
@@ -569,6 +572,41 @@ impl<P: Plant, S: Sink> RtLoop<P, S> {
                     self.stats.max_late_ns.fetch_max(late, Ordering::Relaxed);
                 }
             }
+        }
+    }
+
+    /// `SCHED_FIFO` while the loop is paced (it sleeps between steps, so it only takes the
+    /// CPU when a step is due); normal scheduling when it runs as fast as possible, where a
+    /// real-time thread that never sleeps would starve every other process on the machine.
+    fn apply_scheduling(&mut self) {
+        let want_fifo = self.timing.realtime_priority && self.period_ns().is_some();
+        let have_fifo = self.stats.realtime_scheduling.load(Ordering::Relaxed);
+        if want_fifo == have_fifo {
+            return;
+        }
+        let result = if want_fifo {
+            request_fifo(FIFO_PRIORITY)
+        } else {
+            request_normal()
+        };
+        match (want_fifo, result) {
+            (true, Ok(())) => {
+                self.stats
+                    .realtime_scheduling
+                    .store(true, Ordering::Relaxed);
+                log::info!("real-time loop runs under SCHED_FIFO priority {FIFO_PRIORITY}");
+            }
+            (true, Err(e)) => log::warn!(
+                "SCHED_FIFO priority {FIFO_PRIORITY} refused ({e}); the loop runs at normal \
+                 priority and its timing jitter will be larger"
+            ),
+            (false, Ok(())) => {
+                self.stats
+                    .realtime_scheduling
+                    .store(false, Ordering::Relaxed);
+                log::info!("unthrottled loop runs at normal priority");
+            }
+            (false, Err(e)) => log::warn!("could not return the loop to normal priority: {e}"),
         }
     }
 
@@ -628,8 +666,10 @@ impl<P: Plant, S: Sink> RtLoop<P, S> {
             }
             Control::Step { steps, reply } => {
                 let answer = if self.paused {
+                    // One publication for the whole batch: a burst of intermediate samples
+                    // would overrun the reliable send window and could drop the final one.
                     for _ in 0..steps {
-                        self.tick();
+                        self.tick(false);
                     }
                     self.publish_now();
                     Ok(self.plant.time())
@@ -661,6 +701,7 @@ impl<P: Plant, S: Sink> RtLoop<P, S> {
             }
             Control::Pacing(p) => {
                 self.timing.pacing = p;
+                self.apply_scheduling();
                 self.anchor(monotonic_ns());
             }
             Control::Limits(l) => self.limits = l,
@@ -695,8 +736,8 @@ impl<P: Plant, S: Sink> RtLoop<P, S> {
         }
     }
 
-    /// One physics step, and a publish when the schedule says so.
-    fn tick(&mut self) {
+    /// One physics step, and (with `publish`) a publication when the schedule says so.
+    fn tick(&mut self, publish: bool) {
         let drive = self.current_drive();
         if let Err(e) = self.plant.step(drive) {
             self.note_error(&format!("{e}; the command is set to zero torque"));
@@ -713,7 +754,7 @@ impl<P: Plant, S: Sink> RtLoop<P, S> {
         // jitter at most one physics step when the rates are not commensurate).
         let ratio = self.timing.publish_rate_hz / self.timing.physics_rate_hz;
         let n = self.total_steps as f64;
-        if (n * ratio + 1e-9).floor() > ((n - 1.0) * ratio + 1e-9).floor() {
+        if publish && (n * ratio + 1e-9).floor() > ((n - 1.0) * ratio + 1e-9).floor() {
             self.publish_now();
         } else {
             self.update_stats_only();

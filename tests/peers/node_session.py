@@ -11,7 +11,8 @@
 - ``{"op": "publish", "topic": T, "type": ..., "messages": [{...}, ...], "period": s}``:
   waits for the twin's subscription to match, settles ``settle`` s, publishes each message;
 - ``{"op": "spin", "seconds": s}``: processes callbacks for s seconds;
-- ``{"op": "last", "topic": T}``: event ``message`` with the latest message of T;
+- ``{"op": "last", "topic": T}``: event ``message`` with the latest message of T and the
+  peer's monotonic time ``t``;
 - ``{"op": "until", "topic": T, "field": "a.b", "index": i, "equals": v, "timeout": s}``:
   spins until the latest message has that value, then reports it;
 - ``{"op": "dump", "topic": T}``: event ``messages`` with every message recorded (and clears);
@@ -146,7 +147,7 @@ class Session:
             peerlib.emit("spun", seconds=step["seconds"])
         elif op == "last":
             m = self.latest(step["topic"])
-            peerlib.emit("message", topic=step["topic"],
+            peerlib.emit("message", topic=step["topic"], t=time.monotonic(),
                          message=None if m is None else peerlib.plain(m))
         elif op == "until":
             def ok():
