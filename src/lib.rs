@@ -16,7 +16,7 @@ pub mod cli;
 pub mod config;
 pub mod error;
 pub mod model;
-pub mod profile;
 pub mod ros;
+pub mod profile;
 
 pub use error::{Error, Result};

@@ -2,7 +2,7 @@
 //! rates carry over exactly, the beam shape by projection (the tip moves only by what the new
 //! basis cannot represent), and the vibration frequencies become the new payload's.
 
-mod common;
+mod dynamics_common;
 
 use sff_twin::model::{ArmParams, Command, Twin, TwinSettings};
 
@@ -57,7 +57,7 @@ fn swap_keeps_the_motion_and_moves_the_frequencies() {
             .unwrap();
         tip.push(twin.outputs().tip_deflection);
     }
-    let measured = common::peak_frequency(&tip, 1000.0, 0.9 * f_new, 1.1 * f_new);
+    let measured = dynamics_common::peak_frequency(&tip, 1000.0, 0.9 * f_new, 1.1 * f_new);
     eprintln!("f1: old {f_old:.4} Hz, new FEM {f_new:.4} Hz, measured {measured:.4} Hz");
     assert!((measured / f_new - 1.0).abs() < 2e-3);
 }

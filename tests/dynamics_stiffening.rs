@@ -6,7 +6,7 @@
 //! a finite, ~5000 N·m/rad, lock). A model missing the stiffening or the softening term shifts
 //! the first mode by several per cent at 10 rad/s.
 
-mod common;
+mod dynamics_common;
 
 use sff_twin::model::{ArmParams, Command, ServoGains, Twin, TwinSettings};
 
@@ -17,7 +17,7 @@ const LOCKED_TOLERANCE: f64 = 0.02;
 fn coasting_frequency_follows_the_rotating_fem() {
     let settings = TwinSettings::default();
     let arm = ArmParams::default();
-    let f0 = common::fem_frequencies(&arm, settings.elements, 0.0, false)[0];
+    let f0 = dynamics_common::fem_frequencies(&arm, settings.elements, 0.0, false)[0];
     for omega in [4.0, 10.0] {
         let mut twin = Twin::new(&settings).unwrap();
         let rate = settings.physics_rate_hz;
@@ -39,8 +39,8 @@ fn coasting_frequency_follows_the_rotating_fem() {
             tip.push(twin.outputs().tip_deflection);
             speed += twin.outputs().hub_speed / n as f64;
         }
-        let expected = common::fem_frequencies(&arm, settings.elements, speed, false)[0];
-        let measured = common::peak_frequency(&tip, rate, 0.8 * f0, 1.5 * f0);
+        let expected = dynamics_common::fem_frequencies(&arm, settings.elements, speed, false)[0];
+        let measured = dynamics_common::peak_frequency(&tip, rate, 0.8 * f0, 1.5 * f0);
         eprintln!(
             "free motor at {speed:.3} rad/s: FEM {expected:.4} Hz (speed 0: {f0:.4}), measured {measured:.4} Hz"
         );
@@ -79,8 +79,8 @@ fn servo_held_frequency_follows_the_locked_motor_fem() {
             tip.push(twin.outputs().tip_deflection);
             speed += twin.outputs().hub_speed / n as f64;
         }
-        let f_locked = common::fem_frequencies(&arm, settings.elements, omega, true)[0];
-        let measured = common::peak_frequency(&tip, rate, 0.7 * f_locked, 1.3 * f_locked);
+        let f_locked = dynamics_common::fem_frequencies(&arm, settings.elements, omega, true)[0];
+        let measured = dynamics_common::peak_frequency(&tip, rate, 0.7 * f_locked, 1.3 * f_locked);
         eprintln!(
             "servo at {omega} rad/s (mean hub {speed:.4}): FEM locked {f_locked:.4} Hz, measured {measured:.4} Hz"
         );

@@ -50,10 +50,10 @@ pub struct Cli {
 enum Command {
     /// Natural frequencies (exact at rest, FEM with centrifugal stiffening when rotating).
     Frequencies(frequencies::FrequenciesArgs),
+    /// Simulate a torque or speed profile offline (CSV samples, JSON summary).
+    Simulate(simulate::SimulateArgs),
     /// The ROS 2 node (also what `sff_twin` with no command starts).
     Run(run::RunArgs),
-    /// Runs the twin offline under a torque profile or a speed set-point.
-    Simulate(simulate::SimulateArgs),
 }
 
 /// Whether an error is the user's input (exit status 2) rather than a failure (1).
@@ -97,8 +97,8 @@ fn run(cli: Cli) -> crate::Result<()> {
     let cfg = cli.config.load()?;
     match cli.command {
         Some(Command::Frequencies(args)) => frequencies::run(&cfg, &args),
-        Some(Command::Run(args)) => crate::ros::run(cfg, args.to_options()?),
         Some(Command::Simulate(args)) => simulate::run(&cfg, &args),
+        Some(Command::Run(args)) => crate::ros::run(cfg, args.to_options()?),
         None => crate::ros::run(cfg, run::RunArgs::from_env()?.to_options()?),
     }
 }

@@ -318,11 +318,13 @@ impl Bench {
         self.spawn(script, Path::new("chrt"), &all, &[])
     }
 
-    /// Starts the twin (`bin` is `env!("CARGO_BIN_EXE_sff_twin")` of the calling test) with
-    /// `args` and `--domain-id` of this test.
+    /// Starts the twin (`bin` is `env!("CARGO_BIN_EXE_sff_twin")` of the calling test) as
+    /// `sff_twin run <args> --domain-id <this test's id>` (`args` may start with `run`).
     pub(crate) fn node(&self, bin: &str, args: &[&str]) -> Proc {
         let domain = self.domain_id.to_string();
-        let mut all: Vec<&str> = args.to_vec();
+        let args = args.strip_prefix(&["run"]).unwrap_or(args);
+        let mut all: Vec<&str> = vec!["run"];
+        all.extend_from_slice(args);
         all.extend_from_slice(&["--domain-id", &domain]);
         self.spawn("sff_twin", Path::new(bin), &all, &[])
     }
@@ -532,28 +534,32 @@ impl Proc {
         }
     }
 
-    fn signal_group(&self, signal: &str) {
-        let _ = Command::new("kill")
-            .args([signal, "--", &format!("-{}", self.pid())])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .status();
+    /// Sends `signal` to the child (`group`: to its whole process group, which `timeout`
+    /// leads).
+    fn signal(&self, signal: i32, group: bool) {
+        let Ok(pid) = libc::pid_t::try_from(self.pid()) else {
+            return;
+        };
+        let target = if group { -pid } else { pid };
+        // SAFETY: kill(2) only sends a signal; the pid is our own unreaped child (or the
+        // process group it leads), so it cannot name an unrelated process.
+        unsafe {
+            libc::kill(target, signal);
+        }
     }
 
     /// Interrupts the process (SIGINT, so ROS shuts down cleanly), kills its process group
     /// after a grace period, and reaps it. Returns its exit status.
     pub(crate) fn stop(&mut self) -> Option<ExitStatus> {
         if self.is_running() {
-            let _ = Command::new("kill")
-                .args(["-INT", &self.pid().to_string()])
-                .status();
+            self.signal(libc::SIGINT, false);
             let deadline = Instant::now() + GRACE;
             while self.is_running() && Instant::now() < deadline {
                 thread::sleep(Duration::from_millis(10));
             }
         }
         // The wrapper may be gone while what it ran is not: clear the whole group.
-        self.signal_group("-KILL");
+        self.signal(libc::SIGKILL, true);
         if self.status.is_none() {
             let _ = self.child.kill();
             self.status = self.child.wait().ok();
@@ -609,10 +615,3 @@ pub(crate) fn is_root() -> bool {
 pub(crate) fn secs(s: f64) -> Duration {
     Duration::from_secs_f64(s)
 }
-
-mod dynamics;
-#[allow(
-    unused_imports,
-    reason = "the spectral helpers are used by the dynamics tests only"
-)]
-pub(crate) use dynamics::*;

@@ -1,9 +1,6 @@
 //! Helpers shared by the dynamics tests: spectral peak estimation.
 
-#![allow(
-    dead_code,
-    reason = "each dynamics test uses a different part of the helpers"
-)]
+#![allow(dead_code)]
 
 use rustfft::FftPlanner;
 use rustfft::num_complex::Complex;
