@@ -147,7 +147,13 @@ pub(crate) struct Bench {
     rclpy: Rclpy,
     domain_id: u32,
     isolation: Isolation,
+    /// Held for the bench's lifetime: the interop tests of one test binary run one at a time,
+    /// so timing tests (rates, latencies) never share the two cores with another node.
+    _serial: std::sync::MutexGuard<'static, ()>,
 }
+
+/// Serialises the benches of one test binary (see [`Bench::_serial`]).
+static BENCH_SERIAL: Mutex<()> = Mutex::new(());
 
 fn start_holder(user: bool) -> Result<(Child, bool), String> {
     let mut cmd = Command::new("unshare");
@@ -192,6 +198,10 @@ impl Bench {
     /// (to exercise them where root could do better; run the localhost fallback only inside
     /// a namespace of your own).
     pub(crate) fn new(rclpy: Rclpy) -> Bench {
+        // A test that panicked while holding the lock has already been reported; go on.
+        let serial = BENCH_SERIAL
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner());
         let domain_id = unique_domain_id();
         let forced = std::env::var("SFF_TWIN_BENCH_ISOLATION").unwrap_or_default();
         let root_attempt = match forced.as_str() {
@@ -224,6 +234,7 @@ impl Bench {
             rclpy,
             domain_id,
             isolation,
+            _serial: serial,
         }
     }
 
