@@ -364,3 +364,176 @@ fn the_same_question_gives_the_same_answer_bit_for_bit() {
         assert_eq!(x, y);
     }
 }
+
+/// Relative frequency agreement required between `spectrum` (banded Sturm-count path) and
+/// `modes` (dense path) at `n` elements: the dense form `L⁻¹KL⁻ᵀ` rounds at
+/// `≈ ε ω²_max/ω²`, growing like `N⁴` (measured worst cases over the cases below: 2e-13 at
+/// 10, 3e-12 at 20, 4e-11 at 40, 6e-10 at 80, 5e-9 at 160 elements), while the banded path
+/// stays on the `h⁴` discretisation law (next test), so the dense path sets the tolerance.
+fn dense_agreement_tolerance(n: usize) -> f64 {
+    1e-12 * (n as f64 / 10.0).powi(4).max(1.0)
+}
+
+#[test]
+fn fast_spectrum_agrees_with_the_dense_modes() {
+    let arm = default_arm();
+    let cases: &[(usize, &[f64])] = &[
+        (4, &[0.0, 30.0]),
+        (10, &[0.0, 7.5, 40.0, 300.0]),
+        (20, &[0.0, 20.0, 150.0]),
+        (40, &[0.0, 20.0, 150.0]),
+        (80, &[20.0]),
+        (160, &[20.0]),
+    ];
+    for &(n, speeds) in cases {
+        let model = FemModel::new(&arm, n).unwrap();
+        let tol = dense_agreement_tolerance(n);
+        for b in Boundary::ALL {
+            for c in CENTRIFUGAL {
+                for &omega in speeds {
+                    let m = 8.min(model.flexible_mode_count(b));
+                    let fast = model.spectrum(omega, b, c, m).unwrap();
+                    let dense = model.modes(omega, b, c).unwrap();
+                    assert!(fast.stable && dense.stable);
+                    assert_eq!(fast.frequencies_hz.len(), m, "{n} {b} {c:?} Ω={omega}");
+                    for (k, (f, d)) in fast
+                        .frequencies_hz
+                        .iter()
+                        .zip(dense.frequencies_hz())
+                        .enumerate()
+                    {
+                        let rel = (f / d - 1.0).abs();
+                        assert!(
+                            rel < tol,
+                            "{n} {b} {c:?} Ω={omega} mode {k}: {f} vs {d} ({rel:e})"
+                        );
+                    }
+                }
+            }
+        }
+    }
+    // 400 elements (the largest mesh): two cases, the dense solve being slow there.
+    let model = FemModel::new(&arm, 400).unwrap();
+    for (b, c) in [
+        (Boundary::FreeMotor, Centrifugal::StiffeningSoftening),
+        (Boundary::LockedHub, Centrifugal::Stiffening),
+    ] {
+        let fast = model.spectrum(20.0, b, c, 6).unwrap();
+        let dense = model.modes(20.0, b, c).unwrap();
+        for (k, (f, d)) in fast
+            .frequencies_hz
+            .iter()
+            .zip(dense.frequencies_hz())
+            .enumerate()
+        {
+            let rel = (f / d - 1.0).abs();
+            assert!(
+                rel < dense_agreement_tolerance(400),
+                "400 {b} mode {k}: {rel:e}"
+            );
+        }
+    }
+}
+
+#[test]
+fn fast_spectrum_follows_h4_to_the_finest_mesh() {
+    // The uniform cantilever against its exact roots (Blevins 1979): with the strain energy
+    // summed element by element, rounding stays far below the h⁴ discretisation error up to
+    // 400 elements (measured fundamental errors 6.7e-9, 4.2e-10, 2.6e-11, 6.9e-13 at
+    // 40/80/160/400; orders 4.00, 4.00, 3.97). The dense path's rounding floor (≈ 6e-9 at
+    // 160 elements) would break both the order and the Rayleigh–Ritz upper bound here.
+    const ORDER_BAND: (f64, f64) = (3.9, 4.1);
+    let arm = uniform_cantilever();
+    let meshes = [40, 80, 160, 400];
+    let errors: Vec<[f64; 2]> = meshes
+        .iter()
+        .map(|&n| {
+            let s = FemModel::new(&arm, n)
+                .unwrap()
+                .spectrum(0.0, Boundary::LockedHub, Centrifugal::Stiffening, 2)
+                .unwrap();
+            [0, 1].map(|k| {
+                let w2 = (s.frequencies_hz[k] * std::f64::consts::TAU).powi(2);
+                let exact =
+                    CLAMPED_FREE_BETA_L[k].powi(4) * arm.flexural_rigidity / arm.mass_per_length;
+                w2 / exact - 1.0
+            })
+        })
+        .collect();
+    for k in 0..2 {
+        assert!(errors.iter().all(|e| e[k] > 0.0), "mode {k}: {errors:?}");
+        for i in 0..meshes.len() - 1 {
+            let ratio = meshes[i + 1] as f64 / meshes[i] as f64;
+            let order = (errors[i][k] / errors[i + 1][k]).ln() / ratio.ln();
+            assert!(
+                (ORDER_BAND.0..=ORDER_BAND.1).contains(&order),
+                "mode {k}, {} → {}: order {order}, errors {errors:?}",
+                meshes[i],
+                meshes[i + 1]
+            );
+        }
+    }
+}
+
+#[test]
+fn close_eigenvalues_are_all_found() {
+    // Free motor with a tiny motor inertia Jm: the motor-on-spring mode (≈ √(k/Jm)) hardly
+    // moves the hub (Jm ≪ J0), so where it crosses a beam mode as the joint stiffness k
+    // varies the avoided crossing is narrow. The closest pair of the lowest six modes is
+    // located with the dense path by successively refined grids in log k; there the fast
+    // path must return every mode (same count) with the same values.
+    let base = ArmParams {
+        motor_inertia: 1e-9,
+        ..default_arm()
+    };
+    let n = 10;
+    let gap_at = |log_k: f64| {
+        let arm = ArmParams {
+            joint_stiffness: 10f64.powf(log_k),
+            ..base
+        };
+        let dense = modes(&arm, n, 0.0, Boundary::FreeMotor, Centrifugal::Stiffening);
+        dense.omega_sq[..6]
+            .windows(2)
+            .map(|w| w[1] / w[0] - 1.0)
+            .fold(f64::INFINITY, f64::min)
+    };
+    let (mut centre, mut half_width) = (0.0, 4.0);
+    for _ in 0..4 {
+        let grid = (0..=40).map(|i| centre - half_width + half_width * f64::from(i) / 20.0);
+        centre = grid
+            .map(|lk| (gap_at(lk), lk))
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .unwrap()
+            .1;
+        half_width /= 20.0;
+    }
+    let gap = gap_at(centre);
+    assert!(gap < 1e-3, "closest relative gap {gap}");
+    let arm = ArmParams {
+        joint_stiffness: 10f64.powf(centre),
+        ..base
+    };
+    let model = FemModel::new(&arm, n).unwrap();
+    let dense = model
+        .modes(0.0, Boundary::FreeMotor, Centrifugal::Stiffening)
+        .unwrap();
+    for m in [1, 2, 3, 6, model.flexible_mode_count(Boundary::FreeMotor)] {
+        let fast = model
+            .spectrum(0.0, Boundary::FreeMotor, Centrifugal::Stiffening, m)
+            .unwrap();
+        assert_eq!(fast.frequencies_hz.len(), m);
+        for (k, (f, d)) in fast
+            .frequencies_hz
+            .iter()
+            .zip(dense.frequencies_hz())
+            .enumerate()
+        {
+            let rel = (f / d - 1.0).abs();
+            assert!(
+                rel < dense_agreement_tolerance(n),
+                "gap {gap:e}, m = {m}, mode {k}: {f} vs {d}"
+            );
+        }
+    }
+}
