@@ -15,7 +15,7 @@ use std::hint::black_box;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use sff_twin::model::test_models::{MESHES, default_arm};
-use sff_twin::model::{Boundary, Centrifugal, FemModel};
+use sff_twin::model::{ArmParams, Boundary, Centrifugal, FemModel, exact_spectrum};
 
 fn fem_solve(c: &mut Criterion) {
     let arm = default_arm();
@@ -38,5 +38,22 @@ fn fem_solve(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, fem_solve);
+fn exact_solve(c: &mut Criterion) {
+    let arm = ArmParams::default();
+    let mut group = c.benchmark_group("exact_spectrum_free_motor");
+    group.bench_function("5_modes", |b| {
+        b.iter(|| {
+            exact_spectrum(
+                black_box(&arm),
+                Boundary::FreeMotor,
+                Centrifugal::Stiffening,
+                5,
+            )
+            .expect("valid default arm")
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, fem_solve, exact_solve);
 criterion_main!(benches);

@@ -16,6 +16,8 @@
 //! quadrature points ([`FemModel::quadrature_points`]) so that other integrals of FEM fields
 //! (mode shapes) can be computed with the same exact rule.
 
+use std::sync::OnceLock;
+
 use faer::{Mat, MatRef};
 
 use crate::model::beam::{ElementVector, HermiteElement, ShapeValues, gauss_legendre_unit};
@@ -34,10 +36,13 @@ pub struct FemModel {
     arm: ArmParams,
     elements: usize,
     element: HermiteElement,
-    mb: Mat<f64>,
-    mw: Mat<f64>,
-    kb: Mat<f64>,
-    g: Mat<f64>,
+    mb: Band,
+    mw: Band,
+    kb: Band,
+    g: Band,
+    /// Dense copies of `mb, mw, kb, g`, built on first request only (the frequency path
+    /// reads the bands).
+    dense: [OnceLock<Mat<f64>>; 4],
     b: Vec<f64>,
     j0: f64,
 }
@@ -97,9 +102,9 @@ impl FemModel {
         let (rho, ei, r) = (arm.mass_per_length, arm.flexural_rigidity, arm.hub_radius);
         let me = element.mass(rho);
         let ke = element.bending_stiffness(ei);
-        let mut mb = Mat::<f64>::zeros(n, n);
-        let mut kb = Mat::<f64>::zeros(n, n);
-        let mut g = Mat::<f64>::zeros(n, n);
+        let mut mb = Band::zeros(n);
+        let mut kb = Band::zeros(n);
+        let mut g = Band::zeros(n);
         let mut b = vec![0.0; n];
         for e in 0..elements {
             let s0 = e as f64 * h;
@@ -111,17 +116,20 @@ impl FemModel {
                 b[i] += be[a];
                 for (c, dc) in dofs.iter().enumerate() {
                     let Some(j) = *dc else { continue };
-                    mb[(i, j)] += me[a][c];
-                    kb[(i, j)] += ke[a][c];
-                    g[(i, j)] += ge[a][c];
+                    if j > i {
+                        continue;
+                    }
+                    mb.lower[i][i - j] += me[a][c];
+                    kb.lower[i][i - j] += ke[a][c];
+                    g.lower[i][i - j] += ge[a][c];
                 }
             }
         }
         let (tip_w, tip_slope) = (n - 2, n - 1);
         let (mp, jp, l) = (arm.payload_mass, arm.payload_inertia, arm.link_length);
-        mb[(tip_w, tip_w)] += mp;
+        mb.lower[tip_w][0] += mp;
         let mw = mb.clone();
-        mb[(tip_slope, tip_slope)] += jp;
+        mb.lower[tip_slope][0] += jp;
         b[tip_w] += mp * (r + l);
         b[tip_slope] += jp;
         let j0 = arm.hub_inertia
@@ -136,6 +144,7 @@ impl FemModel {
             mw,
             kb,
             g,
+            dense: Default::default(),
             b,
             j0,
         })
@@ -178,22 +187,22 @@ impl FemModel {
 
     /// `Mb`: consistent beam mass plus `mp` on the tip `w` DOF and `Jp` on the tip `w'` DOF.
     pub fn mass_beam(&self) -> MatRef<'_, f64> {
-        self.mb.as_ref()
+        self.dense[0].get_or_init(|| self.mb.to_dense()).as_ref()
     }
 
     /// `Mw`: consistent beam mass plus `mp` on the tip `w` DOF (no `Jp`); the softening mass.
     pub fn mass_softening(&self) -> MatRef<'_, f64> {
-        self.mw.as_ref()
+        self.dense[1].get_or_init(|| self.mw.to_dense()).as_ref()
     }
 
     /// `Kb = ∫EI φ''φ''ᵀ ds`, the bending stiffness.
     pub fn stiffness_bending(&self) -> MatRef<'_, f64> {
-        self.kb.as_ref()
+        self.dense[2].get_or_init(|| self.kb.to_dense()).as_ref()
     }
 
     /// `G = ∫P̂ φ'φ'ᵀ ds`, the geometric stiffness per unit Ω² (N·s² scale).
     pub fn stiffness_geometric(&self) -> MatRef<'_, f64> {
-        self.g.as_ref()
+        self.dense[3].get_or_init(|| self.g.to_dense()).as_ref()
     }
 
     /// `b = ∫ρ(R+s)φ ds + mp(R+L)e_w + Jp e_θ`, the rigid–flexible coupling.
@@ -213,8 +222,19 @@ impl FemModel {
         let eps = if centrifugal.softening() { 1.0 } else { 0.0 };
         let n = self.dof_count();
         Mat::from_fn(n, n, |i, j| {
-            self.kb[(i, j)] + w2 * (self.g[(i, j)] - eps * self.mw[(i, j)])
+            self.kb.get(i, j) + w2 * (self.g.get(i, j) - eps * self.mw.get(i, j))
         })
+    }
+
+    /// Lower bands `[i][d] = A(i, i − d)`, `d = 0..=3`, of `(Kb, G, Mw, Mb)`: all entries of
+    /// these matrices outside `|i − j| ≤ 3` are zero.
+    pub(crate) fn bands(&self) -> [&[[f64; BAND + 1]]; 4] {
+        [
+            &self.kb.lower,
+            &self.g.lower,
+            &self.mw.lower,
+            &self.mb.lower,
+        ]
     }
 
     /// Global `η` indices of element `e`'s DOFs `[w₁, w'₁, w₂, w'₂]` (`None` at the clamped
@@ -300,6 +320,40 @@ impl FemModel {
         let (e, xi) = self.locate(s)?;
         let d = element_dofs(e).map(|d| d.map_or(0.0, |i| eta[i]));
         Ok(self.element.shape(xi).slope(&d))
+    }
+}
+
+/// Half-bandwidth of the beam matrices: an element couples the two DOFs of each of its two
+/// nodes, so `|i − j| ≤ 3` for every nonzero entry.
+pub(crate) const BAND: usize = 3;
+
+/// A symmetric `n × n` matrix of half-bandwidth [`BAND`], stored as its lower band.
+#[derive(Debug, Clone)]
+struct Band {
+    /// `lower[i][d] = A(i, i − d)` (zero where `d > i`).
+    lower: Vec<[f64; BAND + 1]>,
+}
+
+impl Band {
+    fn zeros(n: usize) -> Self {
+        Self {
+            lower: vec![[0.0; BAND + 1]; n],
+        }
+    }
+
+    /// `A(i, j)`, zero outside the band.
+    fn get(&self, i: usize, j: usize) -> f64 {
+        let (hi, lo) = if i >= j { (i, j) } else { (j, i) };
+        if hi - lo <= BAND {
+            self.lower[hi][hi - lo]
+        } else {
+            0.0
+        }
+    }
+
+    fn to_dense(&self) -> Mat<f64> {
+        let n = self.lower.len();
+        Mat::from_fn(n, n, |i, j| self.get(i, j))
     }
 }
 
@@ -492,9 +546,9 @@ mod tests {
         let k1 = m.beam_stiffness(omega, Centrifugal::StiffeningSoftening);
         for i in 0..8 {
             for j in 0..8 {
-                let want0 = m.kb[(i, j)] + 9.0 * m.g[(i, j)];
+                let want0 = m.stiffness_bending()[(i, j)] + 9.0 * m.stiffness_geometric()[(i, j)];
                 assert!((k0[(i, j)] - want0).abs() <= 1e-14 * want0.abs().max(1.0));
-                let want1 = want0 - 9.0 * m.mw[(i, j)];
+                let want1 = want0 - 9.0 * m.mass_softening()[(i, j)];
                 assert!((k1[(i, j)] - want1).abs() <= 1e-14 * want0.abs().max(1.0));
             }
         }

@@ -50,6 +50,7 @@ use faer::linalg::solvers::LltError;
 use faer::linalg::{matmul, triangular_solve};
 use faer::{Accum, Mat, MatRef, Par};
 
+use crate::model::assembly::BAND;
 use crate::model::{Boundary, Centrifugal, FemModel, Method, ModelError, Spectrum};
 
 /// Largest hub speed magnitude `|Ω|` in rad/s accepted by [`FemModel::spectrum`] and
@@ -612,10 +613,6 @@ impl FemModel {
     }
 }
 
-/// Half-bandwidth of the beam block of `K(Ω)` and `M`: Hermite cubics couple the two DOFs
-/// of a node with those of its neighbours only, so `A_ij = 0` for `|i − j| > 3`.
-const BAND: usize = 3;
-
 /// Rayleigh-quotient iterations allowed per eigenvalue (3–6 are used).
 const MAX_REFINEMENTS: usize = 30;
 
@@ -754,21 +751,11 @@ impl ArrowPencil {
         let n = model.dof_count();
         let w2 = hub_speed_rad_s * hub_speed_rad_s;
         let eps = if centrifugal.softening() { 1.0 } else { 0.0 };
-        let (kb, g, mw, mb) = (
-            model.stiffness_bending(),
-            model.stiffness_geometric(),
-            model.mass_softening(),
-            model.mass_beam(),
-        );
-        let mut k_band = vec![[0.0; BAND + 1]; n];
-        let mut m_band = vec![[0.0; BAND + 1]; n];
-        for i in 0..n {
-            for d in 0..=BAND.min(i) {
-                let j = i - d;
-                k_band[i][d] = kb[(i, j)] + w2 * (g[(i, j)] - eps * mw[(i, j)]);
-                m_band[i][d] = mb[(i, j)];
-            }
-        }
+        let [kb, g, mw, mb] = model.bands();
+        let k_band = (0..n)
+            .map(|i| std::array::from_fn(|d| kb[i][d] + w2 * (g[i][d] - eps * mw[i][d])))
+            .collect();
+        let m_band = mb.to_vec();
         let arm = model.arm();
         let (jm, k, j0) = (
             arm.motor_inertia,
@@ -829,56 +816,56 @@ impl ArrowPencil {
     /// and returns its number of negative pivots. A zero pivot is replaced by a tiny positive
     /// one (σ then counts as just below that eigenvalue).
     fn factor_band(&self, sigma: f64, f: &mut ArrowFactor) -> usize {
+        // Band of width 3 written out: row i needs L and D of rows i−1..i−3 only, kept in a
+        // rolling window (rows before the first act as d = 1, L = 0; their band entries are
+        // 0).
         let mut negatives = 0;
-        for i in 0..self.n {
-            let lo = i.saturating_sub(BAND);
-            let mut li = [0.0; BAND];
-            // L(i, j) for j = lo..i, in order.
-            for j in lo..i {
-                let mut v = self.k_band[i][i - j] - sigma * self.m_band[i][i - j];
-                for k in lo..j {
-                    v -= li[i - k - 1] * f.l[j][j - k - 1] * f.d[k];
-                }
-                li[i - j - 1] = v / f.d[j];
-            }
-            let mut di = self.k_band[i][0] - sigma * self.m_band[i][0];
-            for k in lo..i {
-                let lik = li[i - k - 1];
-                di -= lik * lik * f.d[k];
-            }
+        let (mut d1, mut d2, mut d3) = (1.0, 1.0, 1.0);
+        // L(i−1, i−2), L(i−1, i−3), L(i−2, i−3).
+        let (mut p10, mut p11, mut p20) = (0.0, 0.0, 0.0);
+        for (((kr, mr), lrow), dout) in self
+            .k_band
+            .iter()
+            .zip(&self.m_band)
+            .zip(f.l.iter_mut())
+            .zip(f.d.iter_mut())
+        {
+            let a = |d: usize| kr[d] - sigma * mr[d];
+            let l3 = a(3) / d3;
+            let l2 = (a(2) - l3 * p20 * d3) / d2;
+            let l1 = (a(1) - l3 * p11 * d3 - l2 * p10 * d2) / d1;
+            let mut di = a(0) - l3 * l3 * d3 - l2 * l2 * d2 - l1 * l1 * d1;
             if di == 0.0 {
-                di = f64::EPSILON * (self.k_band[i][0].abs() + (sigma * self.m_band[i][0]).abs())
-                    + f64::MIN_POSITIVE;
+                di = f64::EPSILON * (kr[0].abs() + (sigma * mr[0]).abs()) + f64::MIN_POSITIVE;
             }
-            if di < 0.0 {
-                negatives += 1;
-            }
-            f.l[i] = li;
-            f.d[i] = di;
+            negatives += usize::from(di < 0.0);
+            *lrow = [l1, l2, l3];
+            *dout = di;
+            (d3, d2, d1) = (d2, d1, di);
+            (p20, p11, p10) = (p10, l2, l1);
         }
         negatives
     }
 
     /// `z ← B⁻¹ z` with the banded factor in `f`.
     fn solve_band(&self, f: &ArrowFactor, z: &mut [f64]) {
-        for i in 0..self.n {
-            let lo = i.saturating_sub(BAND);
-            let mut v = z[i];
-            for k in lo..i {
-                v -= f.l[i][i - k - 1] * z[k];
-            }
-            z[i] = v;
+        let (mut z1, mut z2, mut z3) = (0.0, 0.0, 0.0);
+        for (zi, l) in z.iter_mut().zip(&f.l) {
+            let v = *zi - l[0] * z1 - l[1] * z2 - l[2] * z3;
+            *zi = v;
+            (z3, z2, z1) = (z2, z1, v);
         }
         for (zi, di) in z.iter_mut().zip(&f.d) {
             *zi /= di;
         }
-        for i in (0..self.n).rev() {
-            let hi = (i + BAND).min(self.n - 1);
-            let mut v = z[i];
-            for k in i + 1..=hi {
-                v -= f.l[k][k - i - 1] * z[k];
-            }
-            z[i] = v;
+        // Back substitution: z_i −= L(i+1, i) z_{i+1} + L(i+2, i) z_{i+2} + L(i+3, i) z_{i+3}.
+        let (mut z1, mut z2, mut z3) = (0.0, 0.0, 0.0);
+        let (mut r1, mut r2, mut r3) = ([0.0; BAND], [0.0; BAND], [0.0; BAND]);
+        for (zi, l) in z.iter_mut().zip(&f.l).rev() {
+            let v = *zi - r1[0] * z1 - r2[1] * z2 - r3[2] * z3;
+            *zi = v;
+            (z3, z2, z1) = (z2, z1, v);
+            (r3, r2, r1) = (r2, r1, *l);
         }
     }
 
@@ -1113,6 +1100,7 @@ impl ArrowPencil {
             for xi in x.iter_mut() {
                 *xi = lcg_unit(&mut seed);
             }
+            self.apply(&self.m_band, &self.m_aa, 1.0, &x, &mut mx);
             let mut rho = f64::NAN;
             let mut converged = false;
             let mut previous_change = f64::INFINITY;
@@ -1128,7 +1116,6 @@ impl ArrowPencil {
                 } else {
                     hi = hi.min(shift);
                 }
-                self.apply(&self.m_band, &self.m_aa, 1.0, &x, &mut mx);
                 x.copy_from_slice(&mx);
                 self.solve(&f, &mut x);
                 let norm = x.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
