@@ -35,12 +35,26 @@
 //! only for the rigid rotation `w ∝ s`, which the clamp excludes), so `K(Ω)` stays positive
 //! definite at every speed, with or without softening. The flag guards the general solver.
 //!
-//! Accuracy (measured on the uniform cantilever against its exact roots, and on the default
-//! arm): rounding adds ≲ 1e-9 (relative) to the fundamental's `ω²` for `N ≤ 80`; beyond, the
-//! rounding floor of a dense solve of this pencil, `∝ ε_mach ω²_max/ω²_1 ∝ N⁴`, takes over
-//! (≈ 6e-9 at `N = 160`, ≈ 2e-7 at `N = 400`), so more than ~100 elements buys nothing. The
-//! residual `‖Kx − ω²Mx‖` is at the backward-stable level `ε_mach (‖K‖ + ω²‖M‖)‖x‖` for
-//! every mode.
+//! Accuracy of this dense path, used by [`FemModel::modes`] (measured on the uniform
+//! cantilever against its exact roots, and on the default arm): rounding adds ≲ 1e-9
+//! (relative) to the fundamental's `ω²` for `N ≤ 80`; beyond, the rounding floor of a dense
+//! solve of this pencil, `∝ ε_mach ω²_max/ω²_1 ∝ N⁴`, takes over (≈ 6e-9 at `N = 160`,
+//! ≈ 2e-7 at `N = 400`). The residual `‖Kx − ω²Mx‖` is at the backward-stable level
+//! `ε_mach (‖K‖ + ω²‖M‖)‖x‖` for every mode.
+//!
+//! [`FemModel::spectrum`] needs eigenvalues only and takes a banded path instead, `O(N)` per
+//! step, with the coordinates ordered `[η, angles]`: `K − σM` is then banded (half-bandwidth
+//! 3) plus one dense row/column per angle, and its `LDLᵀ` (band first, then the `≤ 2 × 2`
+//! Schur complement of the angles) gives by Sylvester's law of inertia the number of
+//! eigenvalues below `σ` (the rigid-body mode, exactly 0, is subtracted; no deflation
+//! needed). Each of the lowest `m` flexible eigenvalues is isolated by these counts
+//! (bisection in `log σ`), then refined by Rayleigh-quotient iteration whose every
+//! factorisation also tightens the bracket, so no eigenvalue is missed or counted twice. The
+//! quotient's numerator is the strain energy summed over the Gauss points with curvatures
+//! from nodal differences, which rounds at `≈ ε N` instead of `ε N⁴` relative: the
+//! cantilever's fundamental follows the `h⁴` law down to 7e-13 at `N = 400`. A case the
+//! banded path cannot certify (beam block of `K(Ω)` not positive definite, non-monotone
+//! counts, no convergence) is answered by the dense path.
 
 use faer::diag::Diag;
 use faer::dyn_stack::{MemBuffer, MemStack};
@@ -730,7 +744,6 @@ impl StrainEnergy {
 /// and the arrow's `Y = B⁻¹C` and Schur complement `S = D_aa − Cᵀ Y` (factored in place).
 #[derive(Debug)]
 struct ArrowFactor {
-    sigma: f64,
     l: Vec<[f64; BAND]>,
     d: Vec<f64>,
     /// `C = −σ M(η, θ)` (the only nonzero arrow column), and `Y = B⁻¹ C`.
@@ -738,7 +751,6 @@ struct ArrowFactor {
     y: Vec<f64>,
     /// `LDLᵀ` of the `a × a` Schur complement: `s[0][0]`, `s[1][0]` (multiplier), `s[1][1]`.
     s: [[f64; 2]; 2],
-    negatives: usize,
 }
 
 impl ArrowPencil {
@@ -802,13 +814,11 @@ impl ArrowPencil {
 
     fn factor_scratch(&self) -> ArrowFactor {
         ArrowFactor {
-            sigma: 0.0,
             l: vec![[0.0; BAND]; self.n],
             d: vec![0.0; self.n],
             c: vec![0.0; self.n],
             y: vec![0.0; self.n],
             s: [[0.0; 2]; 2],
-            negatives: 0,
         }
     }
 
@@ -872,7 +882,6 @@ impl ArrowPencil {
     /// Factors `K − σM` (beam block, then the Schur complement of the angles) into `f` and
     /// returns the number of its negative eigenvalues (Sylvester's law of inertia).
     fn factor(&self, sigma: f64, f: &mut ArrowFactor) -> usize {
-        f.sigma = sigma;
         let mut negatives = self.factor_band(sigma, f);
         let mut s = [[0.0; 2]; 2];
         for i in 0..self.a {
@@ -916,7 +925,6 @@ impl ArrowPencil {
             negatives += usize::from(s[1][1] < 0.0);
         }
         f.s = s;
-        f.negatives = negatives;
         negatives
     }
 
@@ -1031,16 +1039,21 @@ impl ArrowPencil {
             return None;
         }
         let dim = self.n + self.a;
-        // Scale of ω²: the largest diagonal ratio bounds the spectrum's top from below.
+        // Scale of ω²: the largest diagonal ratio bounds the spectrum's top from below (and
+        // sets the rounding scale of the counts).
         let top = (0..self.n)
             .map(|i| self.k_band[i][0] / self.m_band[i][0])
+            .chain((0..self.a).map(|i| self.k_aa[i][i] / self.m_aa[i][i]))
             .fold(0.0_f64, f64::max);
         if !(top.is_finite() && top > 0.0) {
             return None;
         }
         // Probes (σ, flexible count), sorted by σ.
         let mut probes: Vec<(f64, usize)> = Vec::with_capacity(64);
-        let mut lo = top;
+        // Never probe at a diagonal ratio itself: there a leading pivot vanishes and the
+        // unpivoted LDLᵀ grows without bound, which spoils the count.
+        let start = top * (1.0 + 1.0 / 32.0);
+        let mut lo = start;
         let mut guard = 0;
         loop {
             let c = self.flexible_count(lo, &mut f);
@@ -1054,7 +1067,7 @@ impl ArrowPencil {
                 return None;
             }
         }
-        let mut hi = top;
+        let mut hi = start;
         guard = 0;
         while probe_count_at_or_above(&probes, m).is_none() {
             hi *= 16.0;
@@ -1132,12 +1145,14 @@ impl ArrowPencil {
                 let change = (next - rho).abs();
                 rho = next;
                 // Converged when the quotient stops moving (cubic convergence ends at its
-                // rounding level, a few ε N relative).
+                // rounding level, a few ε N relative). A looser test is not safe: next to a
+                // close eigenvalue the vector keeps a component of its neighbour long after
+                // the quotient has slowed down.
                 let settled = change <= 8.0 * f64::EPSILON * rho.abs()
                     || (change <= 1e-8 * rho.abs() && change >= 0.25 * previous_change);
                 previous_change = change;
                 // Counts round at `≈ ε ω²_max` in σ: the quotient may sit that far outside.
-                let slack = 64.0 * f64::EPSILON * top;
+                let slack = 64.0 * f64::EPSILON * top.max(rho.abs());
                 let inside = rho >= lo - slack && rho <= hi + slack;
                 if inside && settled {
                     converged = true;
@@ -1373,6 +1388,26 @@ mod tests {
             let x = (2 * j + 1) as f64 * std::f64::consts::PI / (2.0 * (2 * n + 1) as f64);
             let want = 4.0 * x.sin().powi(2);
             assert!((g - want).abs() < 1e-13 * 4.0, "mode {j}: {g} vs {want}");
+        }
+    }
+
+    #[test]
+    fn the_banded_path_answers_every_valid_case_without_the_dense_fallback() {
+        // `spectrum` falls back to the dense solver only when the banded path cannot certify
+        // its answer; for valid arms that must never happen, or the agreement tests between
+        // the two paths would compare the dense path with itself.
+        let arm = ArmParams::default();
+        for n in [1, 4, 10, 40, 160, 400] {
+            let model = FemModel::new(&arm, n).unwrap();
+            for b in Boundary::ALL {
+                for c in [Centrifugal::Stiffening, Centrifugal::StiffeningSoftening] {
+                    for omega in [0.0, 20.0, -300.0, MAX_HUB_SPEED_RAD_S] {
+                        let m = 6.min(model.flexible_mode_count(b));
+                        let got = ArrowPencil::new(&model, omega, b, c).lowest(m);
+                        assert_eq!(got.map(|v| v.len()), Some(m), "{n} {b} {c:?} Ω={omega}");
+                    }
+                }
+            }
         }
     }
 
