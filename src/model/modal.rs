@@ -627,6 +627,10 @@ impl FemModel {
     }
 }
 
+/// A pivot below this fraction of its row's scale `|K_ii| + |σ M_ii|` makes the count of
+/// that factorisation untrusted.
+const SMALL_PIVOT: f64 = 1e-10;
+
 /// Rayleigh-quotient iterations allowed per eigenvalue (3–6 are used).
 const MAX_REFINEMENTS: usize = 30;
 
@@ -751,6 +755,9 @@ struct ArrowFactor {
     y: Vec<f64>,
     /// `LDLᵀ` of the `a × a` Schur complement: `s[0][0]`, `s[1][0]` (multiplier), `s[1][1]`.
     s: [[f64; 2]; 2],
+    /// Whether a pivot fell below `1e-10` of its row's scale: the unpivoted elimination may
+    /// then have grown enough to spoil the count.
+    small_pivot: bool,
 }
 
 impl ArrowPencil {
@@ -819,6 +826,7 @@ impl ArrowPencil {
             c: vec![0.0; self.n],
             y: vec![0.0; self.n],
             s: [[0.0; 2]; 2],
+            small_pivot: false,
         }
     }
 
@@ -830,6 +838,7 @@ impl ArrowPencil {
         // rolling window (rows before the first act as d = 1, L = 0; their band entries are
         // 0).
         let mut negatives = 0;
+        let mut small = false;
         let (mut d1, mut d2, mut d3) = (1.0, 1.0, 1.0);
         // L(i−1, i−2), L(i−1, i−3), L(i−2, i−3).
         let (mut p10, mut p11, mut p20) = (0.0, 0.0, 0.0);
@@ -849,11 +858,13 @@ impl ArrowPencil {
                 di = f64::EPSILON * (kr[0].abs() + (sigma * mr[0]).abs()) + f64::MIN_POSITIVE;
             }
             negatives += usize::from(di < 0.0);
+            small |= di.abs() < SMALL_PIVOT * (kr[0].abs() + (sigma * mr[0]).abs());
             *lrow = [l1, l2, l3];
             *dout = di;
             (d3, d2, d1) = (d2, d1, di);
             (p20, p11, p10) = (p10, l2, l1);
         }
+        f.small_pivot = small;
         negatives
     }
 
@@ -914,6 +925,8 @@ impl ArrowPencil {
                 self.k_aa[0][0].abs() + (sigma * self.m_aa[0][0]).abs(),
             );
             negatives += usize::from(s[0][0] < 0.0);
+            f.small_pivot |= s[0][0].abs()
+                < SMALL_PIVOT * (self.k_aa[0][0].abs() + (sigma * self.m_aa[0][0]).abs());
         }
         if self.a == 2 {
             let l10 = s[1][0] / s[0][0];
@@ -923,6 +936,8 @@ impl ArrowPencil {
             );
             s[1][0] = l10;
             negatives += usize::from(s[1][1] < 0.0);
+            f.small_pivot |= s[1][1].abs()
+                < SMALL_PIVOT * (self.k_aa[1][1].abs() + (sigma * self.m_aa[1][1]).abs());
         }
         f.s = s;
         negatives
@@ -1021,6 +1036,23 @@ impl ArrowPencil {
         self.factor(sigma, f).saturating_sub(self.rigid)
     }
 
+    /// A count probe near `σ`: `(σ', flexible count below σ')`, `σ'` moved up by a few
+    /// `1e-8` relative (staying below `limit`) while the factorisation meets a small pivot
+    /// (a count there is not trusted).
+    fn probe(&self, sigma: f64, limit: f64, f: &mut ArrowFactor) -> (f64, usize) {
+        let mut s = sigma;
+        let mut c = self.flexible_count(s, f);
+        for t in 1..=3 {
+            let next = s * (1.0 + f64::from(t) * 2.0_f64.powi(-26));
+            if !f.small_pivot || next >= limit {
+                break;
+            }
+            s = next;
+            c = self.flexible_count(s, f);
+        }
+        (s, c)
+    }
+
     /// The `m` lowest flexible eigenvalues `ω²`, ascending, or `None` when this path cannot
     /// certify them (`K(Ω)` not positive definite on the beam, or an inconsistent count), in
     /// which case the dense solver answers instead.
@@ -1056,8 +1088,8 @@ impl ArrowPencil {
         let mut lo = start;
         let mut guard = 0;
         loop {
-            let c = self.flexible_count(lo, &mut f);
-            insert_probe(&mut probes, lo, c);
+            let (s, c) = self.probe(lo, f64::INFINITY, &mut f);
+            insert_probe(&mut probes, s, c);
             if c == 0 {
                 break;
             }
@@ -1071,8 +1103,8 @@ impl ArrowPencil {
         guard = 0;
         while probe_count_at_or_above(&probes, m).is_none() {
             hi *= 16.0;
-            let c = self.flexible_count(hi, &mut f);
-            insert_probe(&mut probes, hi, c);
+            let (s, c) = self.probe(hi, f64::INFINITY, &mut f);
+            insert_probe(&mut probes, s, c);
             guard += 1;
             if guard > 200 || !hi.is_finite() {
                 return None;
@@ -1093,8 +1125,8 @@ impl ArrowPencil {
                     break;
                 }
                 let mid = (lo * hi).sqrt();
-                let c = self.flexible_count(mid, &mut f);
-                insert_probe(&mut probes, mid, c);
+                let (s, c) = self.probe(mid, (mid * hi).sqrt(), &mut f);
+                insert_probe(&mut probes, s, c);
                 (lo, c_lo, hi, c_hi) = bracket(&probes, k)?;
                 steps += 1;
                 if steps > 400 {
@@ -1124,10 +1156,14 @@ impl ArrowPencil {
                     (lo * hi).sqrt()
                 };
                 let c = self.flexible_count(shift, &mut f);
-                if c <= k {
-                    lo = lo.max(shift);
-                } else {
-                    hi = hi.min(shift);
+                // Near convergence the shift's own pivot is small by design; its count is
+                // then left out of the bracket, the solve is still used.
+                if !f.small_pivot {
+                    if c <= k {
+                        lo = lo.max(shift);
+                    } else {
+                        hi = hi.min(shift);
+                    }
                 }
                 x.copy_from_slice(&mx);
                 self.solve(&f, &mut x);
