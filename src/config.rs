@@ -928,6 +928,28 @@ impl Config {
     }
 }
 
+/// The parameter table in Markdown (name, type, default, unit, range, read-only,
+/// description), as the README shows it; a test keeps the README in step.
+pub fn markdown_table() -> String {
+    let defaults = Config::default();
+    let mut out = String::from(
+        "| name | type | default | unit | range | read_only | description |\n|---|---|---|---|---|---|---|\n",
+    );
+    for p in PARAMS {
+        out.push_str(&format!(
+            "| `{}` | {} | `{}` | {} | {} | {} | {} |\n",
+            p.name,
+            p.kind().name(),
+            p.get(&defaults),
+            p.unit,
+            p.rule.describe(),
+            p.read_only,
+            p.description
+        ));
+    }
+    out
+}
+
 /// Flattens nested YAML maps into `(dotted.name, value)` pairs.
 fn flatten(prefix: &str, value: &Value, out: &mut Vec<(String, ParamValue)>) -> Result<(), String> {
     match value {
@@ -1100,6 +1122,16 @@ mod tests {
                 .is_err()
         );
         assert_eq!(cfg, before);
+    }
+
+    #[test]
+    fn readme_parameter_table_is_the_generated_one() {
+        let readme = include_str!("../README.md");
+        assert!(
+            readme.contains(&markdown_table()),
+            "README.md's parameter table is out of date; paste config::markdown_table():\n{}",
+            markdown_table()
+        );
     }
 
     #[test]

@@ -17,8 +17,8 @@ pub mod cli;
 pub mod config;
 pub mod error;
 pub mod model;
-pub mod ros;
 pub mod plot;
 pub mod profile;
+pub mod ros;
 
 pub use error::{Error, Result};

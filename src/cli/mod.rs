@@ -13,8 +13,8 @@ use crate::model::ModelError;
 
 pub mod campbell;
 pub mod frequencies;
-pub mod run;
 pub mod modes;
+pub mod run;
 pub mod simulate;
 
 /// `--config FILE` and `-p name:=value`, shared by every subcommand.
