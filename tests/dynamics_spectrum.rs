@@ -4,7 +4,7 @@
 //! ~1e-5, so each spectral peak must sit within 0.2 % of its FEM value; a wrong mass or
 //! stiffness tensor, or a scheme with the implicit midpoint rule's 0.5 % shift, fails here.
 
-mod common;
+mod dynamics_common;
 
 use sff_twin::model::{Command, Twin, TwinSettings};
 
@@ -30,7 +30,7 @@ fn tip_spectrum_peaks_at_the_retained_fem_frequencies() {
         let peak_abs = tip.iter().fold(0.0f64, |a, b| a.max(b.abs()));
         assert!(peak_abs < 1e-3, "not linear: {peak_abs}");
         for &f in twin.model().retained_frequencies_hz() {
-            let measured = common::peak_frequency(&tip, rate, 0.95 * f, 1.05 * f);
+            let measured = dynamics_common::peak_frequency(&tip, rate, 0.95 * f, 1.05 * f);
             eprintln!("modes {modes}: FEM {f:.5} Hz, measured {measured:.5} Hz");
             assert!(
                 (measured / f - 1.0).abs() < FREQUENCY_TOLERANCE,

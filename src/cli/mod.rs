@@ -11,7 +11,9 @@ use clap::{Parser, Subcommand};
 use crate::config::Config;
 use crate::model::ModelError;
 
+pub mod campbell;
 pub mod frequencies;
+pub mod modes;
 pub mod run;
 pub mod simulate;
 
@@ -50,8 +52,14 @@ pub struct Cli {
 enum Command {
     /// Natural frequencies (exact at rest, FEM with centrifugal stiffening when rotating).
     Frequencies(frequencies::FrequenciesArgs),
+    /// Simulate a torque or speed profile offline (CSV samples, JSON summary).
+    Simulate(simulate::SimulateArgs),
     /// The ROS 2 node (also what `sff_twin` with no command starts).
     Run(run::RunArgs),
+    /// Campbell diagram: natural frequencies against hub speed, as SVG or PNG.
+    Campbell(campbell::CampbellArgs),
+    /// Mode shapes of the arm at rest (exact solution), as SVG or PNG.
+    Modes(modes::ModesArgs),
 }
 
 /// Whether an error is the user's input (exit status 2) rather than a failure (1).
@@ -95,7 +103,10 @@ fn run(cli: Cli) -> crate::Result<()> {
     let cfg = cli.config.load()?;
     match cli.command {
         Some(Command::Frequencies(args)) => frequencies::run(&cfg, &args),
+        Some(Command::Simulate(args)) => simulate::run(&cfg, &args),
         Some(Command::Run(args)) => crate::ros::run(cfg, args.to_options()?),
         None => crate::ros::run(cfg, run::RunArgs::from_env()?.to_options()?),
+        Some(Command::Campbell(args)) => campbell::run(&cfg, &args),
+        Some(Command::Modes(args)) => modes::run(&cfg, &args),
     }
 }
