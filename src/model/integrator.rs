@@ -22,8 +22,10 @@
 //! in [`Integrator::new`] for each sub-step size. The stage values are predicted by
 //! extrapolating the previous step's collocation polynomial (error `O(h³)`). Iterations stop at
 //! round-off: when the block-wise relative correction (angles, `z`, and their momenta) is
-//! below 1e-13, or stops decreasing while below 1e-8 (the rounding floor of a block that is
-//! tiny against the others). When a sub-step needs more than 8 iterations the level-0 iteration
+//! below 1e-13, or when the error it leaves, estimated from the observed linear contraction
+//! rate `θ = ‖Δzₖ‖/‖Δzₖ₋₁‖ < ½` as `‖Δzₖ‖·θ/(1 − θ)`, is below 1e-13 (this saves the last
+//! iteration, whose correction would be at the rounding floor), or when it stops decreasing
+//! while below 1e-8 (the rounding floor of a block that is tiny against the others). When a sub-step needs more than 8 iterations the level-0 iteration
 //! matrix is re-formed from a finite-difference Jacobian at the current state. A step whose iteration fails (non-finite state, no convergence) is retried with
 //! 2, 4, 8 and 16 times as many sub-steps before it is reported as diverged.
 //!
@@ -46,6 +48,8 @@ const RETRY_LEVELS: usize = 4;
 const MAX_ITERATIONS: usize = 60;
 /// Iterations above which the level-0 iteration matrix is re-formed at the current state.
 const REFRESH_ITERATIONS: usize = 8;
+/// Block-wise relative size of the stage error regarded as round-off.
+const ROUND_OFF: f64 = 1e-13;
 /// Largest `hω` on the highest retained mode the sub-step choice allows.
 pub const MAX_H_OMEGA: f64 = 0.6;
 
@@ -417,7 +421,18 @@ impl Integrator {
             for r in 0..2 * s {
                 self.z[r] += self.dz[r];
             }
-            if err <= 1e-13 || (iterations >= 3 && err >= 0.5 * last_err && err < 1e-8) {
+            // Linear convergence at the observed rate `θ` leaves at most `err·θ/(1 − θ)` after
+            // this correction (the standard simplified-Newton estimate).
+            let rate = err / last_err;
+            let remaining = if iterations >= 2 && rate < 0.5 {
+                err * rate / (1.0 - rate)
+            } else {
+                f64::INFINITY
+            };
+            if err <= ROUND_OFF
+                || remaining <= ROUND_OFF
+                || (iterations >= 3 && err >= 0.5 * last_err && err < 1e-8)
+            {
                 converged = true;
                 break;
             }
