@@ -11,8 +11,22 @@
 //! | 4 | 1 | 12.3 µs | ≈ 8e4 |
 //! | 8 | 3 | 147 µs | ≈ 7e3 |
 //!
+//! After the stopping rule on the estimated remaining error, load average ≈ 7: 3.6 µs,
+//! 7.6 µs and 92.5 µs (≈ 2.8e5, 1.3e5 and 1.1e4 steps/s); a separate run, not side by side
+//! with the rows above, so the instruction counts below are the comparison to trust.
+//!
+//! Instructions per `Twin::step` (callgrind, repeatable; mean over the 2.5 s spin-up and 2 s
+//! of free vibration), and the simplified-Newton iterations and Jacobian refreshes in the free
+//! vibration, before and after the stopping rule on the estimated remaining error:
+//!
+//! | modes | instructions before → after | iterations per step | refreshes per 1000 steps |
+//! |---|---|---|---|
+//! | 2 | 43.3k → 38.9k (−10 %) | 6.72 → 6.22 | 34 → 20 |
+//! | 4 | 108.0k → 93.8k (−13 %) | 6.94 → 6.27 | 69 → 44 |
+//! | 8 | 1047k → 1038k (−1 %) | 17.96 → 17.96 | 26 → 23 |
+//!
 //! The 1e6 steps/s target at 4 modes is missed: each step is an implicit Gauss–Legendre
-//! solve converged to round-off (≈ 7 simplified-Newton iterations, 2 model evaluations each,
+//! solve converged to round-off (≈ 6 simplified-Newton iterations, 2 model evaluations each,
 //! plus an occasional Jacobian refresh); 80 % of the time is in the model evaluation (the
 //! `n⁴` quartic-tensor contraction and the mass-matrix Cholesky). 8 modes also pay 3 sub-steps
 //! (`hω ≤ 0.6` for the 216 Hz mode) and a 40 × 40 iteration matrix.
