@@ -21,11 +21,11 @@ pub struct SimulateArgs {
     /// Simulated duration in s.
     #[arg(long, value_name = "S", default_value_t = 10.0)]
     pub duration: f64,
-    /// Torque profile: step:AMP[@T0], pulse:AMP:WIDTH[@T0], sine:AMP:FREQ_HZ,
+    /// Torque profile: `step:AMP[@T0]`, `pulse:AMP:WIDTH[@T0]`, sine:AMP:FREQ_HZ,
     /// chirp:AMP:F0:F1 or file:PATH.csv (N·m, s, Hz).
     #[arg(long, value_name = "PROFILE", conflicts_with = "speed")]
     pub torque: Option<TorqueProfile>,
-    /// Motor-speed set-point for the PI servo, SETPOINT[@T0] (rad/s, s).
+    /// Motor-speed set-point for the PI servo, `SETPOINT[@T0]` (rad/s, s).
     #[arg(long, value_name = "SETPOINT[@T0]")]
     pub speed: Option<SpeedProfile>,
     /// Write the sampled outputs to this CSV file.

@@ -687,7 +687,7 @@ impl ReducedModel {
         &self.retained_hz
     }
 
-    /// A workspace for [`ReducedModel::derivatives`] sized for this model.
+    /// A workspace for `ReducedModel::derivatives` sized for this model.
     pub fn workspace(&self) -> EvalWorkspace {
         let n = self.n;
         EvalWorkspace {

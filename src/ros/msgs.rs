@@ -90,7 +90,7 @@ pub struct JointState {
     pub header: Header,
     /// Joint names.
     pub name: Vec<String>,
-    /// Joint positions [rad].
+    /// Joint positions \[rad\].
     pub position: Vec<f64>,
     /// Joint velocities [rad/s].
     pub velocity: Vec<f64>,
@@ -102,11 +102,11 @@ impl Message for JointState {}
 /// `geometry_msgs/msg/Point`.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Point {
-    /// x [m].
+    /// x \[m\].
     pub x: f64,
-    /// y [m].
+    /// y \[m\].
     pub y: f64,
-    /// z [m].
+    /// z \[m\].
     pub z: f64,
 }
 
@@ -115,7 +115,7 @@ pub struct Point {
 pub struct PointStamped {
     /// Stamp (simulation time) and frame.
     pub header: Header,
-    /// The point [m].
+    /// The point \[m\].
     pub point: Point,
 }
 impl Message for PointStamped {}
@@ -214,13 +214,13 @@ impl Message for SetBoolResponse {}
 pub struct TipDeflection {
     /// Stamp: simulation time; frame: the link (hub) frame.
     pub header: Header,
-    /// Tip deflection w(L) [m], transverse, in the tangential frame.
+    /// Tip deflection w(L) \[m\], transverse, in the tangential frame.
     pub deflection: f64,
     /// Tip deflection rate dw/dt at s = L [m/s].
     pub deflection_rate: f64,
-    /// Tip slope dw/ds at s = L [rad].
+    /// Tip slope dw/ds at s = L \[rad\].
     pub slope: f64,
-    /// Tip position in the base frame [m].
+    /// Tip position in the base frame \[m\].
     pub position: Point,
     /// The reduced model's modal coordinates.
     pub modal_coordinates: Vec<f64>,
@@ -240,7 +240,7 @@ pub struct NaturalFrequencies {
     pub softening: bool,
     /// `false` when the linearised system diverges at this speed.
     pub stable: bool,
-    /// Flexible-mode frequencies [Hz], ascending; the rigid-body mode is not listed.
+    /// Flexible-mode frequencies \[Hz\], ascending; the rigid-body mode is not listed.
     pub frequencies_hz: Vec<f64>,
 }
 impl Message for NaturalFrequencies {}
@@ -288,9 +288,9 @@ pub struct GetNaturalFrequenciesResponse {
     pub hub_speed: f64,
     /// `false`: the linearised system diverges at this speed.
     pub stable: bool,
-    /// Flexible-mode frequencies [Hz], ascending, rigid-body mode excluded.
+    /// Flexible-mode frequencies \[Hz\], ascending, rigid-body mode excluded.
     pub frequencies_hz: Vec<f64>,
-    /// The same modes at hub speed 0 [Hz].
+    /// The same modes at hub speed 0 \[Hz\].
     pub nonrotating_frequencies_hz: Vec<f64>,
     /// `"stiffening"` or `"stiffening+softening"`.
     pub model: String,
@@ -302,7 +302,7 @@ impl Message for GetNaturalFrequenciesResponse {}
 pub struct SetTorqueRequest {
     /// Motor torque [N·m].
     pub torque: f64,
-    /// How long to hold it [s]; 0 holds it until the next command.
+    /// How long to hold it \[s\]; 0 holds it until the next command.
     pub duration: f64,
 }
 impl Message for SetTorqueRequest {}
@@ -332,7 +332,7 @@ pub struct StepResponse {
     pub success: bool,
     /// What happened, or why not.
     pub message: String,
-    /// Simulation time after the steps [s].
+    /// Simulation time after the steps \[s\].
     pub sim_time: f64,
 }
 impl Message for StepResponse {}

@@ -37,7 +37,7 @@ pub enum Drive {
 /// "Outputs"). Angles in rad, rates in rad/s, torques in N·m, lengths in m.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Sample {
-    /// Simulation time [s].
+    /// Simulation time \[s\].
     pub t: f64,
     /// Motor angle θm.
     pub motor_angle: f64,
@@ -55,7 +55,7 @@ pub struct Sample {
     pub tip_deflection: f64,
     /// Tip deflection rate ẇ(L) [m/s].
     pub tip_deflection_rate: f64,
-    /// Tip slope w'(L) [rad].
+    /// Tip slope w'(L) \[rad\].
     pub tip_slope: f64,
     /// Tip position in the base frame, x.
     pub tip_x: f64,
@@ -76,7 +76,7 @@ pub trait Plant: Send {
     /// [`ModelError::Diverged`] when the state would turn non-finite; the plant then keeps its
     /// last finite state.
     fn step(&mut self, drive: Drive) -> Result<(), ModelError>;
-    /// Simulation time [s].
+    /// Simulation time \[s\].
     fn time(&self) -> f64;
     /// Copies the current outputs into `out` (whose `modal` buffer is reused).
     fn sample(&self, out: &mut Sample);
@@ -111,7 +111,7 @@ pub trait Sink: Send {
     /// One publish instant: `sample` at simulation time `sample.t`; `clock` asks for a
     /// `/clock` message too.
     fn publish(&mut self, sample: &Sample, clock: bool);
-    /// Only `/clock` (while paused), at simulation time `t` [s].
+    /// Only `/clock` (while paused), at simulation time `t` \[s\].
     fn publish_clock(&mut self, t: f64);
 }
 
@@ -130,9 +130,9 @@ pub enum Pacing {
 /// Timing of the loop (from the `sim.*` settings).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Timing {
-    /// Physics rate [Hz].
+    /// Physics rate \[Hz\].
     pub physics_rate_hz: f64,
-    /// Publish rate [Hz] of simulation time (`<=` the physics rate).
+    /// Publish rate \[Hz\] of simulation time (`<=` the physics rate).
     pub publish_rate_hz: f64,
     /// Pacing against the wall clock.
     pub pacing: Pacing,
@@ -145,7 +145,7 @@ pub struct Timing {
 /// Command handling (from the `command.*` settings).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CommandLimits {
-    /// Deadman timeout [s] of simulation time; 0 disables it.
+    /// Deadman timeout \[s\] of simulation time; 0 disables it.
     pub timeout_s: f64,
     /// Torque saturation [N·m], `> 0`.
     pub torque_limit: f64,
@@ -157,7 +157,7 @@ pub struct CommandLimits {
 pub enum Hold {
     /// From a topic: held until the next command or the deadman timeout.
     UntilTimeout,
-    /// From `set_torque` with a duration: held for this long [s], then torque 0.
+    /// From `set_torque` with a duration: held for this long \[s\], then torque 0.
     For(f64),
     /// From `set_torque` with duration 0: held until the next command.
     UntilNext,
@@ -178,7 +178,7 @@ pub enum Control<M> {
     /// `true` pauses, `false` resumes.
     Pause(bool),
     /// While paused, advance exactly `steps` steps and publish the state reached (once); the
-    /// reply is the new simulation time [s] or the reason for refusing.
+    /// reply is the new simulation time \[s\] or the reason for refusing.
     Step {
         /// Number of physics steps.
         steps: u32,
@@ -259,7 +259,7 @@ pub struct Stats {
     pub overruns: AtomicU64,
     /// Times the loop fell so far behind that it re-anchored its deadlines.
     pub resyncs: AtomicU64,
-    /// Simulation time [ns].
+    /// Simulation time \[ns\].
     pub sim_time_ns: AtomicI64,
     /// Hub rate θ̇ [rad/s], as `f64` bits.
     pub hub_rate_bits: AtomicU64,
@@ -289,7 +289,7 @@ pub struct Stats {
     pub commands_received: AtomicU64,
     /// Models swapped in (payload changes applied).
     pub model_swaps: AtomicU64,
-    /// Worst lateness of a wake-up over the current diagnostics window [ns].
+    /// Worst lateness of a wake-up over the current diagnostics window \[ns\].
     pub max_late_ns: AtomicI64,
     /// Whether the loop runs under `SCHED_FIFO`.
     pub realtime_scheduling: AtomicBool,
@@ -298,7 +298,7 @@ pub struct Stats {
 }
 
 impl Stats {
-    /// Simulation time [s].
+    /// Simulation time \[s\].
     pub fn sim_time(&self) -> f64 {
         self.sim_time_ns.load(Ordering::Relaxed) as f64 * 1e-9
     }
@@ -332,7 +332,7 @@ impl Stats {
     }
 }
 
-/// Monotonic clock reading [ns].
+/// Monotonic clock reading \[ns\].
 pub fn monotonic_ns() -> i64 {
     let mut ts = libc::timespec {
         tv_sec: 0,
