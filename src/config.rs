@@ -15,7 +15,7 @@ use std::path::Path;
 
 use serde_norway::Value;
 
-use crate::model::{ArmParams, Damping, ModelError, ServoGains};
+use crate::model::{ArmParams, Damping, ModelError, ServoGains, TwinSettings};
 
 /// The embedded default configuration file, `config/default.yaml`.
 pub const DEFAULT_YAML: &str = include_str!("../config/default.yaml");
@@ -910,6 +910,19 @@ impl Config {
             });
         }
         Ok(())
+    }
+
+    /// The settings of the twin this configuration describes (the node and `simulate`
+    /// build the same twin from it).
+    pub fn twin_settings(&self) -> TwinSettings {
+        TwinSettings {
+            arm: self.arm,
+            modes: self.model.modes,
+            elements: self.model.elements,
+            damping: self.damping,
+            servo: self.servo,
+            physics_rate_hz: self.sim.physics_rate_hz,
+        }
     }
 
     /// The configuration as a ROS 2 parameter file for node `node_name` (every parameter).

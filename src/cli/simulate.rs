@@ -10,7 +10,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use crate::config::Config;
-use crate::model::{Command, Twin, TwinSettings};
+use crate::model::{Command, Twin};
 use crate::plot::HistoryPlot;
 use crate::profile::{SpeedProfile, TorqueProfile};
 use crate::{Error, Result};
@@ -98,18 +98,6 @@ fn row(out: &mut impl Write, twin: &Twin) -> std::io::Result<()> {
     writeln!(out)
 }
 
-/// Twin settings from the configuration.
-pub fn twin_settings(cfg: &Config) -> TwinSettings {
-    TwinSettings {
-        arm: cfg.arm,
-        modes: cfg.model.modes,
-        elements: cfg.model.elements,
-        damping: cfg.damping,
-        servo: cfg.servo,
-        physics_rate_hz: cfg.sim.physics_rate_hz,
-    }
-}
-
 /// Runs the simulation and returns its summary (without printing it).
 ///
 /// # Errors
@@ -123,7 +111,7 @@ pub fn simulate(cfg: &Config, args: &SimulateArgs) -> Result<Summary> {
             args.duration
         )));
     }
-    let mut twin = Twin::new(&twin_settings(cfg))?;
+    let mut twin = Twin::new(&cfg.twin_settings())?;
     let rate = cfg.sim.physics_rate_hz;
     let sample_rate = args
         .sample_rate

@@ -2,27 +2,15 @@
 //! from the configuration.
 
 use crate::config::Config;
-use crate::model::{Command, Damping, ModelError, ReducedModel, ServoGains, Twin, TwinSettings};
+use crate::model::{Command, Damping, ModelError, ReducedModel, ServoGains, Twin};
 use crate::ros::realtime::{Drive, Plant, Sample};
-
-/// The twin's settings from the configuration.
-pub fn settings_of(cfg: &Config) -> TwinSettings {
-    TwinSettings {
-        arm: cfg.arm,
-        modes: cfg.model.modes,
-        elements: cfg.model.elements,
-        damping: cfg.damping,
-        servo: cfg.servo,
-        physics_rate_hz: cfg.sim.physics_rate_hz,
-    }
-}
 
 /// Builds the twin the node runs for `cfg`, at rest at `t = 0`.
 ///
 /// # Errors
 /// The model's refusal of the configuration.
 pub fn build(cfg: &Config) -> Result<Twin, ModelError> {
-    Twin::new(&settings_of(cfg))
+    Twin::new(&cfg.twin_settings())
 }
 
 impl Plant for Twin {
