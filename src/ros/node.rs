@@ -383,6 +383,34 @@ fn qos(reliable: bool, durability: Durability, depth: usize, when_full: WhenFull
         .history(History::KeepLast { depth })
 }
 
+/// A service server `base` of type `ty` (`std_srvs` for Trigger / SetBool, else
+/// `sff_twin_msgs`), with the Enhanced mapping `rmw_fastrtps_cpp` clients need.
+fn server<Req, Resp>(
+    node: &mut Node,
+    names: &Names<'_>,
+    base: &str,
+    ty: &str,
+    qos: &QosProfile,
+) -> Result<Server<Req, Resp>>
+where
+    Req: ros2_client::Message + Clone + 'static,
+    Resp: ros2_client::Message + 'static,
+{
+    let pkg = if matches!(ty, "Trigger" | "SetBool") {
+        "std_srvs"
+    } else {
+        "sff_twin_msgs"
+    };
+    node.create_server::<Req, Resp>(
+        ServiceMapping::Enhanced,
+        &names.rel(base)?,
+        &ServiceTypeName::new(pkg, ty),
+        qos.clone(),
+        qos.clone(),
+    )
+    .map_err(ros_err)
+}
+
 /// Names relative to the node's namespace, built absolute (`/ns/base`).
 struct Names<'a> {
     namespace: &'a str,
@@ -667,64 +695,36 @@ async fn serve_node<P: Plant + 'static>(
         .map_err(ros_err)?;
 
     // Services.
-    let server = |base: &str, ty: &str| -> Result<(Name, ServiceTypeName)> {
-        let pkg = if matches!(ty, "Trigger" | "SetBool") {
-            "std_srvs"
-        } else {
-            "sff_twin_msgs"
-        };
-        Ok((names.rel(base)?, ServiceTypeName::new(pkg, ty)))
-    };
-    let (n, t) = server("get_natural_frequencies", "GetNaturalFrequencies")?;
-    let srv_freq = node
-        .create_server::<GetNaturalFrequenciesRequest, GetNaturalFrequenciesResponse>(
-            ServiceMapping::Enhanced,
-            &n,
-            &t,
-            service_qos.clone(),
-            service_qos.clone(),
-        )
-        .map_err(ros_err)?;
-    let (n, t) = server("set_torque", "SetTorque")?;
-    let srv_torque = node
-        .create_server::<SetTorqueRequest, SetTorqueResponse>(
-            ServiceMapping::Enhanced,
-            &n,
-            &t,
-            service_qos.clone(),
-            service_qos.clone(),
-        )
-        .map_err(ros_err)?;
-    let (n, t) = server("reset", "Trigger")?;
-    let srv_reset = node
-        .create_server::<TriggerRequest, TriggerResponse>(
-            ServiceMapping::Enhanced,
-            &n,
-            &t,
-            service_qos.clone(),
-            service_qos.clone(),
-        )
-        .map_err(ros_err)?;
-    let (n, t) = server("pause", "SetBool")?;
-    let srv_pause = node
-        .create_server::<SetBoolRequest, SetBoolResponse>(
-            ServiceMapping::Enhanced,
-            &n,
-            &t,
-            service_qos.clone(),
-            service_qos.clone(),
-        )
-        .map_err(ros_err)?;
-    let (n, t) = server("step", "Step")?;
-    let srv_step = node
-        .create_server::<StepRequest, StepResponse>(
-            ServiceMapping::Enhanced,
-            &n,
-            &t,
-            service_qos.clone(),
-            service_qos,
-        )
-        .map_err(ros_err)?;
+    let srv_freq = server::<GetNaturalFrequenciesRequest, GetNaturalFrequenciesResponse>(
+        &mut node,
+        &names,
+        "get_natural_frequencies",
+        "GetNaturalFrequencies",
+        &service_qos,
+    )?;
+    let srv_torque = server::<SetTorqueRequest, SetTorqueResponse>(
+        &mut node,
+        &names,
+        "set_torque",
+        "SetTorque",
+        &service_qos,
+    )?;
+    let srv_reset = server::<TriggerRequest, TriggerResponse>(
+        &mut node,
+        &names,
+        "reset",
+        "Trigger",
+        &service_qos,
+    )?;
+    let srv_pause = server::<SetBoolRequest, SetBoolResponse>(
+        &mut node,
+        &names,
+        "pause",
+        "SetBool",
+        &service_qos,
+    )?;
+    let srv_step =
+        server::<StepRequest, StepResponse>(&mut node, &names, "step", "Step", &service_qos)?;
 
     let spinner = node.spinner().map_err(ros_err)?;
     // Every task holds DDS entities: they end before the node and the context are dropped.
