@@ -40,7 +40,8 @@ use crate::ros::params::{self, Effect, LiveConfig};
 use crate::ros::plant;
 use crate::ros::realtime::{
     CommandLimits, Control, Drive, Hold, Pacing, Plant, Rejected, RtLoop, Sample, Sink, Stats,
-    TRANSPORT_PRIORITY, Timing, check_speed, check_torque, monotonic_ns, request_fifo_for_threads,
+    TRANSPORT_PRIORITY, Timing, check_speed, check_torque, monotonic_ns, release_free_heap,
+    request_fifo_for_threads,
 };
 use crate::ros::services::{Frequencies, Query, Solver};
 use crate::{Error, Result};
@@ -109,6 +110,10 @@ pub const MAX_STEPS_PER_CALL: u32 = 1_000_000;
 
 /// How often the `natural_frequencies` publisher looks at the hub speed.
 const FREQUENCY_POLL: Duration = Duration::from_millis(50);
+
+/// How often the allocator's free pages are handed back to the system [s]
+/// ([`release_free_heap`]).
+const HEAP_TRIM_PERIOD_S: u64 = 10;
 
 /// Longest interval between two `natural_frequencies` messages [ns].
 const FREQUENCY_MAX_INTERVAL_NS: i64 = 1_000_000_000;
@@ -1053,8 +1058,14 @@ async fn serve_node<P: Plant + 'static>(
         tasks.push(tokio::spawn(async move {
             let mut tick = tokio::time::interval(Duration::from_secs(1));
             let mut prev = (monotonic_ns(), 0_u64, 0.0_f64);
+            let mut seconds = 0_u64;
             loop {
                 tick.tick().await;
+                seconds += 1;
+                if seconds.is_multiple_of(HEAP_TRIM_PERIOD_S) {
+                    let took = release_free_heap();
+                    log::debug!("free heap pages returned in {} µs", took / 1000);
+                }
                 let cfg = lv.snapshot();
                 let msg = diagnostics(&st, &cfg, &mut prev, &status_name, &hardware_id);
                 if let Err(e) = pub_diag.publish(msg) {

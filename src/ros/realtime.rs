@@ -440,6 +440,24 @@ pub fn request_fifo_for_threads(prefix: &str, priority: i32) -> std::io::Result<
     Ok(changed)
 }
 
+/// Returns heap pages the allocator keeps on its free lists to the system (glibc's
+/// `malloc_trim`) and says how long that took [ns].
+///
+/// The node's heap is flat at steady state (a saw-tooth of a few MB as the DDS caches fill and
+/// are cleaned), but glibc's per-thread arenas keep the freed pages, so the resident size
+/// creeps by about 1 KB/s at 1 kHz publishing and never shrinks. Called every few seconds from
+/// a non-real-time task, this keeps the resident size flat and equal to what is in use. The
+/// real-time loop does not allocate per step, so the arena locks taken here do not stall it.
+pub fn release_free_heap() -> i64 {
+    let t0 = monotonic_ns();
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim only walks the allocator's own free lists under its own locks.
+    unsafe {
+        libc::malloc_trim(0);
+    }
+    monotonic_ns() - t0
+}
+
 /// The loop falls this far behind its deadlines before it stops catching up and re-anchors
 /// (a stalled machine must not make the twin race through the backlog) [ns].
 const MAX_LAG_NS: i64 = 100_000_000;
@@ -790,6 +808,39 @@ impl<P: Plant, S: Sink> RtLoop<P, S> {
 mod tests {
     use super::*;
     use std::sync::mpsc::sync_channel;
+
+    /// Resident set size of this process [bytes] (`/proc/self/statm`, second field, pages).
+    fn resident_bytes() -> u64 {
+        let statm = std::fs::read_to_string("/proc/self/statm").expect("procfs");
+        let pages: u64 = statm.split_whitespace().nth(1).unwrap().parse().unwrap();
+        // SAFETY: sysconf has no preconditions.
+        pages * unsafe { libc::sysconf(libc::_SC_PAGESIZE) } as u64
+    }
+
+    #[test]
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    fn releasing_the_free_heap_returns_freed_pages_to_the_system() {
+        // 64 MiB in 4 KiB blocks (below glibc's mmap threshold, so they live on the heap),
+        // then one block allocated after them so that freeing them leaves a hole the
+        // allocator keeps: the resident size stays up until the pages are handed back.
+        const BLOCKS: usize = 16 * 1024;
+        let mut blocks: Vec<Vec<u8>> = (0..BLOCKS).map(|i| vec![i as u8; 4096]).collect();
+        let pin = vec![1_u8; 64];
+        let full = resident_bytes();
+        blocks.clear();
+        blocks.shrink_to_fit();
+        let before = resident_bytes();
+        release_free_heap();
+        let after = resident_bytes();
+        assert_eq!(pin[0], 1);
+        assert!(
+            before > after + 32 * 1024 * 1024,
+            "resident {} MiB full, {} MiB after free, {} MiB after release: less than 32 MiB released",
+            full >> 20,
+            before >> 20,
+            after >> 20
+        );
+    }
 
     /// Two inertias on a spring (the rigid-link limit of the arm: Jm θ̈m = τ − k(θm − θ),
     /// J θ̈ = k(θm − θ)), semi-implicit Euler; enough to check the loop's bookkeeping.
