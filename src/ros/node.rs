@@ -39,9 +39,9 @@ use crate::ros::msgs::{
 use crate::ros::params::{self, Effect, LiveConfig};
 use crate::ros::plant;
 use crate::ros::realtime::{
-    CommandLimits, Control, Drive, Hold, Pacing, Plant, Rejected, RtLoop, Sample, Sink, Stats,
-    TRANSPORT_PRIORITY, Timing, check_speed, check_torque, monotonic_ns, release_free_heap,
-    request_fifo_for_threads,
+    CommandLimits, Control, Drive, Hold, IO_PRIORITY, Pacing, Plant, Rejected, RtLoop, Sample,
+    Sink, Stats, TRANSPORT_PRIORITY, Timing, check_speed, check_torque, monotonic_ns,
+    release_free_heap, request_fifo, request_fifo_for_threads, request_normal,
 };
 use crate::ros::services::{Frequencies, Query, Solver};
 use crate::{Error, Result};
@@ -110,6 +110,13 @@ pub const MAX_STEPS_PER_CALL: u32 = 1_000_000;
 
 /// How often the `natural_frequencies` publisher looks at the hub speed.
 const FREQUENCY_POLL: Duration = Duration::from_millis(50);
+
+/// Returns a blocking-pool thread to normal scheduling before a long computation: blocking
+/// threads are started by the real-time I/O workers and inherit their `SCHED_FIFO`.
+fn lower_priority() {
+    // Leaving real-time scheduling is never refused.
+    let _ = request_normal();
+}
 
 /// How often the allocator's free pages are handed back to the system [s]
 /// ([`release_free_heap`]).
@@ -509,9 +516,23 @@ where
     let mut cfg = cfg;
     opts.apply_to(&mut cfg)?;
     let plant = build(&cfg)?;
+    // Real-time scheduling for the I/O workers, except when the loop runs unthrottled (see
+    // the middleware threads below for why).
+    let io_fifo = !matches!(pacing_of(&cfg), Pacing::Fast { factor } if factor == 0.0);
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .thread_name("sff_twin-io")
+        .on_thread_start(move || {
+            if io_fifo && let Err(e) = request_fifo(IO_PRIORITY) {
+                static REFUSED: std::sync::Once = std::sync::Once::new();
+                REFUSED.call_once(|| {
+                    log::warn!(
+                        "SCHED_FIFO {IO_PRIORITY} refused for the I/O workers ({e}); commands \
+                         and service requests may wait for ordinary work under load"
+                    )
+                });
+            }
+        })
         .enable_all()
         .build()
         .map_err(|source| Error::Io {
@@ -821,13 +842,20 @@ async fn serve_node<P: Plant + 'static>(
             move |req| {
                 let (f, cfg, st) = (f.clone(), lv.snapshot(), st.clone());
                 async move {
-                    tokio::task::spawn_blocking(move || f.answer(&cfg, &req, &st))
-                        .await
-                        .unwrap_or_else(|e| GetNaturalFrequenciesResponse {
-                            success: false,
-                            message: format!("frequency computation failed: {e}"),
-                            ..Default::default()
-                        })
+                    // A cached answer is immediate; only a solve goes to a blocking thread.
+                    if f.answers_at_once(&cfg, &req, &st) {
+                        return f.answer(&cfg, &req, &st);
+                    }
+                    tokio::task::spawn_blocking(move || {
+                        lower_priority();
+                        f.answer(&cfg, &req, &st)
+                    })
+                    .await
+                    .unwrap_or_else(|e| GetNaturalFrequenciesResponse {
+                        success: false,
+                        message: format!("frequency computation failed: {e}"),
+                        ..Default::default()
+                    })
                 }
             },
         )));
@@ -1024,7 +1052,11 @@ async fn serve_node<P: Plant + 'static>(
                 };
                 let f2 = f.clone();
                 let cfg2 = cfg.clone();
-                let spectrum = tokio::task::spawn_blocking(move || f2.spectrum(&cfg2, &q)).await;
+                let spectrum = tokio::task::spawn_blocking(move || {
+                    lower_priority();
+                    f2.spectrum(&cfg2, &q)
+                })
+                .await;
                 match spectrum {
                     Ok(Ok(s)) => {
                         let msg = NaturalFrequencies {

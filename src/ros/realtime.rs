@@ -406,6 +406,12 @@ pub const FIFO_PRIORITY: i32 = 50;
 /// just below the loop, so a send never waits behind ordinary work but never delays a step.
 pub const TRANSPORT_PRIORITY: i32 = 49;
 
+/// `SCHED_FIFO` priority of the node's I/O workers (command subscriptions, services,
+/// parameters): below the transport, so a command or a request is taken off the middleware
+/// as soon as it arrives rather than when ordinary work on the machine lets it. Solves that
+/// take long leave this priority first (they run on blocking threads at normal priority).
+pub const IO_PRIORITY: i32 = 48;
+
 /// Asks for `SCHED_FIFO` `priority` on every thread of this process whose name starts with
 /// `prefix` (Linux names are at most 15 bytes); returns how many threads got it.
 ///
@@ -825,7 +831,7 @@ mod tests {
         // allocator keeps: the resident size stays up until the pages are handed back.
         const BLOCKS: usize = 16 * 1024;
         let mut blocks: Vec<Vec<u8>> = (0..BLOCKS).map(|i| vec![i as u8; 4096]).collect();
-        let pin = vec![1_u8; 64];
+        let pin = std::hint::black_box(Box::new([1_u8; 64]));
         let full = resident_bytes();
         blocks.clear();
         blocks.shrink_to_fit();

@@ -28,6 +28,19 @@ struct Key {
     arm_bits: [u64; 9],
 }
 
+impl Key {
+    fn of(cfg: &Config, q: &Query) -> Self {
+        Self {
+            speed_bits: q.hub_speed.to_bits(),
+            boundary: q.boundary,
+            centrifugal: q.centrifugal,
+            modes: q.modes,
+            elements: cfg.model.elements,
+            arm_bits: arm_bits(&cfg.arm),
+        }
+    }
+}
+
 fn arm_bits(a: &ArmParams) -> [u64; 9] {
     [
         a.link_length,
@@ -136,14 +149,7 @@ impl Frequencies {
     /// # Errors
     /// The solver's refusal (e.g. an absurd speed), as text.
     pub fn spectrum(&self, cfg: &Config, q: &Query) -> Result<Arc<Spectrum>, String> {
-        let key = Key {
-            speed_bits: q.hub_speed.to_bits(),
-            boundary: q.boundary,
-            centrifugal: q.centrifugal,
-            modes: q.modes,
-            elements: cfg.model.elements,
-            arm_bits: arm_bits(&cfg.arm),
-        };
+        let key = Key::of(cfg, q);
         if let Some(hit) = self.lock().get(&key) {
             return Ok(hit.clone());
         }
@@ -157,6 +163,19 @@ impl Frequencies {
         }
         cache.insert(key, s.clone());
         Ok(s)
+    }
+
+    /// Whether [`Frequencies::answer`] can answer `req` without solving anything (both of its
+    /// spectra are cached, or the request is refused on decoding), so that it can be called
+    /// where blocking for a solve would not be acceptable.
+    pub fn answers_at_once(&self, cfg: &Config, req: &Req, stats: &Stats) -> bool {
+        let Ok(q) = decode(cfg, req, stats) else {
+            return true;
+        };
+        let cache = self.lock();
+        [q.hub_speed, 0.0]
+            .iter()
+            .all(|&hub_speed| cache.contains_key(&Key::of(cfg, &Query { hub_speed, ..q })))
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<Key, Arc<Spectrum>>> {
@@ -271,6 +290,31 @@ mod tests {
         heavier.arm.payload_mass = 1.0;
         f.answer(&heavier, &req(10.0), &stats);
         assert_eq!(calls.load(Ordering::SeqCst), 4);
+    }
+
+    #[test]
+    fn answers_at_once_only_what_needs_no_solve() {
+        let (f, calls) = counting();
+        let cfg = Config::default();
+        let stats = Stats::default();
+        assert!(
+            !f.answers_at_once(&cfg, &req(10.0), &stats),
+            "nothing cached yet"
+        );
+        // Only the speed-0 spectrum cached: the rotating one still needs a solve.
+        f.answer(&cfg, &req(0.0), &stats);
+        assert!(!f.answers_at_once(&cfg, &req(10.0), &stats));
+        f.answer(&cfg, &req(10.0), &stats);
+        assert!(f.answers_at_once(&cfg, &req(10.0), &stats));
+        let mut heavier = cfg.clone();
+        heavier.arm.payload_mass = 1.0;
+        assert!(
+            !f.answers_at_once(&heavier, &req(10.0), &stats),
+            "another model"
+        );
+        // A refusal is immediate: decoding fails before any solve.
+        assert!(f.answers_at_once(&cfg, &req(f64::NAN), &stats));
+        assert_eq!(calls.load(Ordering::SeqCst), 2, "asking never solves");
     }
 
     #[test]
