@@ -570,9 +570,14 @@ async fn serve_node<P: Plant + 'static>(
     }
     let lv = live.clone();
     let la = live.clone();
+    let (sv, sa) = (stats.clone(), stats.clone());
     node_options = node_options
-        .parameter_validator(Box::new(move |n, v| lv.validate(n, v)))
-        .parameter_set_action(Box::new(move |n, v| la.apply(n, v)));
+        .parameter_validator(Box::new(move |n, v| {
+            count_refusal(&sv.rejected_parameters, lv.validate(n, v))
+        }))
+        .parameter_set_action(Box::new(move |n, v| {
+            count_refusal(&sa.rejected_parameters, la.apply(n, v))
+        }));
     let node_name = NodeName::new(&opts.namespace, &opts.node_name).map_err(ros_err)?;
     let mut node: Node = context.new_node(node_name, node_options).map_err(ros_err)?;
     let names = Names {
@@ -937,6 +942,7 @@ async fn serve_node<P: Plant + 'static>(
                 let st = st.clone();
                 async move {
                     if req.steps > MAX_STEPS_PER_CALL {
+                        st.rejected_requests.fetch_add(1, Ordering::Relaxed);
                         return StepResponse {
                             success: false,
                             message: format!(
@@ -1090,6 +1096,17 @@ async fn serve_node<P: Plant + 'static>(
     Ok(())
 }
 
+/// Counts `result` in `counter` when it is a refusal, and passes it on.
+fn count_refusal<T, E>(
+    counter: &std::sync::atomic::AtomicU64,
+    result: std::result::Result<T, E>,
+) -> std::result::Result<T, E> {
+    if result.is_err() {
+        counter.fetch_add(1, Ordering::Relaxed);
+    }
+    result
+}
+
 /// Waits for SIGINT or SIGTERM.
 async fn wait_for_shutdown() {
     let term = async {
@@ -1130,10 +1147,14 @@ fn diagnostics(
     let deadman = st.deadman_active.load(Ordering::Relaxed);
     let rejected = load(&st.rejected_non_finite) + load(&st.rejected_length);
     let last_error = st.last_error.lock().map(|e| e.clone()).unwrap_or_default();
+    let last_error_time = st.last_error_time();
     let (level, message) = if last_error.is_some() {
         (
             DiagnosticStatus::ERROR,
-            "model error (see last_error)".to_string(),
+            format!(
+                "model error at t = {} s (see last_error)",
+                last_error_time.unwrap_or(f64::NAN)
+            ),
         )
     } else if deadman {
         (
@@ -1209,6 +1230,19 @@ fn diagnostics(
         kv("model_errors", load(&st.model_errors).to_string()),
         kv("model_swaps", load(&st.model_swaps).to_string()),
         kv("last_error", last_error.unwrap_or_default()),
+        kv(
+            "last_error_sim_time_s",
+            last_error_time
+                .map(|t| format!("{t:.6}"))
+                .unwrap_or_default(),
+        ),
+        kv("divergences", load(&st.divergences).to_string()),
+        kv("withheld_samples", load(&st.withheld_samples).to_string()),
+        kv(
+            "rejected_parameters",
+            load(&st.rejected_parameters).to_string(),
+        ),
+        kv("rejected_requests", load(&st.rejected_requests).to_string()),
     ];
     DiagnosticArray {
         header: Header {

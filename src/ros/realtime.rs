@@ -16,6 +16,12 @@
 //! (`command.timeout_s`) counts in simulation time, like every stamp the node publishes: a
 //! paused twin holds its command, and a controller running on `/clock` sees the timeout it
 //! configured.
+//!
+//! Numerical faults: a step whose state would turn non-finite ([`ModelError::Diverged`]), or
+//! a publish instant whose outputs are not all finite ([`sample_is_finite`]), is counted
+//! (`Stats::divergences`, `Stats::withheld_samples`), recorded with its simulation time as the
+//! last error (`/diagnostics` then reports ERROR), and the twin goes back to rest with zero
+//! torque; a non-finite sample is never handed to the [`Sink`].
 
 use std::sync::atomic::{AtomicBool, AtomicI64, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TryRecvError};
@@ -295,6 +301,18 @@ pub struct Stats {
     pub realtime_scheduling: AtomicBool,
     /// The last model error, if any.
     pub last_error: Mutex<Option<String>>,
+    /// Simulation time of the last model error \[s\], as `f64` bits (meaningful once
+    /// `last_error` is set).
+    pub last_error_time_bits: AtomicU64,
+    /// Non-finite states caught (a diverged step, or a non-finite output withheld): each
+    /// returned the twin to rest.
+    pub divergences: AtomicU64,
+    /// Publish instants whose outputs were non-finite and so were not published.
+    pub withheld_samples: AtomicU64,
+    /// Parameter changes refused (unknown name, wrong type, out of range, read-only).
+    pub rejected_parameters: AtomicU64,
+    /// Service requests refused for their content (NaN or absurd values, unknown codes).
+    pub rejected_requests: AtomicU64,
 }
 
 impl Stats {
@@ -330,6 +348,33 @@ impl Stats {
     pub fn applied_torque(&self) -> f64 {
         f64::from_bits(self.applied_torque_bits.load(Ordering::Relaxed))
     }
+
+    /// Simulation time of the last model error \[s\], `None` before any.
+    pub fn last_error_time(&self) -> Option<f64> {
+        let set = self.last_error.lock().map(|e| e.is_some()).unwrap_or(false);
+        set.then(|| f64::from_bits(self.last_error_time_bits.load(Ordering::Relaxed)))
+    }
+}
+
+/// Whether every number of `s` is finite (what may be published).
+pub fn sample_is_finite(s: &Sample) -> bool {
+    [
+        s.t,
+        s.motor_angle,
+        s.motor_rate,
+        s.hub_angle,
+        s.hub_rate,
+        s.applied_torque,
+        s.spring_torque,
+        s.tip_deflection,
+        s.tip_deflection_rate,
+        s.tip_slope,
+        s.tip_x,
+        s.tip_y,
+    ]
+    .iter()
+    .chain(&s.modal)
+    .all(|v| v.is_finite())
 }
 
 /// Monotonic clock reading \[ns\].
@@ -731,21 +776,36 @@ impl<P: Plant, S: Sink> RtLoop<P, S> {
     fn note_error(&self, what: &str) {
         self.stats.model_errors.fetch_add(1, Ordering::Relaxed);
         log::error!("{what}");
+        self.stats
+            .last_error_time_bits
+            .store(self.plant.time().to_bits(), Ordering::Relaxed);
         if let Ok(mut last) = self.stats.last_error.lock() {
             *last = Some(what.to_string());
         }
+    }
+
+    /// A non-finite state was caught (`what` says where): the error is recorded with its
+    /// simulation time, the twin goes back to rest and the command to zero torque. Rest, not
+    /// the last finite state: that state is the edge of the divergence (e.g. rates of
+    /// 1e150 rad/s), and stepping on from it would diverge again on the next tick.
+    fn recover_from_non_finite(&mut self, what: &str) {
+        self.stats.divergences.fetch_add(1, Ordering::Relaxed);
+        self.note_error(&format!(
+            "{what}; the twin is back at rest and the command is zero torque"
+        ));
+        self.plant.reset();
+        self.commanded = Commanded {
+            drive: Drive::Torque(0.0),
+            expires_at: None,
+        };
+        self.stats.set_drive(Drive::Torque(0.0));
     }
 
     /// One physics step, and (with `publish`) a publication when the schedule says so.
     fn tick(&mut self, publish: bool) {
         let drive = self.current_drive();
         if let Err(e) = self.plant.step(drive) {
-            self.note_error(&format!("{e}; the command is set to zero torque"));
-            self.commanded = Commanded {
-                drive: Drive::Torque(0.0),
-                expires_at: None,
-            };
-            self.stats.set_drive(Drive::Torque(0.0));
+            self.recover_from_non_finite(&e.to_string());
         }
         self.total_steps += 1;
         self.anchor_steps += 1;
@@ -770,6 +830,16 @@ impl<P: Plant, S: Sink> RtLoop<P, S> {
 
     fn publish_now(&mut self) {
         self.plant.sample(&mut self.sample);
+        if !sample_is_finite(&self.sample) {
+            self.stats.withheld_samples.fetch_add(1, Ordering::Relaxed);
+            let t = self.sample.t;
+            self.recover_from_non_finite(&format!("non-finite output at t = {t} s withheld"));
+            self.plant.sample(&mut self.sample);
+            if !sample_is_finite(&self.sample) {
+                // Not even the rest state is finite: publish nothing rather than NaN.
+                return;
+            }
+        }
         let s = &self.sample;
         self.stats
             .sim_time_ns
@@ -848,6 +918,7 @@ mod tests {
         }
         fn reset(&mut self) {
             self.x = [0.0; 4];
+            self.tau = 0.0;
         }
         fn swap_model(&mut self, stiffness: f64) -> Result<(), ModelError> {
             self.stiffness = stiffness;
@@ -1087,9 +1158,16 @@ mod tests {
     }
 
     #[test]
-    fn divergence_keeps_the_last_state_and_zeroes_the_command() {
+    fn divergence_returns_to_rest_records_the_time_and_publishes_nothing_non_finite() {
         let h = start(Pacing::Realtime, LIMITS, true);
         wait_paused(&h);
+        h.tx.send(Control::Command {
+            drive: Drive::Torque(1.0),
+            hold: Hold::UntilNext,
+        })
+        .unwrap();
+        let t_before = step(&h, 100).unwrap();
+        // Above 1e6 N·m the test plant reports Diverged (see TwoMass::step).
         h.tx.send(Control::Command {
             drive: Drive::Torque(2e6),
             hold: Hold::UntilNext,
@@ -1097,8 +1175,115 @@ mod tests {
         .unwrap();
         step(&h, 3).unwrap();
         assert_eq!(h.stats.model_errors.load(Ordering::Relaxed), 1);
-        assert!(h.stats.last_error.lock().unwrap().is_some());
+        assert_eq!(h.stats.divergences.load(Ordering::Relaxed), 1);
+        let err = h.stats.last_error.lock().unwrap().clone().unwrap();
+        assert!(err.contains("non-finite") && err.contains("rest"), "{err}");
+        // The error's time is the step that diverged: right after the 100 good steps.
+        let t_err = h.stats.last_error_time().unwrap();
+        assert!((t_err - t_before).abs() < 1e-9, "{t_err} vs {t_before}");
+        // Back at rest, zero torque, and the loop goes on stepping from there.
+        assert_eq!(h.stats.applied_torque(), 0.0);
+        let rec = h.rec.0.lock().unwrap();
+        let last = &rec.last().unwrap().0;
+        assert_eq!((last.motor_angle, last.motor_rate), (0.0, 0.0));
+        assert!(rec.iter().all(|(s, _)| sample_is_finite(s)));
+        drop(rec);
         h.tx.send(Control::Shutdown).unwrap();
         h.handle.join().unwrap();
+    }
+
+    /// A plant whose outputs turn NaN from `poison_at` seconds of simulation time on (until
+    /// reset), while its steps keep succeeding: the case the step check cannot see.
+    #[derive(Debug)]
+    struct PoisonedOutputs {
+        inner: TwoMass,
+        poison_at: f64,
+        poisoned: bool,
+    }
+
+    impl Plant for PoisonedOutputs {
+        type Model = f64;
+        fn step(&mut self, drive: Drive) -> Result<(), ModelError> {
+            self.inner.step(drive)?;
+            if self.inner.t >= self.poison_at - 1e-12 {
+                self.poisoned = true;
+            }
+            Ok(())
+        }
+        fn time(&self) -> f64 {
+            self.inner.time()
+        }
+        fn sample(&self, out: &mut Sample) {
+            // The inner plant leaves these untouched: write them every time.
+            self.inner.sample(out);
+            out.tip_deflection = 0.0;
+            out.modal.clear();
+            if self.poisoned {
+                out.tip_deflection = f64::NAN;
+                out.modal = vec![f64::INFINITY];
+            }
+        }
+        fn reset(&mut self) {
+            self.inner.reset();
+            self.poisoned = false;
+            self.poison_at = f64::INFINITY;
+        }
+        fn swap_model(&mut self, m: f64) -> Result<(), ModelError> {
+            self.inner.swap_model(m)
+        }
+        fn set_damping(&mut self, d: Damping) -> Result<(), ModelError> {
+            self.inner.set_damping(d)
+        }
+        fn set_servo(&mut self, g: ServoGains) -> Result<(), ModelError> {
+            self.inner.set_servo(g)
+        }
+        fn prepare(cfg: &Config) -> Result<f64, ModelError> {
+            TwoMass::prepare(cfg)
+        }
+    }
+
+    #[test]
+    fn non_finite_outputs_are_withheld_and_the_twin_returns_to_rest() {
+        let (tx, rx) = sync_channel(64);
+        let rec = Recorder::default();
+        let stats = Arc::new(Stats::default());
+        let plant = PoisonedOutputs {
+            inner: TwoMass::new(1e-3),
+            poison_at: 0.05,
+            poisoned: false,
+        };
+        // Fast pacing (factor 0): runs through 0.05 s at once.
+        let lp = RtLoop::new(
+            plant,
+            rec.clone(),
+            rx,
+            stats.clone(),
+            timing(Pacing::Fast { factor: 0.0 }),
+            LIMITS,
+        );
+        tx.send(Control::Command {
+            drive: Drive::Torque(0.5),
+            hold: Hold::UntilNext,
+        })
+        .unwrap();
+        let handle = std::thread::spawn(move || lp.run());
+        std::thread::sleep(std::time::Duration::from_millis(100));
+        tx.send(Control::Shutdown).unwrap();
+        handle.join().unwrap();
+        assert_eq!(stats.withheld_samples.load(Ordering::Relaxed), 1);
+        assert_eq!(stats.divergences.load(Ordering::Relaxed), 1);
+        let t_err = stats.last_error_time().unwrap();
+        assert!((t_err - 0.05).abs() < 1e-9, "error at t = {t_err}");
+        let err = stats.last_error.lock().unwrap().clone().unwrap();
+        assert!(err.contains("withheld"), "{err}");
+        let rec = rec.0.lock().unwrap();
+        assert!(rec.len() > 20, "the loop went on publishing: {}", rec.len());
+        assert!(rec.iter().all(|(s, _)| sample_is_finite(s)));
+        // The first sample after the fault is the rest state at the fault's time.
+        let after = rec
+            .iter()
+            .find(|(s, _)| s.t >= t_err - 1e-12)
+            .expect("a sample after the fault");
+        assert_eq!((after.0.motor_angle, after.0.applied_torque), (0.0, 0.0));
     }
 }

@@ -3,6 +3,7 @@
 //! cached per request) and the checks of the command services.
 
 use std::collections::HashMap;
+use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
 
 use crate::config::{Config, MAX_MODES};
@@ -171,13 +172,17 @@ impl Frequencies {
             hub_speed,
             ..Default::default()
         };
+        let refused = |m: String, hub_speed: f64| {
+            stats.rejected_requests.fetch_add(1, Ordering::Relaxed);
+            fail(m, hub_speed)
+        };
         let q = match decode(cfg, req, stats) {
             Ok(q) => q,
-            Err(m) => return fail(m, req.hub_speed),
+            Err(m) => return refused(m, req.hub_speed),
         };
         let rotating = match self.spectrum(cfg, &q) {
             Ok(s) => s,
-            Err(m) => return fail(m, q.hub_speed),
+            Err(m) => return refused(m, q.hub_speed),
         };
         let still = match self.spectrum(
             cfg,

@@ -1,0 +1,4 @@
+# expect: err parameter `x`
+x: &a [1]
+payload:
+  mass: *a

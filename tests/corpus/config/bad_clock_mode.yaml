@@ -1,0 +1,3 @@
+# expect: err sim.clock_mode
+sim:
+  clock_mode: warp

@@ -1,0 +1,3 @@
+# expect: err names.motor_joint
+names:
+  motor_joint: "9 lives"

@@ -1,0 +1,3 @@
+# expect: ok
+payload:
+  mass: 1

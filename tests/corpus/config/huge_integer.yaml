@@ -1,0 +1,3 @@
+# expect: err payload.mass
+payload:
+  mass: 123456789012345678901234567890

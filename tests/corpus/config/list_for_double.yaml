@@ -1,0 +1,3 @@
+# expect: err payload.mass
+payload:
+  mass: [1, 2]

@@ -1,0 +1,3 @@
+# expect: err model.modes
+model:
+  modes: 4.5

@@ -1,0 +1,3 @@
+# expect: err link.length
+link:
+  length: -0.5

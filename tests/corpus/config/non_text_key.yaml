@@ -1,0 +1,2 @@
+# expect: err parameter names must be text
+1: 2

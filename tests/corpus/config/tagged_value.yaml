@@ -1,0 +1,3 @@
+# expect: err payload.mass
+payload:
+  mass: !kg 1.0

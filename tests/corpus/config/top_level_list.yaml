@@ -1,0 +1,3 @@
+# expect: err corpus
+- 1
+- 2

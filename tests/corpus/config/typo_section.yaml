@@ -1,0 +1,3 @@
+# expect: err paylod.mass
+paylod:
+  mass: 1.0

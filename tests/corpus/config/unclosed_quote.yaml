@@ -1,0 +1,3 @@
+# expect: err corpus
+payload:
+  mass: "1.0

@@ -1,0 +1,3 @@
+# expect: err payload.colour
+payload:
+  colour: red

@@ -1,0 +1,5 @@
+# expect: ok
+/**:
+  ros__parameters:
+    sim:
+      clock_mode: fast
