@@ -571,9 +571,16 @@ async fn serve_node<P: Plant + 'static>(
     let lv = live.clone();
     let la = live.clone();
     let (sv, sa) = (stats.clone(), stats.clone());
+    // Every set goes through the validator, which knows every parameter's type and refuses
+    // unknown names itself: otherwise the middleware would refuse a wrong type or an unknown
+    // name before it, and that refusal could not be counted in /diagnostics.
     node_options = node_options
+        .allow_undeclared_parameters(true)
         .parameter_validator(Box::new(move |n, v| {
-            count_refusal(&sv.rejected_parameters, lv.validate(n, v))
+            count_refusal(
+                &sv.rejected_parameters,
+                declared_type(n, v).and_then(|()| lv.validate(n, v)),
+            )
         }))
         .parameter_set_action(Box::new(move |n, v| {
             count_refusal(&sa.rejected_parameters, la.apply(n, v))
@@ -1094,6 +1101,35 @@ async fn serve_node<P: Plant + 'static>(
     let _ = tokio::time::timeout(Duration::from_secs(2), spin_task).await;
     drop(context);
     Ok(())
+}
+
+/// Refuses a value whose ROS type is not the parameter's declared type (an integer for a
+/// double too: the parameter keeps the type it was declared with). Unknown names pass here;
+/// the configuration refuses them by name.
+fn declared_type(
+    name: &str,
+    value: &ros2_client::ParameterValue,
+) -> std::result::Result<(), String> {
+    use crate::config::ParamKind;
+    use ros2_client::ParameterValue as V;
+    let Ok(spec) = crate::config::spec(name) else {
+        return Ok(());
+    };
+    let same = matches!(
+        (spec.kind(), value),
+        (ParamKind::Bool, V::Boolean(_))
+            | (ParamKind::Integer, V::Integer(_))
+            | (ParamKind::Double, V::Double(_))
+            | (ParamKind::String, V::String(_))
+    );
+    if same {
+        Ok(())
+    } else {
+        Err(format!(
+            "invalid parameter `{name}`: expected {}, got {value:?}",
+            spec.kind().name()
+        ))
+    }
 }
 
 /// Counts `result` in `counter` when it is a refusal, and passes it on.
