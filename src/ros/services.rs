@@ -322,6 +322,46 @@ mod tests {
             &stats,
         );
         assert!(!a.success && a.message.contains("num_modes"));
+        // Each refusal is counted for /diagnostics: NaN, absurd speed, boundary, model, modes.
+        assert_eq!(stats.rejected_requests.load(Ordering::Relaxed), 5);
+    }
+
+    /// The path of an indefinite pencil (MODEL.md §4.2: "unstable (buckling/divergence) at this
+    /// speed"). With R ≥ 0 the softened pencil of a valid arm stays definite (MODEL.md, note
+    /// from the implementation), so no real arm reaches it; a solver that reports it must still
+    /// give a successful, finite answer that says so, and not count as a refused request.
+    #[test]
+    fn an_unstable_spectrum_is_answered_as_unstable_not_refused() {
+        let f = Frequencies::new(Box::new(|_cfg, w, b, c, _n| {
+            Ok(Spectrum {
+                hub_speed_rad_s: w,
+                boundary: b,
+                centrifugal: c,
+                method: Method::Fem { elements: 40 },
+                // Above 50 rad/s the lowest mode's ω² has crossed zero and is left out.
+                stable: w.abs() <= 50.0,
+                frequencies_hz: if w.abs() <= 50.0 {
+                    vec![1.0, 2.0]
+                } else {
+                    vec![2.0]
+                },
+            })
+        }));
+        let cfg = Config::default();
+        let stats = Stats::default();
+        let a = f.answer(&cfg, &req(80.0), &stats);
+        assert!(a.success, "{}", a.message);
+        assert!(!a.stable);
+        assert!(
+            a.message.contains("unstable") && a.message.contains("80"),
+            "{}",
+            a.message
+        );
+        assert_eq!(a.frequencies_hz, vec![2.0]);
+        assert_eq!(a.nonrotating_frequencies_hz, vec![1.0, 2.0]);
+        assert_eq!(stats.rejected_requests.load(Ordering::Relaxed), 0);
+        let b = f.answer(&cfg, &req(10.0), &stats);
+        assert!(b.stable && b.message.is_empty(), "{}", b.message);
     }
 
     #[test]
