@@ -373,18 +373,18 @@ fn a_torque_flood_holds_rates_and_memory_and_the_last_command_wins() {
         samples.push((t0.elapsed().as_secs_f64(), rss_kib(pid)));
         assert!(t0.elapsed() < secs(flood_s + 30.0), "the flood did not end");
     };
-    // The last command wins: 0.123 N·m applied, and nothing after it.
+    // The last command wins: 0.123 N·m applied, and nothing after it (asserted below, after
+    // the figures are reported).
     let last = wait_for_torque(&mut watch, 0.123, secs(5.0));
-    assert!(
-        last.is_some(),
-        "the flood's last command (0.123 N·m) was not applied"
-    );
     std::thread::sleep(Duration::from_secs(1));
     let rss_after = rss_kib(pid);
     samples.push((t0.elapsed().as_secs_f64(), rss_after));
+    let mut later = Vec::new();
     while let Some(line) = watch.next_line(Duration::from_millis(10)) {
         let v: Value = serde_json::from_str(&line).expect("JSON");
-        assert_ne!(v["event"], "change", "a command overtook the last one: {v}");
+        if v["event"] == "change" {
+            later.push(v);
+        }
     }
     let stats = rate.expect_event("stats", secs(60.0));
     rate.expect_success(secs(10.0));
@@ -392,13 +392,9 @@ fn a_torque_flood_holds_rates_and_memory_and_the_last_command_wins() {
     let done2 = flood2.expect_event("done", secs(30.0));
     flood2.expect_success(secs(10.0));
 
-    assert!(
-        done2["t_end"].as_f64() < done["t_end"].as_f64(),
-        "the second flood ended after the first one's final command: {done} {done2}"
-    );
     let sent = done["count"].as_u64().expect("count") + done2["count"].as_u64().expect("count");
-    let achieved =
-        done["rate_hz"].as_f64().expect("rate") + done2["rate_hz"].as_f64().expect("rate");
+    // Averaged over the whole flood (the first process's span; the second stops early).
+    let achieved = sent as f64 / done["seconds"].as_f64().expect("seconds");
     let growth_mib = (rss_after as f64 - rss_before as f64) / 1024.0;
     eprintln!(
         "torque flood: {sent} commands in {:.1} s ({achieved:.0} Hz achieved); joint_states \
@@ -408,8 +404,21 @@ fn a_torque_flood_holds_rates_and_memory_and_the_last_command_wins() {
         rss_before as f64 / 1024.0,
         rss_after as f64 / 1024.0,
     );
-    // Two rclpy publishers on two shared cores reach 12-15 kHz together here, not the 20 kHz
-    // they are set to; what is asserted is a flood of over 10 kHz, the rate reported.
+    // Two rclpy publishers on two shared cores reach 12-15 kHz on average together here, not
+    // the 20 kHz they are set to; what is asserted is a flood of over 10 kHz, the rate
+    // reported.
+    assert!(
+        done2["t_end"].as_f64() < done["t_end"].as_f64(),
+        "the second flood ended after the first one's final command: {done} {done2}"
+    );
+    assert!(
+        last.is_some(),
+        "the flood's last command (0.123 N·m) was not applied; changes seen after: {later:?}"
+    );
+    assert!(
+        later.is_empty(),
+        "a command overtook the last one: {later:?}"
+    );
     assert!(
         achieved > 10_000.0,
         "the flood reached only {achieved:.0} Hz"
