@@ -10,9 +10,8 @@
 //!   last third's peak rate at most the first third's plus the same bound's 10 %); the pace
 //!   held (simulation time over wall time within 2 % of 20) and the loop's resyncs (a stall
 //!   of over 100 ms) not accumulating (the last third of the run adds at most one more than
-//!   the first; at most one per minute). Node memory flat (`VmRSS` growth ≤ 1 MiB after the first window) is a test of
-//!   its own, ignored while the node's memory grows under a command stream (its reason says
-//!   by how much).
+//!   the first; at most one per minute). Node memory flat (`VmRSS` growth ≤ 1 MiB after the
+//!   first window) is a test of its own on the same run.
 //! - `SFF_TWIN_LONG=1` only: 30 min of real time at 1 kHz publish rate: rate held, no resync,
 //!   memory flat.
 //! - `config/fastdds_publisher_profile.xml` (20 ms writer heartbeat): a fresh rclpy process
@@ -259,9 +258,6 @@ fn fast_mode_with_damping_and_random_torque_stays_bounded_and_paced() {
 }
 
 #[test]
-#[ignore = "node RSS grows under a command stream with a reliable subscriber (+1.55 MiB over \
-            55 s of this run, measured): the leak is traced separately; this keeps the \
-            assertion for when it is fixed"]
 fn fast_mode_long_run_node_memory_stays_flat() {
     let Some(run) = long_run() else { return };
     let (a, b) = (&run.windows[0], run.windows.last().expect("windows"));
