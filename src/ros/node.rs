@@ -1102,7 +1102,7 @@ async fn serve_node<P: Plant + 'static>(
         let status_name = format!("{}: twin", opts.node_name);
         tasks.push(tokio::spawn(async move {
             let mut tick = tokio::time::interval(Duration::from_secs(1));
-            let mut prev = (monotonic_ns(), 0_u64, 0.0_f64);
+            let mut prev = Previous::at(monotonic_ns());
             let mut seconds = 0_u64;
             loop {
                 tick.tick().await;
@@ -1205,21 +1205,48 @@ async fn wait_for_shutdown() {
     }
 }
 
-/// One `/diagnostics` message; `prev` holds (wall ns, publishes, sim time) of the previous one.
+/// The counters of the previous `/diagnostics` message, for rates over the last interval.
+#[derive(Debug, Clone, Copy)]
+struct Previous {
+    wall_ns: i64,
+    publishes: u64,
+    sim_time: f64,
+    publish_failures: u64,
+}
+
+impl Previous {
+    fn at(wall_ns: i64) -> Self {
+        Self {
+            wall_ns,
+            publishes: 0,
+            sim_time: 0.0,
+            publish_failures: 0,
+        }
+    }
+}
+
+/// One `/diagnostics` message; `prev` holds the counters of the previous one.
 fn diagnostics(
     st: &Stats,
     cfg: &Config,
-    prev: &mut (i64, u64, f64),
+    prev: &mut Previous,
     name: &str,
     hardware_id: &str,
 ) -> DiagnosticArray {
     let now = monotonic_ns();
     let publishes = st.publishes.load(Ordering::Relaxed);
     let sim = st.sim_time();
-    let wall = ((now - prev.0) as f64 * 1e-9).max(1e-9);
-    let rate = (publishes - prev.1) as f64 / wall;
-    let rtf = (sim - prev.2) / wall;
-    *prev = (now, publishes, sim);
+    let failures = st.publish_failures.load(Ordering::Relaxed);
+    let wall = ((now - prev.wall_ns) as f64 * 1e-9).max(1e-9);
+    let rate = (publishes - prev.publishes) as f64 / wall;
+    let rtf = (sim - prev.sim_time) / wall;
+    let refused_now = failures - prev.publish_failures;
+    *prev = Previous {
+        wall_ns: now,
+        publishes,
+        sim_time: sim,
+        publish_failures: failures,
+    };
 
     let load = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::Relaxed);
     let paused = st.paused.load(Ordering::Relaxed);
@@ -1241,6 +1268,18 @@ fn diagnostics(
             format!(
                 "no command for {} s: deadman holds the torque at 0",
                 cfg.command.timeout_s
+            ),
+        )
+    } else if refused_now > 0 {
+        // The middleware's reliable send window is full: a matched subscriber stopped
+        // acknowledging (killed, or stalled), and until it is dropped (its participant's
+        // lease, 20 s for Fast DDS) no subscriber of that topic gets new samples.
+        (
+            DiagnosticStatus::WARN,
+            format!(
+                "{refused_now} samples refused by the middleware since the last report: a \
+                 subscriber stopped acknowledging; its topic is stalled until the subscriber \
+                 is dropped"
             ),
         )
     } else if paused {
@@ -1391,7 +1430,7 @@ mod tests {
         st.rejected_non_finite.store(2, Ordering::Relaxed);
         st.rejected_length.store(1, Ordering::Relaxed);
         st.deadman_active.store(true, Ordering::Relaxed);
-        let mut prev = (monotonic_ns(), 0, 0.0);
+        let mut prev = Previous::at(monotonic_ns());
         let d = diagnostics(
             &st,
             &Config::default(),
@@ -1413,5 +1452,25 @@ mod tests {
         assert_eq!(get("rejected_non_finite"), "2");
         assert_eq!(get("rejected_wrong_length"), "1");
         assert_eq!(get("deadman"), "active");
+    }
+
+    #[test]
+    fn refused_publishes_warn_only_while_they_happen() {
+        let st = Stats::default();
+        let cfg = Config::default();
+        let mut prev = Previous::at(monotonic_ns());
+        let report = |prev: &mut Previous| {
+            diagnostics(&st, &cfg, prev, "sff_twin: twin", "/sff_twin").status[0].clone()
+        };
+        assert_eq!(report(&mut prev).level, DiagnosticStatus::OK);
+        st.publish_failures.store(40, Ordering::Relaxed);
+        let s = report(&mut prev);
+        assert_eq!(s.level, DiagnosticStatus::WARN);
+        assert!(s.message.starts_with("40 samples refused"), "{}", s.message);
+        // No new refusal since: back to OK, the total still reported.
+        let s = report(&mut prev);
+        assert_eq!(s.level, DiagnosticStatus::OK);
+        let total = s.values.iter().find(|kv| kv.key == "publish_failures");
+        assert_eq!(total.map(|kv| kv.value.as_str()), Some("40"));
     }
 }
