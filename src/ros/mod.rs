@@ -14,6 +14,7 @@ pub mod node;
 pub mod params;
 pub mod plant;
 pub mod realtime;
+pub mod rtps_nudge;
 pub mod services;
 
 pub use node::{RunOptions, run, run_with};

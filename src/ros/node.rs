@@ -42,6 +42,7 @@ use crate::ros::realtime::{
     CommandLimits, Control, Drive, Hold, Pacing, Plant, Rejected, RtLoop, Sample, Sink, Stats,
     TRANSPORT_PRIORITY, Timing, check_speed, check_torque, monotonic_ns, request_fifo_for_threads,
 };
+use crate::ros::rtps_nudge;
 use crate::ros::services::{Frequencies, Query, Solver};
 use crate::{Error, Result};
 
@@ -729,6 +730,24 @@ async fn serve_node<P: Plant + 'static>(
     let spinner = node.spinner().map_err(ros_err)?;
     // Every task holds DDS entities: they end before the node and the context are dropped.
     let mut tasks: Vec<tokio::task::JoinHandle<()>> = Vec::new();
+    // A new Fast DDS writer's first sample is asked for again as soon as it is matched.
+    let nudger = rtps_nudge::Nudger::new(
+        &context,
+        &node,
+        &[
+            ("torque_cmd", sub_torque.guid()),
+            ("effort_controller/commands", sub_effort.guid()),
+            ("hub_speed_cmd", sub_speed.guid()),
+        ],
+        &[
+            "get_natural_frequencies",
+            "set_torque",
+            "reset",
+            "pause",
+            "step",
+        ],
+    )?;
+    tasks.push(tokio::spawn(nudger.run()));
     let spin_task = tokio::spawn(async move {
         if let Err(e) = spinner.spin().await {
             log::error!("ROS spinner stopped: {e}");
