@@ -1,33 +1,56 @@
-//! A one-shot torque command from a fresh process reaches the twin.
+//! A one-shot torque command reaches the twin, from a new publisher, every time.
 //!
-//! The topic path is measured and reported: a process that publishes one `torque_cmd` and
-//! exits 0.1 s later, exactly what `ros2 topic pub --once` does, loses the sample whenever
-//! RustDDS has not yet created its proxy for the new Fast DDS writer (ROS_INTERFACE.md, "Known
-//! behaviour"). The assertion is on the dependable path: the `set_torque` service from a
-//! fresh process must deliver every time, and its `duration` must end the torque one
-//! `duration` of simulation time later.
+//! `ros2 topic pub --once torque_cmd std_msgs/msg/Float64 …` creates a participant and a
+//! writer, waits for one matched subscription, publishes once and exits 0.1 s later. Its
+//! Fast DDS writer matches the twin's reader first and sends HEARTBEAT and DATA before
+//! RustDDS has a proxy for it, so RustDDS drops both; without the node's own ACKNACK
+//! (`sff_twin::ros::rtps_nudge`) the sample is repaired only at Fast DDS's periodic heartbeat,
+//! 3 s later, after the publisher is gone (docs/UPSTREAM_RUSTDDS.md: 1 of 100 such trials
+//! reached a running twin without it, and 1 of 30 a freshly started one).
+//!
+//! - warm: one running twin; `one_shots.py` repeats the one-shot publish, each trial from a
+//!   new DDS participant (a new rclpy context, which is what a new process brings on the
+//!   wire);
+//! - cold: per trial a new twin and a new one-shot process, started together;
+//! - the `set_torque` service from a fresh process applies its torque every time, and its
+//!   `duration` ends it one `duration` of simulation time later.
 //!
 //! Delivery is seen where it matters, in the twin's output: `joint_states.effort[0]` is the
-//! applied motor torque. A service that answers without applying the command, applies it to
-//! the wrong joint, ignores `duration`, or needs the topic's discovery luck fails here.
+//! applied motor torque, watched by one long-lived rclpy subscriber. A trial counts only if
+//! its value shows there within [`ARRIVAL_WINDOW_S`] of the publish. `SFF_TWIN_LONG=1` runs
+//! the full trial counts.
 
 mod common;
 
 use std::time::{Duration, Instant};
 
 use common::{Bench, Proc, ensure_rclpy, secs};
-use serde_json::json;
+use serde_json::{Value, json};
 
 const BIN: &str = env!("CARGO_BIN_EXE_sff_twin");
 
-/// Fresh-process attempts on each path.
-const TOPIC_TRIALS: usize = 20;
+/// How long after the publish the torque must show in joint_states [s]. The publisher is gone
+/// 0.1 s after its publish, so a dropped sample never arrives at all; the window only bounds
+/// the wait, with room for a loaded machine (a delivered sample shows within tens of ms).
+const ARRIVAL_WINDOW_S: f64 = 2.0;
+/// Share of trials that must deliver [%].
+const REQUIRED_PERCENT: f64 = 99.0;
+/// How long after a `set_torque` answer its torque must show in joint_states [s].
+const APPLIED_WITHIN_S: f64 = 1.0;
+/// Fresh-process `set_torque` calls.
 const SERVICE_TRIALS: usize = 5;
-/// How long after the sender is done the torque must show in joint_states [s].
-const ARRIVAL_WINDOW_S: f64 = 1.0;
 
-/// Waits until the watcher reports `effort[0] == value`; returns that event.
-fn wait_for_torque(watch: &mut Proc, value: f64, window: Duration) -> Option<serde_json::Value> {
+/// Warm and cold trial counts: the CI counts, or the full ones under `SFF_TWIN_LONG=1`.
+fn trial_counts() -> (usize, usize) {
+    if std::env::var("SFF_TWIN_LONG").is_ok_and(|v| v == "1") {
+        (200, 100)
+    } else {
+        (100, 20)
+    }
+}
+
+/// Reads watcher events until `effort[0] == value` or `window` passes; returns that event.
+fn wait_for_torque(watch: &mut Proc, value: f64, window: Duration) -> Option<Value> {
     let deadline = Instant::now() + window;
     loop {
         let left = deadline.saturating_duration_since(Instant::now());
@@ -35,7 +58,7 @@ fn wait_for_torque(watch: &mut Proc, value: f64, window: Duration) -> Option<ser
             return None;
         }
         let line = watch.next_line(left)?;
-        let v: serde_json::Value =
+        let v: Value =
             serde_json::from_str(&line).unwrap_or_else(|e| watch.fail(&format!("{e}: {line}")));
         if v["event"] == "error" {
             watch.fail(&format!("watcher failed: {}", v["reason"]));
@@ -50,12 +73,15 @@ fn wait_for_torque(watch: &mut Proc, value: f64, window: Duration) -> Option<ser
     }
 }
 
-#[test]
-fn one_shot_torque_reaches_the_twin() {
-    let Some(rclpy) = ensure_rclpy() else { return };
-    let bench = Bench::new(rclpy);
-    let mut twin = bench.node(BIN, &["run"]);
-    let mut watch = bench.peer("joint_watch.py", &["--max-seconds", "240"]);
+fn number(v: &Value, key: &str) -> f64 {
+    v[key]
+        .as_f64()
+        .unwrap_or_else(|| panic!("{key} is not a number in {v}"))
+}
+
+/// Starts the joint_states watcher and checks the twin's first message.
+fn watcher(bench: &Bench) -> Proc {
+    let mut watch = bench.peer("joint_watch.py", &["--max-seconds", "580"]);
     let first = watch.expect_event("first", secs(30.0));
     assert_eq!(
         first["names"],
@@ -63,26 +89,146 @@ fn one_shot_torque_reaches_the_twin() {
         "joint names"
     );
     assert_eq!(first["value"], 0.0, "no torque applied at start");
+    watch
+}
 
-    // The topic path, as `ros2 topic pub --once torque_cmd std_msgs/msg/Float64 ...`.
-    let mut delivered = 0;
-    for k in 0..TOPIC_TRIALS {
-        let value = 0.01 * (k + 1) as f64;
-        let v = value.to_string();
-        let mut shot = bench.peer("one_shot.py", &["--value", &v, "--max-seconds", "30"]);
-        shot.expect_event("published", secs(30.0));
-        shot.expect_success(secs(10.0));
-        if wait_for_torque(&mut watch, value, secs(ARRIVAL_WINDOW_S)).is_some() {
-            delivered += 1;
+/// Latencies [s] → "median / p99 / max" in ms.
+fn summary(latencies: &mut [f64]) -> String {
+    if latencies.is_empty() {
+        return "none".into();
+    }
+    latencies.sort_by(f64::total_cmp);
+    let at = |q: f64| latencies[((latencies.len() - 1) as f64 * q).round() as usize] * 1e3;
+    format!(
+        "median {:.0} ms, p99 {:.0} ms, max {:.0} ms",
+        at(0.5),
+        at(0.99),
+        at(1.0)
+    )
+}
+
+fn assert_share(what: &str, delivered: usize, trials: usize, latencies: &mut [f64]) {
+    let percent = 100.0 * delivered as f64 / trials as f64;
+    eprintln!(
+        "{what}: {delivered}/{trials} delivered within {ARRIVAL_WINDOW_S} s ({percent:.1} %); \
+         publish to joint_states {}",
+        summary(latencies)
+    );
+    assert!(
+        percent >= REQUIRED_PERCENT,
+        "{what}: {delivered}/{trials} delivered ({percent:.1} %), at least {REQUIRED_PERCENT} % \
+         required"
+    );
+}
+
+#[test]
+fn one_shot_torque_reaches_a_running_twin() {
+    let Some(rclpy) = ensure_rclpy() else { return };
+    let (trials, _) = trial_counts();
+    let bench = Bench::new(rclpy);
+    let mut twin = bench.node(BIN, &["run"]);
+    let mut watch = watcher(&bench);
+
+    let count = trials.to_string();
+    let mut shots = bench.peer(
+        "one_shots.py",
+        &[
+            "--count",
+            &count,
+            "--first",
+            "0.001",
+            "--step",
+            "0.001",
+            "--max-seconds",
+            "500",
+        ],
+    );
+    let events = shots.collect_until("done", secs(480.0));
+    shots.expect_success(secs(10.0));
+    let published: Vec<(f64, f64)> = events
+        .iter()
+        .filter(|e| e["event"] == "published")
+        .map(|e| (number(e, "value"), number(e, "t")))
+        .collect();
+    assert_eq!(published.len(), trials, "one publish per trial");
+
+    // Every change the watcher saw, drained until a window after the last publish.
+    let mut seen: Vec<(f64, f64)> = Vec::new();
+    let end = Instant::now() + secs(ARRIVAL_WINDOW_S);
+    while let Some(line) = watch.next_line(end.saturating_duration_since(Instant::now())) {
+        let v: Value =
+            serde_json::from_str(&line).unwrap_or_else(|e| watch.fail(&format!("{e}: {line}")));
+        if v["event"] == "change" {
+            seen.push((number(&v, "value"), number(&v, "t")));
         }
     }
-    let percent = 100.0 * delivered as f64 / TOPIC_TRIALS as f64;
-    eprintln!(
-        "one-shot torque_cmd from a fresh process (publish, 0.1 s, exit): \
-         {delivered}/{TOPIC_TRIALS} delivered ({percent:.0} %)"
+    let mut latencies = Vec::new();
+    for (value, t) in &published {
+        let arrival = seen
+            .iter()
+            .find(|(x, at)| (x - value).abs() < 1e-12 && *at >= *t - 1e-3)
+            .map(|(_, at)| at - t);
+        if let Some(latency) = arrival.filter(|&l| l <= ARRIVAL_WINDOW_S) {
+            latencies.push(latency);
+        }
+    }
+    let delivered = latencies.len();
+    assert_share(
+        "one-shot torque_cmd, running twin (new participant per trial)",
+        delivered,
+        trials,
+        &mut latencies,
     );
+    assert!(twin.is_running(), "the twin must still run");
+}
 
-    // The dependable path: set_torque from a fresh process, every time.
+#[test]
+fn one_shot_torque_reaches_a_fresh_twin() {
+    let Some(rclpy) = ensure_rclpy() else { return };
+    let (_, trials) = trial_counts();
+    let bench = Bench::new(rclpy);
+    // The watcher outlives the twins: it sees each new one's joint_states.
+    let mut twin = bench.node(BIN, &["run"]);
+    let mut watch = watcher(&bench);
+    twin.stop();
+    drop(twin);
+
+    let mut latencies = Vec::new();
+    for k in 0..trials {
+        let first = format!("{:.3}", 0.3 + 0.001 * k as f64);
+        let mut twin = bench.node(BIN, &["run"]);
+        let mut shot = bench.peer(
+            "one_shots.py",
+            &["--count", "1", "--first", &first, "--max-seconds", "60"],
+        );
+        let published = shot.expect_event("published", secs(60.0));
+        shot.expect_success(secs(10.0));
+        let (value, t) = (number(&published, "value"), number(&published, "t"));
+        if let Some(change) = wait_for_torque(&mut watch, value, secs(ARRIVAL_WINDOW_S + 0.5)) {
+            let latency = number(&change, "t") - t;
+            if latency <= ARRIVAL_WINDOW_S {
+                latencies.push(latency);
+            }
+        }
+        assert!(twin.is_running(), "trial {k}: the twin must still run");
+        twin.stop();
+    }
+    let delivered = latencies.len();
+    assert_share(
+        "one-shot torque_cmd, twin and publisher started together",
+        delivered,
+        trials,
+        &mut latencies,
+    );
+}
+
+#[test]
+fn set_torque_from_fresh_processes_is_applied_and_ends_after_its_duration() {
+    let Some(rclpy) = ensure_rclpy() else { return };
+    let bench = Bench::new(rclpy);
+    let mut twin = bench.node(BIN, &["run"]);
+    let mut watch = watcher(&bench);
+
     for k in 0..SERVICE_TRIALS {
         let value = -0.1 * (k + 1) as f64;
         let req = json!([{"torque": value, "duration": 0.0}]).to_string();
@@ -106,7 +252,7 @@ fn one_shot_torque_reaches_the_twin() {
             "set_torque {value}: {resp}"
         );
         assert!(
-            wait_for_torque(&mut watch, value, secs(ARRIVAL_WINDOW_S)).is_some(),
+            wait_for_torque(&mut watch, value, secs(APPLIED_WITHIN_S)).is_some(),
             "set_torque {value} (trial {k}) answered but never applied"
         );
     }
@@ -127,11 +273,11 @@ fn one_shot_torque_reaches_the_twin() {
     let resp = call.expect_event("response", secs(40.0));
     call.expect_success(secs(10.0));
     assert_eq!(resp["response"]["success"], true, "{resp}");
-    let on = wait_for_torque(&mut watch, 0.25, secs(ARRIVAL_WINDOW_S))
+    let on = wait_for_torque(&mut watch, 0.25, secs(APPLIED_WITHIN_S))
         .unwrap_or_else(|| watch.fail("set_torque 0.25 for 0.3 s never applied"));
     let off = wait_for_torque(&mut watch, 0.0, secs(2.0))
         .unwrap_or_else(|| watch.fail("the torque did not return to 0 after its duration"));
-    let held = off["stamp"].as_f64().expect("stamp") - on["stamp"].as_f64().expect("stamp");
+    let held = number(&off, "stamp") - number(&on, "stamp");
     // The stamps are 5 ms apart at 200 Hz: the end shows within one publish period.
     assert!(
         (held - 0.3).abs() <= 0.0051,
