@@ -747,7 +747,7 @@ async fn serve_node<P: Plant + 'static>(
             "step",
         ],
     )?;
-    tasks.push(tokio::spawn(nudger.run()));
+    nudger.spawn(TRANSPORT_PRIORITY)?;
     let spin_task = tokio::spawn(async move {
         if let Err(e) = spinner.spin().await {
             log::error!("ROS spinner stopped: {e}");

@@ -19,9 +19,10 @@
 //! is matched, [`Nudger`] sends it, to the unicast UDP locators it announced in discovery, one
 //! datagram built here ([`acknack_datagram`]): the RTPS header with this participant's GUID
 //! prefix, INFO_DST with the writer's prefix, and an ACKNACK from the node's reader to the
-//! writer, without the final flag, asking for sequence number 1. A writer that holds sample 1
-//! resends it at once; one that has written nothing yet ignores the request; one whose
-//! history no longer holds 1 answers with a GAP for it, which is the truth.
+//! writer, without the final flag, asking for sequence number 1, and the same again
+//! [`REPEAT_AFTER`] later with the next count. A writer that holds sample 1 resends it at
+//! once; one that has written nothing yet ignores the request; one whose history no longer
+//! holds 1 answers with a GAP for it, which is the truth.
 //!
 //! The match is seen through the node's graph events (each RustDDS `RemoteWriterMatched`
 //! becomes one, after the writer proxy exists); a scan of the discovery database every
@@ -31,10 +32,10 @@
 //!
 //! Fast DDS accepts an ACKNACK from a reader only if its count is above the last one it
 //! accepted from that reader. RustDDS numbers its ACKNACKs to a writer 0, 1, 2, …, and its
-//! 0 is the useless pre-emptive one. The nudge uses [`NUDGE_COUNT`] = 1: it is accepted whether
-//! it arrives before or after RustDDS's 0, and it costs RustDDS exactly one later ACKNACK
-//! (its count 1, a positive acknowledgement of what the nudge brought, which the writer
-//! then learns from the next one, at its next heartbeat).
+//! 0 is the useless pre-emptive one. The nudge uses [`NUDGE_COUNT`] = 1 and its repeat 2: the
+//! first is accepted whether it arrives before or after RustDDS's 0, and the pair costs RustDDS
+//! its next two ACKNACKs (counts 1 and 2, positive acknowledgements of what the nudge brought,
+//! which the writer then learns from the next one, at its next heartbeat).
 //!
 //! # Duplicates
 //!
@@ -54,9 +55,11 @@
 //! `ros_discovery_info`). The writer's participant looks the reader up among the readers it
 //! has matched and ignores the others, so only the service's own request reader takes effect.
 
-use std::collections::{HashMap, HashSet};
+use std::collections::{HashMap, HashSet, VecDeque};
 use std::net::{Ipv4Addr, Ipv6Addr, SocketAddr, UdpSocket};
 use std::time::Duration;
+
+use tokio::time::Instant;
 
 use futures::StreamExt;
 use futures::stream::BoxStream;
@@ -69,11 +72,17 @@ use crate::{Error, Result};
 /// How often the discovery database is scanned for a matched writer whose graph event was
 /// missed. A writer found by the scan is nudged at the second scan that sees it, so that its
 /// proxy certainly exists by then.
-pub const SCAN_PERIOD: Duration = Duration::from_millis(100);
+pub const SCAN_PERIOD: Duration = Duration::from_millis(20);
 
-/// The count field of every nudge (see the module docs: accepted by Fast DDS after RustDDS's
-/// pre-emptive ACKNACK 0, and above it).
+/// The count field of the first nudge (see the module docs: accepted by Fast DDS after
+/// RustDDS's pre-emptive ACKNACK 0, and above it); the repeat carries the next count.
 pub const NUDGE_COUNT: i32 = 1;
+
+/// When the nudge is repeated, after the first one. A writer whose event thread is late may
+/// still count its first transmission as under way when the first nudge arrives, and then
+/// ignores the request; the repeat finds it acknowledgeable. A sample that the two bring
+/// twice is dropped by RustDDS (see "Duplicates").
+pub const REPEAT_AFTER: Duration = Duration::from_millis(30);
 
 /// The sequence number every nudge asks for: the first one a writer ever writes.
 pub const FIRST_SEQUENCE_NUMBER: u32 = 1;
@@ -135,6 +144,9 @@ fn unicast_targets(w: &DiscoveredWriterData) -> Vec<SocketAddr> {
         .collect()
 }
 
+/// One datagram and where it goes.
+type Addressed = (Vec<u8>, SocketAddr);
+
 /// The readers of one node and the writers that must be nudged toward them.
 #[derive(Debug)]
 struct Watch {
@@ -179,6 +191,8 @@ pub struct Nudger {
     pending: HashSet<GUID>,
     /// The node's graph events.
     events: BoxStream<'static, NodeEvent>,
+    /// Repeats still to send: when, and the datagrams with their destinations.
+    repeats: VecDeque<(Instant, Vec<Addressed>)>,
     /// Datagrams sent so far.
     sent: u64,
 }
@@ -288,8 +302,42 @@ impl Nudger {
             nudged: HashSet::new(),
             pending: HashSet::new(),
             events: events.boxed(),
+            repeats: VecDeque::new(),
             sent: 0,
         })
+    }
+
+    /// Runs [`Nudger::run`] on a thread of its own, under `SCHED_FIFO` at `priority` when the
+    /// process may (the middleware's own priority: a nudge that waits behind a loaded machine
+    /// reaches a one-shot writer after it has gone). The thread ends with the node.
+    ///
+    /// # Errors
+    /// [`Error::Io`] when the thread or its timer runtime cannot be made.
+    pub fn spawn(self, priority: i32) -> Result<std::thread::JoinHandle<()>> {
+        let io = |source| Error::Io {
+            path: "<nudge thread>".into(),
+            source,
+        };
+        let runtime = tokio::runtime::Builder::new_current_thread()
+            .enable_time()
+            .build()
+            .map_err(io)?;
+        std::thread::Builder::new()
+            .name("sff_twin-nudge".into())
+            .spawn(move || {
+                let param = libc::sched_param {
+                    sched_priority: priority,
+                };
+                // SAFETY: pid 0 is this thread; `param` is a valid sched_param.
+                if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
+                    log::debug!(
+                        "nudge thread at normal priority: {}",
+                        std::io::Error::last_os_error()
+                    );
+                }
+                runtime.block_on(self.run());
+            })
+            .map_err(io)
     }
 
     /// Nudges until the node's event stream ends (the node is dropped) or the task is
@@ -298,6 +346,7 @@ impl Nudger {
         let mut scan = tokio::time::interval(SCAN_PERIOD);
         scan.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         loop {
+            let next_repeat = self.repeats.front().map(|(at, _)| *at);
             tokio::select! {
                 event = self.events.next() => match event {
                     Some(NodeEvent::Graph(GraphEvent::EntityDeclared(e)))
@@ -309,6 +358,15 @@ impl Nudger {
                     None => break,
                 },
                 _ = scan.tick() => self.scan(),
+                _ = tokio::time::sleep_until(next_repeat.unwrap_or_else(Instant::now)),
+                    if next_repeat.is_some() =>
+                {
+                    if let Some((_, datagrams)) = self.repeats.pop_front() {
+                        for (datagram, to) in &datagrams {
+                            self.send(datagram, to);
+                        }
+                    }
+                }
             }
         }
         log::debug!("nudger stopped after {} datagrams", self.sent);
@@ -359,24 +417,36 @@ impl Nudger {
             );
             return;
         }
+        let mut repeat = Vec::new();
         for reader in readers {
-            let datagram = acknack_datagram(self.watch.prefix, reader, writer, NUDGE_COUNT);
+            let first = acknack_datagram(self.watch.prefix, reader, writer, NUDGE_COUNT);
+            let again = acknack_datagram(self.watch.prefix, reader, writer, NUDGE_COUNT + 1);
             for to in &targets {
-                let socket = match to {
-                    SocketAddr::V4(_) => Some(&self.socket_v4),
-                    SocketAddr::V6(_) => self.socket_v6.as_ref(),
-                };
-                let Some(socket) = socket else { continue };
-                match socket.send_to(&datagram, to) {
-                    Ok(_) => self.sent += 1,
-                    Err(e) => log::debug!("nudge to {to} for {writer:?} not sent: {e}"),
-                }
+                self.send(&first, to);
+                repeat.push((again.clone(), *to));
             }
         }
+        self.repeats
+            .push_back((Instant::now() + REPEAT_AFTER, repeat));
         log::debug!(
             "nudged writer {writer:?} on {} at {targets:?}",
             w.publication_topic_data.topic_name
         );
+    }
+}
+
+impl Nudger {
+    /// Sends one datagram to `to` from the socket of its address family.
+    fn send(&mut self, datagram: &[u8], to: &SocketAddr) {
+        let socket = match to {
+            SocketAddr::V4(_) => Some(&self.socket_v4),
+            SocketAddr::V6(_) => self.socket_v6.as_ref(),
+        };
+        let Some(socket) = socket else { return };
+        match socket.send_to(datagram, to) {
+            Ok(_) => self.sent += 1,
+            Err(e) => log::debug!("nudge to {to} not sent: {e}"),
+        }
     }
 }
 
