@@ -87,7 +87,7 @@ pub const REPEAT_AFTER: Duration = Duration::from_millis(30);
 /// The sequence number every nudge asks for: the first one a writer ever writes.
 pub const FIRST_SEQUENCE_NUMBER: u32 = 1;
 
-/// Length of one nudge datagram [bytes]: RTPS header 20, INFO_DST 16, ACKNACK 32.
+/// Length of one nudge datagram \[bytes\]: RTPS header 20, INFO_DST 16, ACKNACK 32.
 pub const DATAGRAM_LEN: usize = 68;
 
 /// RTPS protocol version written in the header (2.4, what RustDDS 0.15 writes).
