@@ -44,6 +44,9 @@ impl ConfigArgs {
 pub struct Cli {
     #[command(flatten)]
     config: ConfigArgs,
+    /// Record every published topic of the node into this MCAP file (as `run --record`).
+    #[arg(long, value_name = "FILE.mcap")]
+    record: Option<PathBuf>,
     #[command(subcommand)]
     command: Option<Command>,
 }
@@ -99,13 +102,31 @@ pub fn main() -> ExitCode {
     }
 }
 
+/// The node's options, with the top-level `--record` when `run` names none of its own.
+fn with_record(
+    mut args: run::RunArgs,
+    record: Option<PathBuf>,
+) -> crate::Result<crate::ros::RunOptions> {
+    if args.record.is_none() {
+        args.record = record;
+    }
+    args.to_options()
+}
+
 fn run(cli: Cli) -> crate::Result<()> {
+    if cli.record.is_some() && !matches!(cli.command, None | Some(Command::Run(_))) {
+        return Err(crate::Error::Usage(
+            "--record: allowed only for the node (`sff_twin` or `sff_twin run`), not for an \
+             offline command"
+                .into(),
+        ));
+    }
     let cfg = cli.config.load()?;
     match cli.command {
         Some(Command::Frequencies(args)) => frequencies::run(&cfg, &args),
         Some(Command::Simulate(args)) => simulate::run(&cfg, &args),
-        Some(Command::Run(args)) => crate::ros::run(cfg, args.to_options()?),
-        None => crate::ros::run(cfg, run::RunArgs::from_env()?.to_options()?),
+        Some(Command::Run(args)) => crate::ros::run(cfg, with_record(args, cli.record)?),
+        None => crate::ros::run(cfg, with_record(run::RunArgs::from_env()?, cli.record)?),
         Some(Command::Campbell(args)) => campbell::run(&cfg, &args),
         Some(Command::Modes(args)) => modes::run(&cfg, &args),
     }

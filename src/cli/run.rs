@@ -34,6 +34,10 @@ pub struct RunArgs {
         value_name = "ROS_ARGS"
     )]
     pub ros_args: Option<Vec<String>>,
+    /// Record every published topic into this MCAP file (ROS 2 profile, readable by
+    /// `ros2 bag` and Foxglove); finished cleanly on SIGINT / SIGTERM.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
 }
 
 /// The ROS argument block as parsed, before it is merged with the plain options.
@@ -187,6 +191,7 @@ impl RunArgs {
             domain_id,
             params_files,
             overrides,
+            record: self.record.clone(),
         })
     }
 }

@@ -7,13 +7,15 @@
 //! - [`params`]: the configuration table as declared ROS parameters, and live changes;
 //! - [`services`]: the frequency service (off the real-time path, cached) and the command
 //!   services;
-//! - [`msgs`]: the wire types.
+//! - [`msgs`]: the wire types;
+//! - [`record`]: `--record FILE.mcap`, every published topic in the ROS 2 MCAP profile.
 
 pub mod msgs;
 pub mod node;
 pub mod params;
 pub mod plant;
 pub mod realtime;
+pub mod record;
 pub mod services;
 
 pub use node::{RunOptions, run, run_with};

@@ -42,6 +42,7 @@ use crate::ros::realtime::{
     CommandLimits, Control, Drive, Hold, Pacing, Plant, Rejected, RtLoop, Sample, Sink, Stats,
     TRANSPORT_PRIORITY, Timing, check_speed, check_torque, monotonic_ns, request_fifo_for_threads,
 };
+use crate::ros::record::{Recorder, Stream, Tap};
 use crate::ros::services::{Frequencies, Query, Solver};
 use crate::{Error, Result};
 
@@ -58,6 +59,8 @@ pub struct RunOptions {
     pub params_files: Vec<PathBuf>,
     /// `name:=value` overrides applied after the files, in order.
     pub overrides: Vec<String>,
+    /// Record every published topic into this MCAP file ([`crate::ros::record`]).
+    pub record: Option<PathBuf>,
 }
 
 impl RunOptions {
@@ -72,6 +75,7 @@ impl RunOptions {
             domain_id: 0,
             params_files: Vec::new(),
             overrides: Vec::new(),
+            record: None,
         }
     }
 
@@ -307,6 +311,7 @@ struct RosSink {
     base_frame: String,
     link_frame: String,
     stats: Arc<Stats>,
+    tap: Option<Tap>,
 }
 
 impl RosSink {
@@ -315,6 +320,37 @@ impl RosSink {
             self.stats.publish_failures.fetch_add(1, Ordering::Relaxed);
         }
     }
+
+    /// Hands `msg` to the recording, when there is one (never blocks).
+    fn tee<M: serde::Serialize>(&self, stream: Stream, stamp: Time, msg: &M) {
+        if let Some(tap) = &self.tap {
+            tap.record(stream, stamp, msg);
+        }
+    }
+}
+
+/// Starts the recording `opts.record` names, if any.
+fn start_recording(opts: &RunOptions) -> Result<Option<Recorder>> {
+    let Some(path) = &opts.record else {
+        return Ok(None);
+    };
+    let recorder = Recorder::start(path, &opts.namespace)?;
+    log::info!("recording every published topic to {}", path.display());
+    Ok(Some(recorder))
+}
+
+/// Finishes the recording and logs what it holds.
+fn finish_recording(recorder: Option<Recorder>) -> Result<()> {
+    if let Some(r) = recorder {
+        let s = r.finish()?;
+        log::info!(
+            "recording {} finished: {} messages, {} dropped",
+            s.path.display(),
+            s.messages.iter().sum::<u64>(),
+            s.dropped
+        );
+    }
+    Ok(())
 }
 
 fn stamp_of(t: f64) -> Time {
@@ -324,7 +360,7 @@ fn stamp_of(t: f64) -> Time {
 impl Sink for RosSink {
     fn publish(&mut self, s: &Sample, clock: bool) {
         let stamp = stamp_of(s.t);
-        let r = self.joint_states.publish(JointState {
+        let js = JointState {
             header: Header {
                 stamp,
                 frame_id: String::new(),
@@ -333,14 +369,16 @@ impl Sink for RosSink {
             position: vec![s.motor_angle, s.hub_angle],
             velocity: vec![s.motor_rate, s.hub_rate],
             effort: vec![s.applied_torque, s.spring_torque],
-        });
+        };
+        self.tee(Stream::JointStates, stamp, &js);
+        let r = self.joint_states.publish(js);
         self.count(r);
         let tip = Point {
             x: s.tip_x,
             y: s.tip_y,
             z: 0.0,
         };
-        let r = self.tip_deflection.publish(TipDeflection {
+        let td = TipDeflection {
             header: Header {
                 stamp,
                 frame_id: self.link_frame.clone(),
@@ -350,15 +388,19 @@ impl Sink for RosSink {
             slope: s.tip_slope,
             position: tip,
             modal_coordinates: s.modal.clone(),
-        });
+        };
+        self.tee(Stream::TipDeflection, stamp, &td);
+        let r = self.tip_deflection.publish(td);
         self.count(r);
-        let r = self.tip_position.publish(PointStamped {
+        let tp = PointStamped {
             header: Header {
                 stamp,
                 frame_id: self.base_frame.clone(),
             },
             point: tip,
-        });
+        };
+        self.tee(Stream::TipPosition, stamp, &tp);
+        let r = self.tip_position.publish(tp);
         self.count(r);
         if clock {
             self.publish_clock(s.t);
@@ -366,7 +408,9 @@ impl Sink for RosSink {
     }
 
     fn publish_clock(&mut self, t: f64) {
-        let r = self.clock.publish(Clock { clock: stamp_of(t) });
+        let c = Clock { clock: stamp_of(t) };
+        self.tee(Stream::Clock, c.clock, &c);
+        let r = self.clock.publish(c);
         self.count(r);
     }
 }
@@ -547,6 +591,7 @@ async fn serve_node<P: Plant + 'static>(
             })?;
     }
 
+    let recorder = start_recording(&opts)?;
     let context =
         Context::with_options(ContextOptions::new().domain_id(opts.domain_id)).map_err(ros_err)?;
     // RustDDS sends every sample from its participant event-loop thread: at normal priority
@@ -686,6 +731,7 @@ async fn serve_node<P: Plant + 'static>(
         base_frame: cfg.names.base_frame.clone(),
         link_frame: cfg.names.link_frame.clone(),
         stats: stats.clone(),
+        tap: recorder.as_ref().map(Recorder::tap),
     };
     let pub_freq: Publisher<NaturalFrequencies> = node
         .create_publisher(&t_freq, Some(latched_qos.clone()))
@@ -992,6 +1038,7 @@ async fn serve_node<P: Plant + 'static>(
         let f = frequencies.clone();
         let lv = live.clone();
         let st = stats.clone();
+        let freq_tap = recorder.as_ref().map(Recorder::tap);
         tasks.push(tokio::spawn(async move {
             let mut last: Option<(f64, i64)> = None;
             let mut tick = tokio::time::interval(FREQUENCY_POLL);
@@ -1033,6 +1080,9 @@ async fn serve_node<P: Plant + 'static>(
                             stable: s.stable,
                             frequencies_hz: s.frequencies_hz.clone(),
                         };
+                        if let Some(tap) = &freq_tap {
+                            tap.record(Stream::NaturalFrequencies, msg.header.stamp, &msg);
+                        }
                         if let Err(e) = pub_freq.publish(msg) {
                             log::warn!("natural_frequencies: not published: {e:?}");
                         }
@@ -1050,6 +1100,7 @@ async fn serve_node<P: Plant + 'static>(
         let lv = live.clone();
         let hardware_id = format!("{}{}", node.namespace(), opts.node_name);
         let status_name = format!("{}: twin", opts.node_name);
+        let diag_tap = recorder.as_ref().map(Recorder::tap);
         tasks.push(tokio::spawn(async move {
             let mut tick = tokio::time::interval(Duration::from_secs(1));
             let mut prev = (monotonic_ns(), 0_u64, 0.0_f64);
@@ -1057,6 +1108,9 @@ async fn serve_node<P: Plant + 'static>(
                 tick.tick().await;
                 let cfg = lv.snapshot();
                 let msg = diagnostics(&st, &cfg, &mut prev, &status_name, &hardware_id);
+                if let Some(tap) = &diag_tap {
+                    tap.record(Stream::Diagnostics, msg.header.stamp, &msg);
+                }
                 if let Err(e) = pub_diag.publish(msg) {
                     log::warn!("/diagnostics: not published: {e:?}");
                 }
@@ -1087,7 +1141,7 @@ async fn serve_node<P: Plant + 'static>(
     drop(node);
     let _ = tokio::time::timeout(Duration::from_secs(2), spin_task).await;
     drop(context);
-    Ok(())
+    finish_recording(recorder)
 }
 
 /// Waits for SIGINT or SIGTERM.

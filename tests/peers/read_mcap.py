@@ -1,0 +1,74 @@
+"""Reads an MCAP recording of the twin with the `mcap` and `mcap-ros2-support` packages (the
+readers ros2 bag's and Foxglove's tools build on) and reports what it holds as one JSON line.
+
+Reported: the header profile, whether the file has its summary (written only when the
+recording was finished), and per channel: topic, schema name and encoding, message encoding,
+message count, whether log and publish times equal the header stamps and increase, the first
+and last stamps, and for joint_states every (stamp, effort[0]) pair.
+No DDS: this only reads a file.
+"""
+
+import argparse
+import json
+
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+
+def stamp_ns(msg):
+    if hasattr(msg, "header"):
+        s = msg.header.stamp
+    elif hasattr(msg, "clock"):
+        s = msg.clock
+    else:
+        return None
+    return s.sec * 1_000_000_000 + s.nanosec
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("file")
+    a = p.parse_args()
+    with open(a.file, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        header = reader.get_header()
+        summary = reader.get_summary()
+        channels = {}
+        for schema, channel, message, decoded in reader.iter_decoded_messages(log_time_order=False):
+            c = channels.setdefault(channel.topic, {
+                "topic": channel.topic, "schema": schema.name, "schema_encoding": schema.encoding,
+                "message_encoding": channel.message_encoding, "count": 0,
+                "times_are_stamps": True, "monotonic": True, "first_ns": None, "last_ns": None,
+                "definition_has_dependencies": "\nMSG: " in schema.data.decode(),
+            })
+            c["count"] += 1
+            s = stamp_ns(decoded)
+            if s != message.log_time or s != message.publish_time:
+                c["times_are_stamps"] = False
+            if c["last_ns"] is not None and s <= c["last_ns"]:
+                c["monotonic"] = False
+            if c["first_ns"] is None:
+                c["first_ns"] = s
+            c["last_ns"] = s
+            if channel.topic.endswith("/joint_states"):
+                c.setdefault("effort", []).append([s, decoded.effort[0], list(decoded.name)])
+            if channel.topic.endswith("/tip_deflection"):
+                c["modes"] = len(decoded.modal_coordinates)
+            if channel.topic.endswith("/natural_frequencies"):
+                c["frequencies_hz"] = list(decoded.frequencies_hz)
+            if channel.topic == "/diagnostics":
+                c["keys"] = [kv.key for kv in decoded.status[0].values]
+        print(json.dumps({
+            "profile": header.profile,
+            "library": header.library,
+            "has_summary": summary is not None,
+            "summary_channels": sorted(ch.topic for ch in summary.channels.values()) if summary else [],
+            "summary_counts": ({summary.channels[k].topic: v for k, v in
+                                summary.statistics.channel_message_counts.items()}
+                               if summary and summary.statistics else {}),
+            "channels": channels,
+        }))
+
+
+if __name__ == "__main__":
+    main()
