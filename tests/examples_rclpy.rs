@@ -3,8 +3,10 @@
 //!
 //! - `query_frequencies.py` answers exactly what `sff_twin frequencies --json` prints (1e-9);
 //! - `step_response.py` writes a non-blank PNG, and its steady figures (hub acceleration,
-//!   mean tip deflection, mean spring torque over the second half of a 2 s, 0.2 N·m step)
-//!   agree with the same figures computed from `sff_twin simulate` of that profile;
+//!   mean tip deflection, mean spring torque over the second half of a 2 s, 0.2 N·m step,
+//!   recorded while the node runs in real time) are, to 1e-9, the figures computed from
+//!   `sff_twin simulate` of that profile for one of the five ways the 200 Hz publish
+//!   instants can fall on the step;
 //! - `input_shaper.py`: the ZV and ZVD shapers built from the service's first mode leave a
 //!   residual tip vibration far below the unshaped move's, with the same net rotation;
 //! - `pd_control.py`: the hub settles at the set point within bounds set from the measured
@@ -108,8 +110,12 @@ fn query_frequencies_equals_the_offline_command() {
     }
 }
 
-/// Steady figures of `simulate` over [D/2, D): (hub acceleration, mean tip, mean spring).
-fn simulated_steady(torque: f64, duration: f64) -> (f64, f64, f64) {
+/// The example's steady figures (hub acceleration, mean tip deflection, mean spring torque),
+/// recomputed from `sff_twin simulate` of the same step for every way the node's 200 Hz
+/// publish instants can fall on the step: the first sample with the torque comes δ = 1…5 ms
+/// (physics steps) after the onset, the example takes the onset 2.5 ms before it, and fits
+/// over [D/2, D) from there. Returns the figures for each δ.
+fn simulated_steady(torque: f64, duration: f64) -> Vec<[f64; 3]> {
     let out = scratch("step_ref.csv");
     let path = out.to_string_lossy().into_owned();
     run_cli(
@@ -139,21 +145,31 @@ fn simulated_steady(torque: f64, duration: f64) -> (f64, f64, f64) {
     let rows: Vec<Vec<f64>> = lines
         .filter(|l| !l.trim().is_empty())
         .map(|l| l.split(',').map(|v| v.parse().expect("number")).collect())
-        .filter(|r: &Vec<f64>| r[it] >= duration / 2.0 && r[it] < duration)
         .collect();
-    let n = rows.len() as f64;
-    let (mt, mw) = (
-        rows.iter().map(|r| r[it]).sum::<f64>() / n,
-        rows.iter().map(|r| r[iw]).sum::<f64>() / n,
-    );
-    let slope = rows
-        .iter()
-        .map(|r| (r[it] - mt) * (r[iw] - mw))
-        .sum::<f64>()
-        / rows.iter().map(|r| (r[it] - mt).powi(2)).sum::<f64>();
-    let tip = rows.iter().map(|r| r[itip]).sum::<f64>() / n;
-    let spring = rows.iter().map(|r| r[ispring]).sum::<f64>() / n;
-    (slope, tip, spring)
+    let mut out = Vec::new();
+    for delta_ms in 1..=5_i64 {
+        // Samples at δ + 5j ms after the onset; the example's onset estimate is δ − 2.5 ms.
+        let t0 = (delta_ms as f64 - 2.5) * 1e-3;
+        let sel: Vec<&Vec<f64>> = rows
+            .iter()
+            .filter(|r| {
+                let ms = (r[it] * 1e3).round() as i64;
+                ms >= delta_ms
+                    && (ms - delta_ms) % 5 == 0
+                    && r[it] - t0 >= duration / 2.0
+                    && r[it] - t0 < duration
+            })
+            .collect();
+        let n = sel.len() as f64;
+        let mt = sel.iter().map(|r| r[it]).sum::<f64>() / n;
+        let mw = sel.iter().map(|r| r[iw]).sum::<f64>() / n;
+        let slope = sel.iter().map(|r| (r[it] - mt) * (r[iw] - mw)).sum::<f64>()
+            / sel.iter().map(|r| (r[it] - mt).powi(2)).sum::<f64>();
+        let tip = sel.iter().map(|r| r[itip]).sum::<f64>() / n;
+        let spring = sel.iter().map(|r| r[ispring]).sum::<f64>() / n;
+        out.push([slope, tip, spring]);
+    }
+    out
 }
 
 #[test]
@@ -161,7 +177,7 @@ fn step_response_plots_and_matches_the_offline_simulation() {
     let Some(rclpy) = ensure_rclpy() else { return };
     let python = rclpy.python.clone();
     let (torque, duration) = (0.2, 2.0);
-    let (accel, tip, spring) = simulated_steady(torque, duration);
+    let reference = simulated_steady(torque, duration);
     let bench = Bench::new(rclpy);
     let _twin = start_twin(&bench, &[]);
     let png = scratch("step.png");
@@ -174,29 +190,33 @@ fn step_response_plots_and_matches_the_offline_simulation() {
         &["--torque", "0.2", "--duration", "2", "--out", &png_s],
         90.0,
     );
+    eprintln!("step_response: {v}\nsimulate, per publish phase: {reference:?}");
     // 200 Hz for 2.5 s of record.
     assert!(num(&v["samples"]) >= 450.0, "{v}");
-    // The node runs the simulator's model; the onset is known to half a publish period
-    // (2.5 ms), which moves the window means by far less than these tolerances.
-    close(
-        "hub acceleration",
+    // The node advances the simulator's model with the simulator's integrator: for the
+    // publish phase the node ran with, all three figures are the simulator's, to rounding
+    // (measured: 15 digits).
+    let got = [
         num(&v["hub_acceleration_rad_s2"]),
-        accel,
-        0.01,
-    );
-    close(
-        "mean tip deflection",
         num(&v["mean_tip_deflection_m"]),
-        tip,
-        0.03,
-    );
-    close(
-        "mean spring torque",
         num(&v["mean_spring_torque_nm"]),
-        spring,
-        0.03,
+    ];
+    assert!(
+        reference.iter().any(|r| r
+            .iter()
+            .zip(&got)
+            .all(|(want, g)| (g - want).abs() <= 1e-9 * want.abs())),
+        "example {got:?} is none of the simulated phases {reference:?}"
     );
-    assert!(tip < 0.0, "the tip lags the accelerating hub: {tip}");
+    // Sane: the rigid arm's τ/J (J = 0.6948 kg·m², the default arm about the axis) to the
+    // 8 % the undamped 4.2 Hz swing of the hub speed can move a 1 s fit; the tip lags.
+    close(
+        "hub acceleration vs τ/J",
+        num(&v["hub_acceleration_rad_s2"]),
+        torque / 0.6948,
+        0.08,
+    );
+    assert!(num(&v["mean_tip_deflection_m"]) < 0.0, "the tip lags: {v}");
     // The PNG: a real image with more than one colour in it.
     let bytes = std::fs::read(&png).expect("the PNG was written");
     assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
