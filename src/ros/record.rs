@@ -7,7 +7,7 @@
 //! 80 `=` and a `MSG: pkg/Name` line); one channel per topic (absolute topic name, message
 //! encoding `cdr`); each message the CDR bytes that go on the wire (4-byte encapsulation
 //! header, little endian), with log time and publish time equal to the message's stamp
-//! (simulation time) [ns].
+//! (simulation time) \[ns\].
 //!
 //! The publish side ([`Tap::record`]) only serialises the message and hands the bytes to a
 //! bounded channel with `try_send`: it never waits, and never touches the file. When the
