@@ -8,7 +8,9 @@
 //! - [`services`]: the frequency service (off the real-time path, cached) and the command
 //!   services;
 //! - [`msgs`]: the wire types;
-//! - [`record`]: `--record FILE.mcap`, every published topic in the ROS 2 MCAP profile.
+//! - [`record`]: `--record FILE.mcap`, every published topic in the ROS 2 MCAP profile;
+//! - [`rtps_nudge`]: the ACKNACK that makes a new Fast DDS writer resend its first sample
+//!   (docs/UPSTREAM_RUSTDDS.md).
 
 pub mod msgs;
 pub mod node;
