@@ -2,7 +2,7 @@
 //! at 2, 4 and 8 retained modes, in the free-vibration state after a 3 N·m × 2 s spin-up
 //! (hub at ≈ 8.6 rad/s, tip swinging ≈ 0.1 m): the state the node spends its time in.
 //!
-//! Results, 2026-12-13, 2-core shared machine under load average ≈ 10–12 from parallel
+//! Earlier results, 2026-12-13, 2-core shared machine under load average ≈ 10–12 from parallel
 //! builds (criterion medians; absolute numbers swing with load, compare side by side):
 //!
 //! | modes | sub-steps | time per 1 ms step | steps/s |
@@ -25,28 +25,68 @@
 //! | 4 | 108.0k → 93.8k (−13 %) | 6.94 → 6.27 | 69 → 44 |
 //! | 8 | 1047k → 1038k (−1 %) | 17.96 → 17.96 | 26 → 23 |
 //!
-//! The 1e6 steps/s target at 4 modes is missed: each step is an implicit Gauss–Legendre
-//! solve converged to round-off (≈ 6 simplified-Newton iterations, 2 model evaluations each,
-//! plus an occasional Jacobian refresh); 80 % of the time is in the model evaluation (the
-//! `n⁴` quartic-tensor contraction and the mass-matrix Cholesky). 8 modes also pay 3 sub-steps
-//! (`hω ≤ 0.6` for the 216 Hz mode) and a 40 × 40 iteration matrix.
+//! Fixed-size evaluation kernel (the quartic tensor re-laid by its contracted index, the
+//! quartic part of `M_zz` and the `Hz` of `M_θθ` from one contraction, an unrolled Cholesky),
+//! fixed-size stage solve and Gauss–Jordan refresh, and an AVX2 build of those paths with
+//! bit-identical results. Instructions per `Twin::step` in the bench state (callgrind, mean
+//! over the measured steps; the new bench also counts iterations and refreshes over the 1000
+//! free steps after the spin-up), before → after:
+//!
+//! | modes | instructions per step | iterations per step | refreshes per 1000 steps |
+//! |---|---|---|---|
+//! | 2 | 41.5k → 9.1k (4.6×) | 6.20 | 20 |
+//! | 4 | 96–102k → 26.5k (3.8×) | 6.31 | 41 |
+//! | 8 | 1060k → 546k (1.9×) | 18.06 | 21 |
+//!
+//! Criterion medians, before and after binaries run back to back (load average 11–14, so the
+//! absolute values are several times the quiet-machine ones; the ratio is the information):
+//! 2 modes 35.0 → 11.6 µs, 4 modes 69.4 → 34.6 µs, 8 modes 785 → 335 µs.
+//!
+//! The 1e6 steps/s target at 4 modes is still missed: each step is an implicit Gauss–Legendre
+//! solve converged to round-off (≈ 6.3 simplified-Newton iterations, 2 model evaluations of
+//! ≈ 1.3k instructions each, a 24 × 24 matrix-vector product, plus a Jacobian refresh every
+//! ≈ 25 steps). The iteration count is set by the contraction rate, ≈ 0.003 right after a
+//! refresh and ≈ 0.1 twenty steps later; refreshing more often costs more than it saves
+//! (see the integrator's module doc). 8 modes also pay 3 sub-steps (`hω ≤ 0.6` for the
+//! 216 Hz mode) and a 40 × 40 iteration matrix.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use sff_twin::model::{Command, Twin, TwinSettings};
 
+/// The bench state: `modes` retained, 2 s at 3 N·m then 0.5 s free. Prints the iterations
+/// and Jacobian refreshes per step over the next 1000 free steps (on a copy).
+fn spun_up(modes: usize) -> Twin {
+    let settings = TwinSettings {
+        modes,
+        ..TwinSettings::default()
+    };
+    let mut twin = Twin::new(&settings).expect("default arm builds");
+    for k in 0..2500 {
+        let tau = if k < 2000 { 3.0 } else { 0.0 };
+        twin.step(Command::Torque(tau)).expect("finite");
+    }
+    let mut probe = twin.clone();
+    let (mut iterations, mut refreshes) = (0usize, 0usize);
+    for _ in 0..1000 {
+        probe.step(Command::Torque(0.0)).expect("finite");
+        let r = probe.last_step_report();
+        iterations += r.iterations;
+        refreshes += r.refreshes;
+    }
+    eprintln!(
+        "{modes} modes: {:.2} iterations per step, {refreshes} refreshes per 1000 steps",
+        iterations as f64 / 1000.0
+    );
+    twin
+}
+
 fn bench_step(c: &mut Criterion) {
     let mut group = c.benchmark_group("twin_step");
     for modes in [2usize, 4, 8] {
-        let settings = TwinSettings {
-            modes,
-            ..TwinSettings::default()
-        };
-        let mut twin = Twin::new(&settings).expect("default arm builds");
-        for k in 0..2500 {
-            let tau = if k < 2000 { 3.0 } else { 0.0 };
-            twin.step(Command::Torque(tau)).expect("finite");
-        }
+        // Built on first use, so that a name filter skips the other sizes' spin-up.
+        let mut twin: Option<Twin> = None;
         group.bench_function(format!("{modes}_modes"), |b| {
+            let twin = twin.get_or_insert_with(|| spun_up(modes));
             b.iter(|| twin.step(Command::Torque(0.0)).expect("finite"))
         });
     }

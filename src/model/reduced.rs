@@ -46,6 +46,16 @@
 //! (see [`DampingForces`]). About steady rotation `θ̇ = Ω, z = 0` this linearises to
 //! `M0 q̈ + K(Ω) q = 0` with `K_zz(Ω) = Kz + Ω²(G − Mw)`: MODEL.md §4.2 with softening,
 //! projected on the basis.
+//!
+//! # Evaluation cost
+//! For the compiled sizes (`n` = 2, 4, 6, 8) the equations of motion are evaluated on stack
+//! arrays of fixed size: `Q4` is stored a second time with its contracted index first, so
+//! that `R_ijk = Σ_l Q4_ijkl z_l` is a sum of `n` contiguous blocks scaled by `z_l`; the
+//! quartic part of `M_zz` is `Y_ak = Σ_j R_ajk z_j = ∫ρ (Az)_a (Az)_k`, and the `Hz` of
+//! `M_θθ` is `Y z` (both from the same contraction); every further contraction is a sum of
+//! scaled rows, and the `(n+1)²` Cholesky factorisation is unrolled. The `n⁴` work is the
+//! first contraction only (256 multiply-adds at 4 modes). With AVX2 present the same source
+//! is compiled for 4-wide vectors, bit-identical (no fused multiply-add).
 
 use nalgebra::{DMatrix, DVector};
 
@@ -282,6 +292,55 @@ pub(crate) fn cholesky_solve(l: &[f64], n: usize, b: &mut [f64]) {
     }
 }
 
+/// What [`ReducedModel::contract_fixed`] returns: `(M, R, Sz, Y)`.
+type Contractions<const N: usize, const N1: usize> = (
+    [[f64; N1]; N1],
+    [[[f64; N]; N]; N],
+    [[f64; N]; N],
+    [[f64; N]; N],
+);
+
+/// Solves `A x = b` in place for a symmetric positive definite `A` of compile-time size `M`
+/// by Cholesky factorisation (lower triangle of `a` overwritten by the factor, `b` by `x`).
+/// Returns `false` on a non-positive or non-finite pivot.
+#[inline(always)]
+fn cholesky_solve_fixed<const M: usize>(a: &mut [[f64; M]; M], b: &mut [f64; M]) -> bool {
+    let mut inv = [0.0f64; M];
+    for j in 0..M {
+        let mut d = a[j][j];
+        for k in 0..j {
+            d -= a[j][k] * a[j][k];
+        }
+        if !(d > 0.0 && d.is_finite()) {
+            return false;
+        }
+        let r = 1.0 / d.sqrt();
+        inv[j] = r;
+        for i in j + 1..M {
+            let mut s = a[i][j];
+            for k in 0..j {
+                s -= a[i][k] * a[j][k];
+            }
+            a[i][j] = s * r;
+        }
+    }
+    for i in 0..M {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= a[i][k] * b[k];
+        }
+        b[i] = s * inv[i];
+    }
+    for i in (0..M).rev() {
+        let mut s = b[i];
+        for k in i + 1..M {
+            s -= a[k][i] * b[k];
+        }
+        b[i] = s * inv[i];
+    }
+    true
+}
+
 /// Tip kinematics in one state.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct TipState {
@@ -395,6 +454,9 @@ pub struct ReducedModel {
     kz: Vec<f64>,
     s3: Vec<f64>,
     q4: Vec<f64>,
+    /// `Q4` re-laid for the compiled sizes (empty otherwise): index `((l·n + k)·n + i)·n + j`
+    /// holds `Q4_ijkl`, so `R_ijk = Σ_l Q4_ijkl z_l` is a sum of `n` contiguous `n³` blocks.
+    q4_by_last: Vec<f64>,
     tip_w: Vec<f64>,
     tip_slope: Vec<f64>,
     tip_a: Vec<f64>,
@@ -622,6 +684,20 @@ impl ReducedModel {
         let (clamped_omega, clamped_vectors) =
             generalized_eigen(&kz_m, &mj_m, "link mass matrix of the modal basis")?;
         let clamped_omega = clamped_omega.iter().map(|w2| w2.max(0.0).sqrt()).collect();
+        let mut q4_by_last = Vec::new();
+        if matches!(n, 2 | 4 | 6 | 8) {
+            q4_by_last = vec![0.0; n2 * n2];
+            for i in 0..n {
+                for j in 0..n {
+                    for k in 0..n {
+                        for l in 0..n {
+                            q4_by_last[((l * n + k) * n + i) * n + j] =
+                                q4[((i * n + j) * n + k) * n + l];
+                        }
+                    }
+                }
+            }
+        }
         Ok(Self {
             arm: *arm,
             elements,
@@ -637,6 +713,7 @@ impl ReducedModel {
             kz,
             s3,
             q4,
+            q4_by_last,
             tip_w,
             tip_slope,
             tip_a,
@@ -860,13 +937,203 @@ impl ReducedModel {
         pdot: &mut [f64],
         w: &mut EvalWorkspace,
     ) -> Option<Powers> {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            return unsafe { self.derivatives_avx2(q, p, torque, forces, qdot, pdot, w) };
+        }
         match self.n {
-            2 => self.derivatives_n::<2>(q, p, torque, forces, qdot, pdot, w),
-            4 => self.derivatives_n::<4>(q, p, torque, forces, qdot, pdot, w),
-            6 => self.derivatives_n::<6>(q, p, torque, forces, qdot, pdot, w),
-            8 => self.derivatives_n::<8>(q, p, torque, forces, qdot, pdot, w),
+            2 => self.derivatives_fixed::<2, 3>(q, p, torque, forces, qdot, pdot),
+            4 => self.derivatives_fixed::<4, 5>(q, p, torque, forces, qdot, pdot),
+            6 => self.derivatives_fixed::<6, 7>(q, p, torque, forces, qdot, pdot),
+            8 => self.derivatives_fixed::<8, 9>(q, p, torque, forces, qdot, pdot),
             _ => self.derivatives_n::<0>(q, p, torque, forces, qdot, pdot, w),
         }
+    }
+
+    /// [`ReducedModel::derivatives`] compiled for AVX2: the same source with 4-wide vectors.
+    /// The results are bit-identical to the baseline build: no fused multiply-add is enabled,
+    /// and the order of every sum is the one written.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn derivatives_avx2(
+        &self,
+        q: &[f64],
+        p: &[f64],
+        torque: f64,
+        forces: &DampingForces,
+        qdot: &mut [f64],
+        pdot: &mut [f64],
+        w: &mut EvalWorkspace,
+    ) -> Option<Powers> {
+        match self.n {
+            2 => self.derivatives_fixed::<2, 3>(q, p, torque, forces, qdot, pdot),
+            4 => self.derivatives_fixed::<4, 5>(q, p, torque, forces, qdot, pdot),
+            6 => self.derivatives_fixed::<6, 7>(q, p, torque, forces, qdot, pdot),
+            8 => self.derivatives_fixed::<8, 9>(q, p, torque, forces, qdot, pdot),
+            _ => self.derivatives_n::<0>(q, p, torque, forces, qdot, pdot, w),
+        }
+    }
+
+    /// The contractions of the quartic and cubic tensors with `z` and the arm mass matrix
+    /// `M(z)` (index 0 = θ), for a size `N` (`N1 = N + 1`) known at compile time: every array
+    /// on the stack, every loop of fixed length, and each contraction written as a sum of
+    /// contiguous rows scaled by one coordinate, so that it vectorises.
+    ///
+    /// Returns `(M, R, Sz, Y)` with `R[k][i][j] = R_ijk = Σ_l Q4_ijkl z_l` (symmetric in
+    /// `i, j`), `Sz[k][j] = Σ_m S_kjm z_m` and `Y[k][a] = Σ_j R_ajk z_j`
+    /// (`= ∫ρ (Az)_a (Az)_k`, the quartic part of `M_zz`).
+    #[inline(always)]
+    fn contract_fixed<const N: usize, const N1: usize>(&self, z: &[f64; N]) -> Contractions<N, N1> {
+        debug_assert_eq!(N1, N + 1);
+        debug_assert_eq!(self.n, N);
+        let q4 = &self.q4_by_last[..N * N * N * N];
+        let s3 = &self.s3[..N * N * N];
+        let mwg = &self.mwg[..N * N];
+        let mj = &self.mj[..N * N];
+        let c = &self.c[..N];
+        let mut r = [[[0.0f64; N]; N]; N];
+        for (l, block) in q4.chunks_exact(N * N * N).enumerate() {
+            let zl = z[l];
+            for (rk, bk) in r.iter_mut().zip(block.chunks_exact(N * N)) {
+                for (rki, bki) in rk.iter_mut().zip(bk.chunks_exact(N)) {
+                    for (x, b) in rki.iter_mut().zip(bki) {
+                        *x += zl * b;
+                    }
+                }
+            }
+        }
+        // Y[k][a] = Σ_j R_ajk z_j = Σ_j z_j R[k][j][a] (R[k] symmetric).
+        let mut y = [[0.0f64; N]; N];
+        for (yk, rk) in y.iter_mut().zip(&r) {
+            for (rkj, zj) in rk.iter().zip(z) {
+                for (x, b) in yk.iter_mut().zip(rkj) {
+                    *x += zj * b;
+                }
+            }
+        }
+        // Sz[k][j] = Σ_m S_kjm z_m = Σ_m z_m S_kmj (S symmetric in its last two indices).
+        let mut sz = [[0.0f64; N]; N];
+        for (szk, sk) in sz.iter_mut().zip(s3.chunks_exact(N * N)) {
+            for (skm, zm) in sk.chunks_exact(N).zip(z) {
+                for (x, b) in szk.iter_mut().zip(skm) {
+                    *x += zm * b;
+                }
+            }
+        }
+        // M_θθ = J0 + zᵀ(Mw − G)z + ¼ zᵀHz, Hz = Y z.
+        let mut quad = 0.0;
+        let mut quart = 0.0;
+        for a in 0..N {
+            let mut mz = 0.0;
+            let mut hz = 0.0;
+            for j in 0..N {
+                mz += mwg[a * N + j] * z[j];
+                hz += y[j][a] * z[j];
+            }
+            quad += mz * z[a];
+            quart += hz * z[a];
+        }
+        let mut m = [[0.0f64; N1]; N1];
+        m[0][0] = self.j0 + quad + 0.25 * quart;
+        for k in 0..N {
+            let mut s = c[k];
+            for j in 0..N {
+                s += sz[k][j] * z[j];
+            }
+            m[0][1 + k] = s;
+            m[1 + k][0] = s;
+        }
+        for i in 0..N {
+            for j in 0..N {
+                m[1 + i][1 + j] = mj[i * N + j] + y[j][i];
+            }
+        }
+        (m, r, sz, y)
+    }
+
+    /// [`ReducedModel::derivatives`] for a size `N` (`N1 = N + 1`) known at compile time, on
+    /// [`ReducedModel::contract_fixed`] and a fixed-size Cholesky factorisation.
+    #[inline(always)]
+    fn derivatives_fixed<const N: usize, const N1: usize>(
+        &self,
+        q: &[f64],
+        p: &[f64],
+        torque: f64,
+        forces: &DampingForces,
+        qdot: &mut [f64],
+        pdot: &mut [f64],
+    ) -> Option<Powers> {
+        let q = &q[..N + 2];
+        let p = &p[..N + 2];
+        let qdot = &mut qdot[..N + 2];
+        let pdot = &mut pdot[..N + 2];
+        let mut z = [0.0f64; N];
+        z.copy_from_slice(&q[2..]);
+        let (mut m, r, sz, y) = self.contract_fixed::<N, N1>(&z);
+        let mut v = [0.0f64; N1];
+        v.copy_from_slice(&p[1..]);
+        if !cholesky_solve_fixed(&mut m, &mut v) {
+            return None;
+        }
+        let mwg = &self.mwg[..N * N];
+        let kz = &self.kz[..N * N];
+        let thm_dot = p[0] / self.arm.motor_inertia;
+        let th_dot = v[0];
+        let mut zd = [0.0f64; N];
+        zd.copy_from_slice(&v[1..]);
+        qdot[0] = thm_dot;
+        qdot[1..].copy_from_slice(&v);
+        let k = self.arm.joint_stiffness;
+        let spring = k * (q[0] - q[1]);
+        let rel = thm_dot - th_dot;
+        let joint = forces.joint * rel;
+        let motor = forces.motor * thm_dot;
+        pdot[0] = torque - spring - joint - motor;
+        pdot[1] = spring + joint;
+        let mut dissipated = joint * rel + motor * thm_dot;
+        // ½ żᵀ ∂Y/∂z_a ż = Σ_i ż_i Σ_j R_iaj ż_j = Σ_j ż_j Σ_i ż_i R[j][i][a];
+        // θ̇ ż·∂M_θz/∂z_a = 2θ̇ Σ_k ż_k Sz[k][a].
+        let mut quartic = [0.0f64; N];
+        let mut coriolis = [0.0f64; N];
+        for j in 0..N {
+            let mut t = [0.0f64; N];
+            for (rji, zdi) in r[j].iter().zip(&zd) {
+                for (x, b) in t.iter_mut().zip(rji) {
+                    *x += zdi * b;
+                }
+            }
+            let zdj = zd[j];
+            for a in 0..N {
+                quartic[a] += zdj * t[a];
+                coriolis[a] += zdj * sz[j][a];
+            }
+        }
+        let half_w2 = 0.5 * th_dot * th_dot;
+        for a in 0..N {
+            let mut mz = 0.0;
+            let mut kzz = 0.0;
+            let mut hz = 0.0;
+            for j in 0..N {
+                mz += mwg[a * N + j] * z[j];
+                kzz += kz[a * N + j] * z[j];
+                hz += y[j][a] * z[j];
+            }
+            // ½θ̇² ∂M_θθ/∂z_a = ½θ̇² (2 (Mw−G)z + Hz)_a
+            pdot[2 + a] = half_w2 * (2.0 * mz + hz) + 2.0 * th_dot * coriolis[a] + quartic[a] - kzz;
+        }
+        if !forces.link.is_empty() {
+            let link = &forces.link[..N * N];
+            for a in 0..N {
+                let mut f = 0.0;
+                for j in 0..N {
+                    f += link[a * N + j] * zd[j];
+                }
+                pdot[2 + a] -= f;
+                dissipated += f * zd[a];
+            }
+        }
+        Some(Powers { dissipated })
     }
 
     /// [`ReducedModel::derivatives`] with the size known at compile time (`0`: runtime).
@@ -952,6 +1219,52 @@ impl ReducedModel {
     /// # Errors
     /// [`ModelError::NotPositiveDefinite`] if the state is not finite.
     pub fn velocities_with(
+        &self,
+        q: &[f64],
+        p: &[f64],
+        qdot: &mut [f64],
+        w: &mut EvalWorkspace,
+    ) -> Result<(), ModelError> {
+        let ok = match self.n {
+            2 => self.velocities_fixed::<2, 3>(q, p, qdot),
+            4 => self.velocities_fixed::<4, 5>(q, p, qdot),
+            6 => self.velocities_fixed::<6, 7>(q, p, qdot),
+            8 => self.velocities_fixed::<8, 9>(q, p, qdot),
+            _ => return self.velocities_general(q, p, qdot, w),
+        };
+        if ok {
+            Ok(())
+        } else {
+            Err(ModelError::NotPositiveDefinite {
+                what: "mass matrix M(q)",
+                pivot: 0,
+            })
+        }
+    }
+
+    /// [`ReducedModel::velocities_with`] for a size `N` known at compile time; `false` if the
+    /// mass matrix is not positive definite.
+    fn velocities_fixed<const N: usize, const N1: usize>(
+        &self,
+        q: &[f64],
+        p: &[f64],
+        qdot: &mut [f64],
+    ) -> bool {
+        let mut z = [0.0f64; N];
+        z.copy_from_slice(&q[2..N + 2]);
+        let (mut m, _, _, _) = self.contract_fixed::<N, N1>(&z);
+        let mut v = [0.0f64; N1];
+        v.copy_from_slice(&p[1..N + 2]);
+        if !cholesky_solve_fixed(&mut m, &mut v) {
+            return false;
+        }
+        qdot[0] = p[0] / self.arm.motor_inertia;
+        qdot[1..N + 2].copy_from_slice(&v);
+        true
+    }
+
+    /// [`ReducedModel::velocities_with`] for any size, on the workspace.
+    fn velocities_general(
         &self,
         q: &[f64],
         p: &[f64],
@@ -1206,6 +1519,78 @@ mod tests {
             // Euler–Lagrange in Hamiltonian form: ṗ = ∂L/∂q.
             assert!((pd[i] - (fd - fdv)).abs() < FD_TOLERANCE * (1.0 + pd[i].abs()));
             assert!((qd[i] - v[i]).abs() < 1e-9 * (1.0 + v[i].abs()));
+        }
+    }
+
+    #[test]
+    fn fixed_size_kernel_matches_the_general_one() {
+        // The compiled-size kernel (tensor re-laid by its last index, contractions as sums
+        // of scaled rows) must give the general kernel's q̇, ṗ and dissipation to round-off,
+        // and the AVX2 build of it the very same bits.
+        let arm = ArmParams::default();
+        let damping = Damping {
+            link_damping_ratio: 0.02,
+            joint_damping: 0.05,
+            motor_friction: 0.01,
+        };
+        for modes in [2, 4, 6, 8] {
+            let model = ReducedModel::new(&arm, modes, 8).unwrap();
+            let forces = model.damping_forces(&damping).unwrap();
+            let (q, v) = state(&model);
+            let d = model.dofs();
+            let mut p = vec![0.0; d];
+            model.momenta(&q, &v, &mut p);
+            let mut w = model.workspace();
+            let (mut qd0, mut pd0) = (vec![0.0; d], vec![0.0; d]);
+            let general = model
+                .derivatives_n::<0>(&q, &p, 1.5, &forces, &mut qd0, &mut pd0, &mut w)
+                .unwrap();
+            let (mut qd1, mut pd1) = (vec![0.0; d], vec![0.0; d]);
+            let fixed = match modes {
+                2 => model.derivatives_fixed::<2, 3>(&q, &p, 1.5, &forces, &mut qd1, &mut pd1),
+                4 => model.derivatives_fixed::<4, 5>(&q, &p, 1.5, &forces, &mut qd1, &mut pd1),
+                6 => model.derivatives_fixed::<6, 7>(&q, &p, 1.5, &forces, &mut qd1, &mut pd1),
+                _ => model.derivatives_fixed::<8, 9>(&q, &p, 1.5, &forces, &mut qd1, &mut pd1),
+            }
+            .unwrap();
+            // Both kernels are backward stable, so they differ by about cond(M)·ε (the same
+            // sums in another order): the tolerance is 100·cond(M)·ε, with cond(M) of this
+            // state's mass matrix (≈ 1e3 at 2–4 modes, far larger at 8 modes on 8 elements,
+            // where even the general kernel recovers q̇ = 0.4 only to ≈ 1e-8). A wrong or
+            // missing term is O(|z|²) ≈ 1e-3 relative here.
+            let ev = model.mass_matrix(&q).symmetric_eigen().eigenvalues;
+            let cond = ev.max() / ev.min();
+            let tol = 100.0 * cond * f64::EPSILON;
+            let scale = pd0.iter().chain(&qd0).fold(0.0f64, |m, x| m.max(x.abs()));
+            for i in 0..d {
+                assert!(
+                    (qd0[i] - qd1[i]).abs() < tol * scale,
+                    "{modes}: q̇[{i}] {} vs {} (cond {cond:.2e})",
+                    qd0[i],
+                    qd1[i]
+                );
+                assert!(
+                    (pd0[i] - pd1[i]).abs() < tol * scale,
+                    "{modes}: ṗ[{i}] {} vs {} (cond {cond:.2e})",
+                    pd0[i],
+                    pd1[i]
+                );
+            }
+            assert!((general.dissipated - fixed.dissipated).abs() < tol * general.dissipated);
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                let (mut qd2, mut pd2) = (vec![0.0; d], vec![0.0; d]);
+                // SAFETY: AVX2 is available (checked above).
+                let wide = unsafe {
+                    model.derivatives_avx2(&q, &p, 1.5, &forces, &mut qd2, &mut pd2, &mut w)
+                }
+                .unwrap();
+                assert_eq!(wide.dissipated.to_bits(), fixed.dissipated.to_bits());
+                for i in 0..d {
+                    assert_eq!(qd2[i].to_bits(), qd1[i].to_bits(), "{modes}: q̇[{i}]");
+                    assert_eq!(pd2[i].to_bits(), pd1[i].to_bits(), "{modes}: ṗ[{i}]");
+                }
+            }
         }
     }
 
