@@ -38,9 +38,18 @@
 //! | 4 | 96–102k → 26.5k (3.8×) | 6.31 | 41 |
 //! | 8 | 1060k → 546k (1.9×) | 18.06 | 21 |
 //!
-//! Criterion medians, before and after binaries run back to back (load average 11–14, so the
-//! absolute values are several times the quiet-machine ones; the ratio is the information):
-//! 2 modes 35.0 → 11.6 µs, 4 modes 69.4 → 34.6 µs, 8 modes 785 → 335 µs.
+//! Criterion medians, before and after binaries run back to back twice (before, after,
+//! before, after) at load average ≈ 2–3:
+//!
+//! | modes | before | after | steps/s after |
+//! |---|---|---|---|
+//! | 2 | 3.46, 3.45 µs | 1.51, 1.56 µs | ≈ 6.5e5 |
+//! | 4 | 10.4, 9.85 µs | 3.58, 3.30 µs | ≈ 2.9e5 |
+//! | 8 | 103, 104 µs | 54.2, 54.6 µs | ≈ 1.8e4 |
+//!
+//! `scripts/bench --no-rt` in the same session: 2.8 µs per step at 4 modes, 75× the numpy
+//! fixed-step RK4 loop (45× before); `sff_twin simulate --duration 60 --torque pulse:3:2`
+//! 0.31–0.37 s wall (0.61 s for the build before).
 //!
 //! The 1e6 steps/s target at 4 modes is still missed: each step is an implicit Gauss–Legendre
 //! solve converged to round-off (≈ 6.3 simplified-Newton iterations, 2 model evaluations of
