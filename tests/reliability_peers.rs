@@ -49,34 +49,6 @@ fn sigkill(p: &mut Proc) {
     p.wait_exit(secs(10.0));
 }
 
-/// The twin's own pid: the child of the `timeout` wrapper [`Proc::pid`] names.
-fn twin_pid(p: &Proc) -> u32 {
-    let path = format!("/proc/{0}/task/{0}/children", p.pid());
-    let deadline = Instant::now() + secs(10.0);
-    loop {
-        if let Some(pid) = std::fs::read_to_string(&path)
-            .ok()
-            .and_then(|s| s.split_whitespace().next().and_then(|x| x.parse().ok()))
-        {
-            return pid;
-        }
-        if Instant::now() > deadline {
-            p.fail("no child process under the timeout wrapper");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-/// Resident memory of `pid` [KiB].
-fn rss_kib(pid: u32) -> u64 {
-    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).expect("status");
-    s.lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))
-        .and_then(|v| v.split_whitespace().next())
-        .and_then(|v| v.parse().ok())
-        .expect("VmRSS")
-}
-
 /// Starts a rate subscriber on joint_states (SCHED_FIFO where allowed, deep queue).
 fn rate_peer(bench: &Bench, window_s: f64) -> Proc {
     let window = window_s.to_string();

@@ -7,6 +7,8 @@
     reason = "each test binary uses a different part of the shared helpers"
 )]
 
+use std::time::{Duration, Instant};
+
 use serde_json::{Value, json};
 
 use crate::common::{Bench, Proc, secs};
@@ -128,4 +130,32 @@ pub(crate) fn opening() -> Vec<Value> {
         json!({"op": "wait_service", "name": "/step", "type": "sff_twin_msgs/srv/Step", "timeout": 30.0}),
         json!({"op": "wait_topic", "topic": "/joint_states", "count": 5, "timeout": 30.0}),
     ]
+}
+
+/// The twin's own pid: the child of the `timeout` wrapper [`Proc::pid`] names.
+pub(crate) fn twin_pid(p: &Proc) -> u32 {
+    let path = format!("/proc/{0}/task/{0}/children", p.pid());
+    let deadline = Instant::now() + secs(10.0);
+    loop {
+        if let Some(pid) = std::fs::read_to_string(&path)
+            .ok()
+            .and_then(|s| s.split_whitespace().next().and_then(|x| x.parse().ok()))
+        {
+            return pid;
+        }
+        if Instant::now() > deadline {
+            p.fail("no child process under the timeout wrapper");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Resident memory of `pid` [KiB].
+pub(crate) fn rss_kib(pid: u32) -> u64 {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).expect("status");
+    s.lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.split_whitespace().next())
+        .and_then(|v| v.parse().ok())
+        .expect("VmRSS")
 }
