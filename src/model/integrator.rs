@@ -519,18 +519,7 @@ impl Integrator {
             for r in 0..M {
                 z[r] += dz[r];
             }
-            // Linear convergence at the observed rate `θ` leaves at most `err·θ/(1 − θ)` after
-            // this correction (the standard simplified-Newton estimate).
-            let rate = err / last_err;
-            let remaining = if iterations >= 2 && rate < 0.5 {
-                err * rate / (1.0 - rate)
-            } else {
-                f64::INFINITY
-            };
-            if err <= ROUND_OFF
-                || remaining <= ROUND_OFF
-                || (iterations >= 3 && err >= 0.5 * last_err && err < 1e-8)
-            {
+            if stage_solve_converged(err, last_err, iterations) {
                 converged = true;
                 break;
             }
@@ -636,18 +625,7 @@ impl Integrator {
             for r in 0..2 * s {
                 self.z[r] += self.dz[r];
             }
-            // Linear convergence at the observed rate `θ` leaves at most `err·θ/(1 − θ)` after
-            // this correction (the standard simplified-Newton estimate).
-            let rate = err / last_err;
-            let remaining = if iterations >= 2 && rate < 0.5 {
-                err * rate / (1.0 - rate)
-            } else {
-                f64::INFINITY
-            };
-            if err <= ROUND_OFF
-                || remaining <= ROUND_OFF
-                || (iterations >= 3 && err >= 0.5 * last_err && err < 1e-8)
-            {
+            if stage_solve_converged(err, last_err, iterations) {
                 converged = true;
                 break;
             }
@@ -752,6 +730,24 @@ fn invert_fixed<const M: usize>(a: &mut [f64], out: &mut [f64]) -> bool {
 
 /// Inverts the row-major `n × n` matrix `a` into `out` by Gauss–Jordan elimination with
 /// partial pivoting (`a` is destroyed). Returns `false` if `a` is singular or not finite.
+/// The stopping rule of the stage solve (see the module docs): the correction `err` of
+/// iteration `iterations` is at round-off, or the error it leaves under linear convergence at
+/// the observed rate `θ = err/last_err` (at most `err·θ/(1 − θ)`, the standard
+/// simplified-Newton estimate) is, or it stopped decreasing at the rounding floor of a tiny
+/// block.
+#[inline]
+fn stage_solve_converged(err: f64, last_err: f64, iterations: usize) -> bool {
+    let rate = err / last_err;
+    let remaining = if iterations >= 2 && rate < 0.5 {
+        err * rate / (1.0 - rate)
+    } else {
+        f64::INFINITY
+    };
+    err <= ROUND_OFF
+        || remaining <= ROUND_OFF
+        || (iterations >= 3 && err >= 0.5 * last_err && err < 1e-8)
+}
+
 fn invert_in_place(a: &mut [f64], out: &mut [f64], n: usize) -> bool {
     for i in 0..n {
         for j in 0..n {
