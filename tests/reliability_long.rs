@@ -24,11 +24,9 @@ mod common;
 mod node_support;
 
 use std::path::Path;
-use std::time::{Duration, Instant};
 
-use common::{Bench, Proc, ensure_rclpy, secs};
+use common::{Bench, ensure_rclpy, secs};
 use node_support::*;
-use serde_json::Value;
 
 fn long() -> bool {
     std::env::var("SFF_TWIN_LONG").is_ok_and(|v| v == "1")
@@ -270,29 +268,6 @@ fn half_an_hour_at_1khz_real_time_holds_rate_and_memory() {
     assert!(growth_mib <= 1.0, "node RSS grew {growth_mib:.2} MiB");
 }
 
-/// Waits for a joint_watch `change` to `value`; `false` after `window`.
-fn torque_seen(watch: &mut Proc, value: f64, window: Duration) -> bool {
-    let deadline = Instant::now() + window;
-    loop {
-        let left = deadline.saturating_duration_since(Instant::now());
-        if left.is_zero() {
-            return false;
-        }
-        let Some(line) = watch.next_line(left) else {
-            return false;
-        };
-        let v: Value =
-            serde_json::from_str(&line).unwrap_or_else(|e| watch.fail(&format!("{e}: {line}")));
-        if v["event"] == "change"
-            && v["value"]
-                .as_f64()
-                .is_some_and(|x| (x - value).abs() < 1e-12)
-        {
-            return true;
-        }
-    }
-}
-
 #[test]
 fn one_shot_publishers_with_the_shipped_profile_reach_the_twin() {
     let Some(rclpy) = ensure_rclpy() else { return };
@@ -322,13 +297,13 @@ fn one_shot_publishers_with_the_shipped_profile_reach_the_twin() {
         );
         shot.expect_event("published", secs(30.0));
         shot.expect_success(secs(10.0));
-        if torque_seen(&mut watch, value, secs(1.0)) {
+        if wait_for_torque(&mut watch, value, secs(1.0)).is_some() {
             delivered += 1;
         } else {
             lost.push(k);
         }
         // Back to 0 after the deadman before the next trial.
-        torque_seen(&mut watch, 0.0, secs(1.5));
+        wait_for_torque(&mut watch, 0.0, secs(1.5));
     }
     let percent = 100.0 * f64::from(delivered) / f64::from(trials);
     eprintln!(

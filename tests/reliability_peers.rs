@@ -89,30 +89,6 @@ fn assert_rate_held(stats: &Value, what: &str) {
     assert_eq!(stats["stamps_increasing"], true, "{what}: {stats}");
 }
 
-/// Waits for a joint_watch `change` to `value`; `None` after `window`.
-fn wait_for_torque(watch: &mut Proc, value: f64, window: Duration) -> Option<Value> {
-    let deadline = Instant::now() + window;
-    loop {
-        let left = deadline.saturating_duration_since(Instant::now());
-        if left.is_zero() {
-            return None;
-        }
-        let line = watch.next_line(left)?;
-        let v: Value =
-            serde_json::from_str(&line).unwrap_or_else(|e| watch.fail(&format!("{e}: {line}")));
-        if v["event"] == "error" {
-            watch.fail(&format!("watcher failed: {}", v["reason"]));
-        }
-        if v["event"] == "change"
-            && v["value"]
-                .as_f64()
-                .is_some_and(|x| (x - value).abs() < 1e-12)
-        {
-            return Some(v);
-        }
-    }
-}
-
 fn stream(bench: &Bench, args: &[&str]) -> Proc {
     let mut all = vec!["--max-seconds", "300"];
     all.extend_from_slice(args);

@@ -21,10 +21,12 @@
 //! the full trial counts.
 
 mod common;
+mod node_support;
 
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use common::{Bench, Proc, ensure_rclpy, secs};
+use node_support::wait_for_torque;
 use serde_json::{Value, json};
 
 const BIN: &str = env!("CARGO_BIN_EXE_sff_twin");
@@ -46,30 +48,6 @@ fn trial_counts() -> (usize, usize) {
         (200, 100)
     } else {
         (100, 20)
-    }
-}
-
-/// Reads watcher events until `effort[0] == value` or `window` passes; returns that event.
-fn wait_for_torque(watch: &mut Proc, value: f64, window: Duration) -> Option<Value> {
-    let deadline = Instant::now() + window;
-    loop {
-        let left = deadline.saturating_duration_since(Instant::now());
-        if left.is_zero() {
-            return None;
-        }
-        let line = watch.next_line(left)?;
-        let v: Value =
-            serde_json::from_str(&line).unwrap_or_else(|e| watch.fail(&format!("{e}: {line}")));
-        if v["event"] == "error" {
-            watch.fail(&format!("watcher failed: {}", v["reason"]));
-        }
-        if v["event"] == "change"
-            && v["value"]
-                .as_f64()
-                .is_some_and(|x| (x - value).abs() < 1e-12)
-        {
-            return Some(v);
-        }
     }
 }
 

@@ -492,7 +492,7 @@ pub fn request_fifo_for_threads(prefix: &str, priority: i32) -> std::io::Result<
 }
 
 /// Returns heap pages the allocator keeps on its free lists to the system (glibc's
-/// `malloc_trim`) and says how long that took [ns].
+/// `malloc_trim`) and says how long that took, in ns.
 ///
 /// The node's heap is flat at steady state (a saw-tooth of a few MB as the DDS caches fill and
 /// are cleaned), but glibc's per-thread arenas keep the freed pages, so the resident size

@@ -159,3 +159,28 @@ pub(crate) fn rss_kib(pid: u32) -> u64 {
         .and_then(|v| v.parse().ok())
         .expect("VmRSS")
 }
+
+/// Reads `joint_watch.py` events until a `change` to `effort[0] == value` (to 1e-12) or until
+/// `window` passes (`None`); a watcher `error` event fails the test.
+pub(crate) fn wait_for_torque(watch: &mut Proc, value: f64, window: Duration) -> Option<Value> {
+    let deadline = Instant::now() + window;
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            return None;
+        }
+        let line = watch.next_line(left)?;
+        let v: Value =
+            serde_json::from_str(&line).unwrap_or_else(|e| watch.fail(&format!("{e}: {line}")));
+        if v["event"] == "error" {
+            watch.fail(&format!("watcher failed: {}", v["reason"]));
+        }
+        if v["event"] == "change"
+            && v["value"]
+                .as_f64()
+                .is_some_and(|x| (x - value).abs() < 1e-12)
+        {
+            return Some(v);
+        }
+    }
+}
