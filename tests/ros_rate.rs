@@ -1,26 +1,30 @@
-//! The twin publishes `joint_states` at the configured rate, without holes, as a real rclpy
-//! subscriber receives it: over 10 s at the default 200 Hz and at 1 kHz
-//! (`-p sim.publish_rate_hz:=1000`) the received rate is within 2 % of the set rate, no two
-//! consecutive messages are more than 3 periods apart, and the header stamps advance by one
-//! period of simulation time per message.
+//! The twin publishes `joint_states` at the configured rate, without holes: over 10 s at the
+//! default 200 Hz and at 1 kHz (`-p sim.publish_rate_hz:=1000`) the received rate is within
+//! 2 % of the set rate, no two consecutive messages are more than 3 periods apart, and the
+//! header stamps advance by one period of simulation time per message.
+//!
+//! Two subscribers receive the same window: a real rclpy one (`tests/peers/rate.py`, the
+//! users' view: rate and stamps) and the twin's own real-time Rust subscriber (`sff_twin hz`),
+//! which judges the gaps. An rclpy subscriber's own scheduling adds gaps of several ms at
+//! 1 kHz on this machine (MEASURING.md), so at 1 kHz only the Rust subscriber's gaps are held
+//! to the 3-period bound (the rclpy gaps are printed); at 200 Hz both are. `sff_twin hz` also
+//! runs a `SCHED_FIFO` 99 sleeper per CPU and counts a long gap as the machine's when the
+//! sleepers were stalled over all of it but the allowed 3 periods (a virtual machine's
+//! vCPU now and then stops for milliseconds, whatever runs on it); every other long gap fails
+//! the test.
 //!
 //! A loop that drifts (relative sleeps instead of absolute deadlines), stalls (blocking work
 //! on the tick, e.g. a modal re-solve), drops samples (keep-last too short, a publish that
 //! fails silently) or publishes at the physics rate instead of the publish rate moves one of
-//! these numbers well past its bound. The subscriber runs under `SCHED_FIFO` where allowed and
-//! with a deep queue, so its own scheduling noise (a few hundred µs at p99 on this machine,
-//! MEASURING.md) stays far below the 3-period bound at 1 kHz. Where `tcpdump` is installed,
-//! the packet timestamps of the same stream are reported beside the received ones (`wire`),
-//! so a failure shows whether the twin sent late or the subscriber read late.
+//! these numbers well past its bound.
 
 mod common;
 
-use std::collections::HashMap;
 use std::path::Path;
 use std::sync::Mutex;
 
-use common::{Bench, Proc, ensure_rclpy, secs};
-use serde_json::{Value, json};
+use common::{Bench, ensure_rclpy, secs};
+use serde_json::Value;
 
 const BIN: &str = env!("CARGO_BIN_EXE_sff_twin");
 
@@ -35,20 +39,19 @@ const MAX_GAP_PERIODS: f64 = 3.0;
 /// once on two cores would measure each other.
 static SERIAL: Mutex<()> = Mutex::new(());
 
-fn measure(rate_hz: f64, extra: &[&str]) -> Value {
+/// The rclpy subscriber's stats and the Rust subscriber's report over the same window.
+fn measure(rate_hz: f64, extra: &[&str]) -> Option<(Value, Value)> {
     let _serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
-    let Some(rclpy) = ensure_rclpy() else {
-        return Value::Null;
-    };
+    let rclpy = ensure_rclpy()?;
     let bench = Bench::new(rclpy);
     let mut args = vec!["run"];
     args.extend_from_slice(extra);
-    let mut wire = capture(&bench);
     let mut twin = bench.node(BIN, &args);
     let window = WINDOW_S.to_string();
     let nominal = rate_hz.to_string();
     let long_gap = MAX_GAP_PERIODS.to_string();
-    // A deep reader queue: a subscriber that falls behind for a moment must not overwrite
+    let domain = bench.domain_id().to_string();
+    // Deep reader queues: a subscriber that falls behind for a moment must not overwrite
     // samples and report the twin's loop as the culprit.
     let mut peer = bench.peer_realtime(
         "rate.py",
@@ -67,129 +70,177 @@ fn measure(rate_hz: f64, extra: &[&str]) -> Value {
             "60",
         ],
     );
-    let stats = peer.expect_event("stats", secs(60.0));
-    peer.expect_success(secs(10.0));
-    assert!(twin.is_running(), "the twin stopped while measured");
-    twin.stop();
-    let mut stats = stats;
-    if let Some(w) = wire.as_mut().and_then(wire_gaps) {
-        stats["wire"] = w;
-    }
-    eprintln!("joint_states at {rate_hz} Hz: {stats}");
-    stats
-}
-
-/// Starts `tcpdump` on the namespace's loopback, when it is installed, to tell the twin's
-/// send times from the subscriber's receive times (MEASURING.md). Diagnostic only.
-fn capture(bench: &Bench) -> Option<Proc> {
-    let tcpdump = ["/usr/bin/tcpdump", "/usr/sbin/tcpdump"]
-        .into_iter()
-        .find(|p| Path::new(p).exists())?;
-    let mut dump = bench.spawn(
-        "tcpdump",
-        Path::new(tcpdump),
-        &["-i", "lo", "-n", "-tt", "-q", "-l", "udp"],
+    let mut hz = bench.spawn(
+        "sff_twin hz",
+        Path::new(BIN),
+        &[
+            "hz",
+            "--json",
+            "--domain-id",
+            &domain,
+            "--duration",
+            &window,
+            "--warmup",
+            "1.0",
+            "--nominal-hz",
+            &nominal,
+            "--long-gap-periods",
+            &long_gap,
+            "--match-timeout",
+            "30",
+        ],
         &[],
     );
-    // tcpdump says "listening on lo" on stderr once it captures.
-    for _ in 0..100 {
-        if dump.stderr_text().contains("listening") || !dump.is_running() {
-            break;
-        }
-        std::thread::sleep(secs(0.02));
-    }
-    dump.is_running().then_some(dump)
+    let stats = peer.expect_event("stats", secs(60.0));
+    peer.expect_success(secs(10.0));
+    let line = hz
+        .next_line(secs(60.0))
+        .unwrap_or_else(|| hz.fail("no report from sff_twin hz"));
+    let report: Value =
+        serde_json::from_str(&line).unwrap_or_else(|e| hz.fail(&format!("{e}: {line}")));
+    hz.expect_success(secs(10.0));
+    assert!(twin.is_running(), "the twin stopped while measured");
+    twin.stop();
+    eprintln!("joint_states at {rate_hz} Hz, rclpy: {stats}");
+    eprintln!("joint_states at {rate_hz} Hz, sff_twin hz: {report}");
+    Some((stats, report))
 }
 
-/// Gap statistics of the busiest UDP flow (the twin's joint_states writer to the subscriber),
-/// from packet timestamps, leaving out the first 2 s (discovery, warm-up) and the last 0.5 s.
-fn wire_gaps(dump: &mut Proc) -> Option<Value> {
-    dump.stop();
-    let mut flows: HashMap<(String, String, String), Vec<f64>> = HashMap::new();
-    while let Some(line) = dump.next_line(secs(0.5)) {
-        // "1797150090.335608 IP 127.0.0.1.45929 > 127.0.0.1.30163: UDP, length 212"
-        let f: Vec<&str> = line.split_whitespace().collect();
-        if f.len() < 7 || f[1] != "IP" {
-            continue;
-        }
-        let Ok(t) = f[0].parse::<f64>() else { continue };
-        let key = (
-            f[2].to_owned(),
-            f[4].trim_end_matches(':').to_owned(),
-            f[f.len() - 1].to_owned(),
-        );
-        flows.entry(key).or_default().push(t);
-    }
-    let (flow, times) = flows.into_iter().max_by_key(|(_, v)| v.len())?;
-    let (first, last) = (*times.first()?, *times.last()?);
-    let kept: Vec<f64> = times
-        .into_iter()
-        .filter(|&t| t > first + 2.0 && t < last - 0.5)
-        .collect();
-    let mut gaps: Vec<f64> = kept.windows(2).map(|w| w[1] - w[0]).collect();
-    gaps.sort_by(f64::total_cmp);
-    let at = |q: f64| gaps[((gaps.len() - 1) as f64 * q) as usize];
-    (gaps.len() > 10).then(|| {
-        json!({"flow": format!("{} > {} length {}", flow.0, flow.1, flow.2),
-               "packets": kept.len(), "p50_gap_s": at(0.5), "p99_gap_s": at(0.99),
-               "max_gap_s": at(1.0)})
-    })
+fn number(v: &Value, path: &[&str]) -> f64 {
+    path.iter()
+        .fold(v, |v, k| &v[*k])
+        .as_f64()
+        .unwrap_or_else(|| panic!("{} missing: {v}", path.join(".")))
 }
 
-fn check(stats: &Value, rate_hz: f64) {
-    if stats.is_null() {
-        return;
-    }
-    let num = |k: &str| {
-        stats[k]
-            .as_f64()
-            .unwrap_or_else(|| panic!("{k} missing: {stats}"))
-    };
+/// Rate and stamps as `rate.py` received them; its gaps too when `judge_gaps`.
+fn check_rclpy(stats: &Value, rate_hz: f64, judge_gaps: bool) {
+    let num = |k: &str| number(stats, &[k]);
     let period = 1.0 / rate_hz;
     let rate = num("rate_hz");
     assert!(
         num("span_s") > 0.95 * WINDOW_S,
-        "messages over only {} s of the {WINDOW_S} s window: {stats}",
+        "rclpy: messages over only {} s of the {WINDOW_S} s window: {stats}",
         num("span_s")
     );
     assert!(
         (rate - rate_hz).abs() <= RATE_TOLERANCE * rate_hz,
-        "received {rate:.2} Hz, set {rate_hz} Hz (±{} %): {stats}",
+        "rclpy: received {rate:.2} Hz, set {rate_hz} Hz (±{} %): {stats}",
         RATE_TOLERANCE * 100.0
     );
-    assert!(
-        num("max_gap_s") <= MAX_GAP_PERIODS * period,
-        "a gap of {:.3} ms between messages, more than {MAX_GAP_PERIODS} periods of {:.3} ms: \
-         {stats}",
-        num("max_gap_s") * 1e3,
-        period * 1e3
-    );
+    if judge_gaps {
+        assert!(
+            num("max_gap_s") <= MAX_GAP_PERIODS * period,
+            "rclpy: a gap of {:.3} ms between messages, more than {MAX_GAP_PERIODS} periods \
+             of {:.3} ms: {stats}",
+            num("max_gap_s") * 1e3,
+            period * 1e3
+        );
+    }
     assert_eq!(
         stats["stamps_increasing"], true,
-        "stamps must increase: {stats}"
+        "rclpy: stamps must increase: {stats}"
     );
     // Simulation time advances one period per message at 1x real time: every stamp gap is
     // one period (to the nanosecond rounding of the stamps), none is skipped.
     assert!(
         (num("stamp_max_gap_s") - period).abs() < 1e-6
             && (num("stamp_p50_gap_s") - period).abs() < 1e-6,
-        "stamp gaps must all be one period ({period} s): {stats}"
+        "rclpy: stamp gaps must all be one period ({period} s): {stats}"
+    );
+}
+
+/// Rate, stamps and gaps as the Rust subscriber received them.
+fn check_rust(report: &Value, rate_hz: f64) {
+    let num = |path: &[&str]| number(report, path);
+    let period = 1.0 / rate_hz;
+    let rate = num(&["rate_hz"]);
+    assert!(
+        num(&["span_s"]) > 0.95 * WINDOW_S,
+        "sff_twin hz: messages over only {} s of the window: {report}",
+        num(&["span_s"])
+    );
+    assert!(
+        (rate - rate_hz).abs() <= RATE_TOLERANCE * rate_hz,
+        "sff_twin hz: received {rate:.2} Hz, set {rate_hz} Hz: {report}"
+    );
+    assert!(
+        (num(&["stamp_gap", "max_s"]) - period).abs() < 1e-6
+            && (num(&["stamp_gap", "p50_s"]) - period).abs() < 1e-6,
+        "sff_twin hz: stamp gaps must all be one period ({period} s): {report}"
+    );
+    assert_eq!(report["stamps_increasing"], true, "{report}");
+    let unexplained: Vec<&Value> = report["long_gaps"]
+        .as_array()
+        .expect("long_gaps")
+        .iter()
+        .filter(|g| g["explained_by_machine"] != true)
+        .collect();
+    assert!(
+        unexplained.is_empty(),
+        "gaps over {MAX_GAP_PERIODS} periods of {:.3} ms that no machine stall explains: \
+         {unexplained:?} (machine stalls in the window: {}, the longest {:.2} ms)",
+        period * 1e3,
+        report["machine_stalls"],
+        num(&["machine_max_stall_s"]) * 1e3
     );
 }
 
 #[test]
 fn joint_states_at_200_hz() {
-    let stats = measure(200.0, &[]);
-    check(&stats, 200.0);
+    let Some((stats, report)) = measure(200.0, &[]) else {
+        return;
+    };
+    check_rclpy(&stats, 200.0, true);
+    check_rust(&report, 200.0);
 }
 
-/// Known failure, kept visible rather than loosened: on this 2-core machine the node's 1 kHz
-/// stream keeps its rate (1000.01 Hz, p99 gap 1.2 ms) but shows a few gaps of 3.3–3.5 ms on
-/// the wire, over the 3-period bound, even with nothing else running. Run it with
-/// `cargo test --test ros_rate -- --ignored` while working on the loop's jitter.
+/// Known failure, kept visible rather than loosened: at 1 kHz the middleware's writer cache
+/// cleaning (every 6 s, `rustdds` `Writer::handle_cache_cleaning`, with the send buffer's lock
+/// held while it drops the ~6000 samples of each state topic) holds the twin's samples back
+/// 2–5 ms every 6 s, beyond the 3-period bound and with no machine stall beside it
+/// (docs/UPSTREAM_RUSTDDS.md). Run it with `cargo test --test ros_rate -- --ignored`.
 #[test]
-#[ignore = "1 kHz stream has rare 3.3-3.5 ms gaps on the wire; the loop's jitter is open work"]
+#[ignore = "the middleware's 6 s writer cache cleaning leaves 3-5 ms gaps at 1 kHz"]
 fn joint_states_at_1_khz() {
-    let stats = measure(1000.0, &["-p", "sim.publish_rate_hz:=1000"]);
-    check(&stats, 1000.0);
+    let Some((stats, report)) = measure(1000.0, &["-p", "sim.publish_rate_hz:=1000"]) else {
+        return;
+    };
+    check_rclpy(&stats, 1000.0, false);
+    check_rust(&report, 1000.0);
+}
+
+/// `sff_twin hz` refuses bad options with exit status 2 and one line naming the option, the
+/// allowed range and the value, before it joins any domain (run in the test's namespace all
+/// the same).
+#[test]
+fn hz_refuses_bad_options() {
+    let Some(rclpy) = ensure_rclpy() else {
+        return;
+    };
+    let bench = Bench::new(rclpy);
+    let cases: [(&[&str], &[&str]); 5] = [
+        (&["--duration=-1"], &["--duration", "> 0", "-1"]),
+        (&["--warmup", "NaN"], &["--warmup", ">= 0", "NaN"]),
+        (&["--nominal-hz", "0"], &["--nominal-hz", "> 0", "0"]),
+        (&["--domain-id", "300"], &["--domain-id", "232", "300"]),
+        (&["--depth", "0"], &["--depth", "1 to 1000000", "0"]),
+    ];
+    for (args, words) in cases {
+        let mut all = vec!["hz"];
+        all.extend_from_slice(args);
+        let mut p = bench.spawn("sff_twin hz", Path::new(BIN), &all, &[]);
+        let status = p.wait_exit(secs(10.0));
+        let err = p.stderr_text();
+        let line = err.trim_end();
+        assert_eq!(status.code(), Some(2), "{args:?}: {err}");
+        assert_eq!(
+            line.lines().count(),
+            1,
+            "{args:?}: one line expected: {err:?}"
+        );
+        for w in words {
+            assert!(line.contains(w), "{args:?}: `{w}` missing in {line:?}");
+        }
+    }
 }

@@ -13,6 +13,7 @@ use crate::model::ModelError;
 
 pub mod campbell;
 pub mod frequencies;
+pub mod hz;
 pub mod modes;
 pub mod run;
 pub mod simulate;
@@ -63,6 +64,9 @@ enum Command {
     Campbell(campbell::CampbellArgs),
     /// Mode shapes of the arm at rest (exact solution), as SVG or PNG.
     Modes(modes::ModesArgs),
+    /// Receive rate, gaps and jitter of a running twin's joint_states, from a real-time Rust
+    /// subscriber, with the machine's own stalls beside them.
+    Hz(hz::HzArgs),
 }
 
 /// Whether an error is the user's input (exit status 2) rather than a failure (1).
@@ -129,5 +133,6 @@ fn run(cli: Cli) -> crate::Result<()> {
         None => crate::ros::run(cfg, with_record(run::RunArgs::from_env()?, cli.record)?),
         Some(Command::Campbell(args)) => campbell::run(&cfg, &args),
         Some(Command::Modes(args)) => modes::run(&cfg, &args),
+        Some(Command::Hz(args)) => hz::run(&args),
     }
 }

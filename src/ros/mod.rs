@@ -8,10 +8,12 @@
 //! - [`services`]: the frequency service (off the real-time path, cached) and the command
 //!   services;
 //! - [`msgs`]: the wire types;
+//! - [`hz`]: `sff_twin hz`, the twin's stream seen from a real-time Rust subscriber;
 //! - [`record`]: `--record FILE.mcap`, every published topic in the ROS 2 MCAP profile;
 //! - [`rtps_nudge`]: the ACKNACK that makes a new Fast DDS writer resend its first sample
 //!   (docs/UPSTREAM_RUSTDDS.md).
 
+pub mod hz;
 pub mod msgs;
 pub mod node;
 pub mod params;

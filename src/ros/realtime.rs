@@ -896,25 +896,41 @@ mod tests {
     #[test]
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     fn releasing_the_free_heap_returns_freed_pages_to_the_system() {
-        // 64 MiB in 4 KiB blocks (below glibc's mmap threshold, so they live on the heap),
-        // then one block allocated after them so that freeing them leaves a hole the
-        // allocator keeps: the resident size stays up until the pages are handed back.
-        const BLOCKS: usize = 16 * 1024;
-        let mut blocks: Vec<Vec<u8>> = (0..BLOCKS).map(|i| vec![i as u8; 4096]).collect();
-        let pin = std::hint::black_box(Box::new([1_u8; 64]));
+        // 32 MiB in 4 KiB blocks (below glibc's mmap threshold, so they live on the heap, and
+        // within one 64 MiB heap of a thread arena), filled so that every page is resident.
+        // The last block allocated, above the others, stays: freeing the rest leaves a hole
+        // the allocator keeps (it can only give back the top of a heap by itself), so the
+        // resident size stays up until the pages are handed back.
+        const BLOCKS: usize = 8 * 1024;
+        let mut blocks: Vec<Vec<u8>> = (0..BLOCKS)
+            .map(|i| vec![1 + (i % 255) as u8; 4096])
+            .collect();
+        let pin = blocks.pop().expect("blocks");
         let full = resident_bytes();
         blocks.clear();
         blocks.shrink_to_fit();
         let before = resident_bytes();
         release_free_heap();
         let after = resident_bytes();
-        assert_eq!(pin[0], 1);
+        assert_eq!(
+            std::hint::black_box(&pin)[0],
+            1 + ((BLOCKS - 1) % 255) as u8
+        );
+        let mib = |b: u64| b >> 20;
         assert!(
-            before > after + 32 * 1024 * 1024,
-            "resident {} MiB full, {} MiB after free, {} MiB after release: less than 32 MiB released",
-            full >> 20,
-            before >> 20,
-            after >> 20
+            before + 8 * 1024 * 1024 > full,
+            "precondition: freeing alone gave back the pages ({} MiB resident full, {} MiB \
+             after free), so the release cannot be seen",
+            mib(full),
+            mib(before)
+        );
+        assert!(
+            before > after + 16 * 1024 * 1024,
+            "resident {} MiB full, {} MiB after free, {} MiB after release: less than 16 MiB \
+             released",
+            mib(full),
+            mib(before),
+            mib(after)
         );
     }
 
