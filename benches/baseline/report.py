@@ -136,6 +136,15 @@ def main():
                 fl += f" (FIFO: {us(fifo['jitter_p50_s'])} / {us(fifo['jitter_p99_s'])} / {us(fifo['jitter_max_s'])})"
         p(f"| period jitter on the wire p50 / p99 / max | {fl} | {trip(rt['ours'], 'wire_jitter_s', us)} | {trip(rt['rclpy'], 'wire_jitter_s', us)} | p99 < 200 µs |")
         p(f"| period jitter at an rclpy subscriber p50 / p99 / max | | {trip(rt['ours'], 'sub_jitter_s', us)} | {trip(rt['rclpy'], 'sub_jitter_s', us)} | |")
+        def rust(d):
+            r = g(d, "rust_subscriber")
+            if r is None or r.get("jitter") is None:
+                return "–"
+            j = r["jitter"]
+            return (f"{us(j['p50_s'])} / {us(j['p99_s'])} / {us(j['max_s'])}; gaps > 3 ms: {r['long_gaps']}, "
+                    f"{r['unexplained_long_gaps']} without a machine stall ({r['machine_stalls']} stalls, longest {ms(r['machine_max_stall_s'])})")
+
+        p(f"| period jitter at a Rust subscriber (`sff_twin hz`) p50 / p99 / max | | {rust(rt['ours'])} | {rust(rt['rclpy'])} | |")
         rate = lambda d: "–" if d is None or d.get("wire_jitter_s") is None else f"{d['wire_jitter_s']['rate_hz']:.1f} Hz"
         p(f"| joint_states rate on the wire | | {rate(rt['ours'])} | {rate(rt['rclpy'])} | 1000 Hz |")
         p(f"| reaction torque → joint_states p50 / p99 / max | | {trip(rt['ours'], 'reaction_s', ms)} | {trip(rt['rclpy'], 'reaction_s', ms)} | p99 < 2 ms |")
@@ -148,7 +157,9 @@ def main():
         p(f"| RSS start → end of the window | | {rss(rt['ours'])} | {rss(rt['rclpy'])} | < 50 MB, flat |")
         p("")
         p("Floor: a minimal C loop on absolute `clock_nanosleep` deadlines, same run, period jitter `|Δt − 1 ms|`. "
-          "Wire: tcpdump on `lo` inside the namespace, RTPS DATA of the joint_states writer, one time per sequence number.")
+          "Wire: tcpdump on `lo` inside the namespace, RTPS DATA of the joint_states writer, one time per sequence number. "
+          "Rust subscriber: `sff_twin hz` under SCHED_FIFO 40, with a SCHED_FIFO 99 sleeper per CPU; a machine stall is a sleeper "
+          "waking over 0.5 ms late, and a gap is the machine's when the stalls cover all of it but 3 ms.")
         p("")
     p("## Targets")
     p("")

@@ -134,6 +134,12 @@ def main():
         probe_cmd.append("--no-service")
     t_start = time.monotonic()
     probe = subprocess.Popen(probe_cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    # The same stream at the twin's own real-time Rust subscriber (`sff_twin hz`), over a
+    # window inside the probe's, with the machine's stalls measured beside it.
+    hz = subprocess.Popen([a.binary, "hz", "--json", "--nominal-hz", "1000",
+                           "--duration", str(max(1.0, a.duration - 4.0)), "--warmup", "3",
+                           "--match-timeout", "30"],
+                          env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     samples = []
     while probe.poll() is None:
         try:
@@ -142,6 +148,7 @@ def main():
             break
         time.sleep(1.0)
     out, err = probe.communicate(timeout=120)
+    hz_out, hz_err = hz.communicate(timeout=60)
     os.killpg(twin.pid, signal.SIGINT)
     try:
         _, twin_err = twin.communicate(timeout=10)
@@ -162,6 +169,13 @@ def main():
     if rss:
         result["rss_bytes"] = {"start": rss[0], "end": rss[-1], "max": max(rss)}
     result["wire_jitter_s"] = wire_jitter(a.pcap)
+    if hz.returncode == 0:
+        report = json.loads(hz_out.decode().strip().splitlines()[-1])
+        gaps = report.pop("long_gaps")
+        report["long_gaps"] = len(gaps)
+        result["rust_subscriber"] = report
+    else:
+        result["rust_subscriber_error"] = hz_err.decode()[-500:]
     result["which"] = a.which
     print(json.dumps(result), flush=True)
 

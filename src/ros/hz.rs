@@ -30,7 +30,7 @@ use ros2_client::{
 use serde::Serialize;
 
 use crate::ros::msgs::JointState;
-use crate::ros::realtime::{request_fifo, request_fifo_for_threads};
+use crate::ros::realtime::{pin_thread, request_fifo, request_fifo_for_threads};
 use crate::{Error, Result};
 
 /// `SCHED_FIFO` priority of the subscriber: below the twin's threads (48–50) and above
@@ -147,7 +147,7 @@ fn sleepers(stop: &Arc<AtomicBool>) -> Vec<std::thread::JoinHandle<Vec<(Instant,
             std::thread::Builder::new()
                 .name(format!("sff_twin-stall{cpu}"))
                 .spawn(move || {
-                    pin_to(cpu);
+                    let _ = pin_thread(0, cpu);
                     let _ = request_fifo(SLEEPER_PRIORITY);
                     let mut stalls = Vec::with_capacity(4096);
                     let mut next = Instant::now();
@@ -167,16 +167,6 @@ fn sleepers(stop: &Arc<AtomicBool>) -> Vec<std::thread::JoinHandle<Vec<(Instant,
                 .ok()
         })
         .collect()
-}
-
-fn pin_to(cpu: usize) {
-    // SAFETY: a zeroed cpu_set_t is an empty set; CPU_SET and sched_setaffinity on the
-    // calling thread (pid 0) with its size are the documented use.
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_SET(cpu, &mut set);
-        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
-    }
 }
 
 fn sleep_until(t: Instant) {

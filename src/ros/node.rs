@@ -40,8 +40,8 @@ use crate::ros::params::{self, Effect, LiveConfig};
 use crate::ros::plant;
 use crate::ros::realtime::{
     CommandLimits, Control, Drive, Hold, IO_PRIORITY, Pacing, Plant, Rejected, RtLoop, Sample,
-    Sink, Stats, TRANSPORT_PRIORITY, Timing, check_speed, check_torque, monotonic_ns,
-    release_free_heap, request_fifo, request_fifo_for_threads, request_normal,
+    Sink, Stats, TRANSPORT_PRIORITY, Timing, check_speed, check_torque, monotonic_ns, pin_threads,
+    release_free_heap, request_fifo, request_fifo_for_threads, request_normal, transport_cpu,
 };
 use crate::ros::record::{Recorder, Stream, Tap};
 use crate::ros::rtps_nudge;
@@ -628,7 +628,21 @@ async fn serve_node<P: Plant + 'static>(
     if !matches!(pacing_of(&cfg), Pacing::Fast { factor } if factor == 0.0) {
         match request_fifo_for_threads("RustDDS", TRANSPORT_PRIORITY) {
             Ok(n) => {
-                log::info!("{n} middleware threads run under SCHED_FIFO {TRANSPORT_PRIORITY}")
+                // With the loop on the same CPU (see `transport_cpu`).
+                let pinned = transport_cpu().map(|cpu| (cpu, pin_threads("RustDDS", cpu)));
+                match pinned {
+                    Some((cpu, Ok(_))) => log::info!(
+                        "{n} middleware threads run under SCHED_FIFO {TRANSPORT_PRIORITY} on \
+                         CPU {cpu}, with the loop"
+                    ),
+                    Some((_, Err(e))) => log::warn!(
+                        "{n} middleware threads run under SCHED_FIFO {TRANSPORT_PRIORITY}; \
+                         pinning them to the loop's CPU refused ({e})"
+                    ),
+                    None => log::info!(
+                        "{n} middleware threads run under SCHED_FIFO {TRANSPORT_PRIORITY}"
+                    ),
+                }
             }
             Err(e) => log::warn!(
                 "SCHED_FIFO {TRANSPORT_PRIORITY} refused for the middleware threads ({e}); \
