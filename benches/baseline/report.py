@@ -101,6 +101,12 @@ def main():
     p(f"| numpy fixed-step RK4, same step and sub-steps | {us(red['rk4_s_per_step'])} | {1 / red['rk4_s_per_step']:,.0f} | {red['rk4_s_per_step'] / ours_step:,.0f}× | {err(red['rk4_vs_reference'])} |")
     p(f"| `solve_ivp` DOP853, rtol 1e-10 (reference) | {us(red['solve_ivp_s_per_step'])} | {1 / red['solve_ivp_s_per_step']:,.0f} | {red['solve_ivp_s_per_step'] / ours_step:,.0f}× | 0 (reference, {red['solve_ivp_nfev']} evaluations) |")
     p("")
+    tick = criterion_median(crit, "node_tick", "step_and_messages")
+    if tick is not None:
+        p(f"The node's per-tick work at 1 kHz without the transport (`node_tick`: one step of the default twin, "
+          f"its sample, the three state messages built and CDR-serialized): {us(tick)}, "
+          f"{100 * tick / 1e-3:.2f} % of the 1 ms period.")
+        p("")
     traj_ok = max(red["ours_one_step_vs_reference"].values()) < TRAJ_TOL
     ok_all &= traj_ok
     p(f"Same model: the numpy code uses the tensors exported by `examples/export_model.rs`; trajectory = 3 N·m × 2 s then 0.5 s free "

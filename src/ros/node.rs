@@ -320,9 +320,7 @@ struct RosSink {
     tip_deflection: Publisher<TipDeflection>,
     tip_position: Publisher<PointStamped>,
     clock: Publisher<Clock>,
-    joint_names: Vec<String>,
-    base_frame: String,
-    link_frame: String,
+    frames: StateFrames,
     stats: Arc<Stats>,
     tap: Option<Tap>,
 }
@@ -370,50 +368,86 @@ fn stamp_of(t: f64) -> Time {
     Time::from_nanos((t * 1e9).round() as i64)
 }
 
-impl Sink for RosSink {
-    fn publish(&mut self, s: &Sample, clock: bool) {
+/// The names and frames the state messages carry (from `names.*`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct StateFrames {
+    /// `joint_states` names: motor joint, hub joint.
+    pub joint_names: Vec<String>,
+    /// Frame of `tip_position`.
+    pub base_frame: String,
+    /// Frame of `tip_deflection`.
+    pub link_frame: String,
+}
+
+/// The state messages of one publish instant.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StateMessages {
+    /// `joint_states`.
+    pub joint_states: JointState,
+    /// `tip_deflection`.
+    pub tip_deflection: TipDeflection,
+    /// `tip_position`.
+    pub tip_position: PointStamped,
+}
+
+impl StateFrames {
+    /// From the configuration's `names.*`.
+    pub fn of(cfg: &Config) -> Self {
+        Self {
+            joint_names: vec![cfg.names.motor_joint.clone(), cfg.names.hub_joint.clone()],
+            base_frame: cfg.names.base_frame.clone(),
+            link_frame: cfg.names.link_frame.clone(),
+        }
+    }
+
+    /// The messages the node publishes for `s`, stamped with its simulation time.
+    pub fn messages(&self, s: &Sample) -> StateMessages {
         let stamp = stamp_of(s.t);
-        let js = JointState {
-            header: Header {
-                stamp,
-                frame_id: String::new(),
-            },
-            name: self.joint_names.clone(),
-            position: vec![s.motor_angle, s.hub_angle],
-            velocity: vec![s.motor_rate, s.hub_rate],
-            effort: vec![s.applied_torque, s.spring_torque],
+        let header = |frame: &str| Header {
+            stamp,
+            frame_id: frame.to_owned(),
         };
-        self.tee(Stream::JointStates, stamp, &js);
-        let r = self.joint_states.publish(js);
-        self.count(r);
         let tip = Point {
             x: s.tip_x,
             y: s.tip_y,
             z: 0.0,
         };
-        let td = TipDeflection {
-            header: Header {
-                stamp,
-                frame_id: self.link_frame.clone(),
+        StateMessages {
+            joint_states: JointState {
+                header: header(""),
+                name: self.joint_names.clone(),
+                position: vec![s.motor_angle, s.hub_angle],
+                velocity: vec![s.motor_rate, s.hub_rate],
+                effort: vec![s.applied_torque, s.spring_torque],
             },
-            deflection: s.tip_deflection,
-            deflection_rate: s.tip_deflection_rate,
-            slope: s.tip_slope,
-            position: tip,
-            modal_coordinates: s.modal.clone(),
-        };
-        self.tee(Stream::TipDeflection, stamp, &td);
-        let r = self.tip_deflection.publish(td);
+            tip_deflection: TipDeflection {
+                header: header(&self.link_frame),
+                deflection: s.tip_deflection,
+                deflection_rate: s.tip_deflection_rate,
+                slope: s.tip_slope,
+                position: tip,
+                modal_coordinates: s.modal.clone(),
+            },
+            tip_position: PointStamped {
+                header: header(&self.base_frame),
+                point: tip,
+            },
+        }
+    }
+}
+
+impl Sink for RosSink {
+    fn publish(&mut self, s: &Sample, clock: bool) {
+        let m = self.frames.messages(s);
+        let stamp = m.joint_states.header.stamp;
+        self.tee(Stream::JointStates, stamp, &m.joint_states);
+        let r = self.joint_states.publish(m.joint_states);
         self.count(r);
-        let tp = PointStamped {
-            header: Header {
-                stamp,
-                frame_id: self.base_frame.clone(),
-            },
-            point: tip,
-        };
-        self.tee(Stream::TipPosition, stamp, &tp);
-        let r = self.tip_position.publish(tp);
+        self.tee(Stream::TipDeflection, stamp, &m.tip_deflection);
+        let r = self.tip_deflection.publish(m.tip_deflection);
+        self.count(r);
+        self.tee(Stream::TipPosition, stamp, &m.tip_position);
+        let r = self.tip_position.publish(m.tip_position);
         self.count(r);
         if clock {
             self.publish_clock(s.t);
@@ -780,9 +814,7 @@ async fn serve_node<P: Plant + 'static>(
         clock: node
             .create_publisher(&t_clock, Some(clock_qos.clone()))
             .map_err(ros_err)?,
-        joint_names: vec![cfg.names.motor_joint.clone(), cfg.names.hub_joint.clone()],
-        base_frame: cfg.names.base_frame.clone(),
-        link_frame: cfg.names.link_frame.clone(),
+        frames: StateFrames::of(&cfg),
         stats: stats.clone(),
         tap: recorder.as_ref().map(Recorder::tap),
     };
