@@ -38,6 +38,7 @@ sff_twin:
       clock_mode: realtime     # realtime | fast
       real_time_factor: 1.0    # sim seconds per wall second, 0..1000 (0 in fast mode: unthrottled) (live)
       publish_clock: false     # publish /clock even at 1x real time
+      cpu_affinity: -1         # CPU shared by the loop and the middleware's event loop, -1: not pinned
     command:
       timeout_s: 0.5           # deadman timeout [s], >= 0, 0 disables (live)
       torque_limit: 5.0        # torque commands saturate to +-this [N m], > 0 (live)

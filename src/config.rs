@@ -328,6 +328,9 @@ pub struct SimSettings {
     pub real_time_factor: f64,
     /// Publish `/clock` even at 1× real time (default `false`).
     pub publish_clock: bool,
+    /// CPU the real-time loop and the middleware's event-loop thread share (default `-1`: not
+    /// pinned).
+    pub cpu_affinity: i64,
 }
 
 /// Command handling.
@@ -400,6 +403,7 @@ impl Default for Config {
                 clock_mode: ClockMode::Realtime,
                 real_time_factor: 1.0,
                 publish_clock: false,
+                cpu_affinity: -1,
             },
             command: CommandSettings {
                 timeout_s: 0.5,
@@ -661,6 +665,20 @@ pub static PARAMS: &[ParamSpec] = &[
         description: "publish /clock even when running at 1x real time",
         get: |c| ParamValue::Bool(c.sim.publish_clock),
         set: |c, v| c.sim.publish_clock = boolean(v),
+    },
+    ParamSpec {
+        name: "sim.cpu_affinity",
+        unit: "-",
+        rule: Rule::IntWithin(-1, 1023),
+        read_only: true,
+        description: "CPU shared by the real-time loop and the middleware's event-loop thread (-1: not pinned)",
+        get: |c| ParamValue::Integer(c.sim.cpu_affinity),
+        set: |c, v| {
+            c.sim.cpu_affinity = match v {
+                ParamValue::Integer(i) => i,
+                other => unreachable!("checked integer parameter got {other:?}"),
+            }
+        },
     },
     f64_param!(
         "command.timeout_s",

@@ -41,7 +41,7 @@ use crate::ros::plant;
 use crate::ros::realtime::{
     CommandLimits, Control, Drive, Hold, IO_PRIORITY, Pacing, Plant, Rejected, RtLoop, Sample,
     Sink, Stats, TRANSPORT_PRIORITY, Timing, check_speed, check_torque, monotonic_ns, pin_threads,
-    release_free_heap, request_fifo, request_fifo_for_threads, request_normal, transport_cpu,
+    release_free_heap, request_fifo, request_fifo_for_threads, request_normal,
 };
 use crate::ros::record::{Recorder, Stream, Tap};
 use crate::ros::rtps_nudge;
@@ -142,6 +142,7 @@ pub fn timing_of(cfg: &Config) -> Timing {
         pacing: pacing_of(cfg),
         always_clock: cfg.sim.publish_clock,
         realtime_priority: true,
+        cpu: usize::try_from(cfg.sim.cpu_affinity).ok(),
     }
 }
 
@@ -662,16 +663,16 @@ async fn serve_node<P: Plant + 'static>(
     if !matches!(pacing_of(&cfg), Pacing::Fast { factor } if factor == 0.0) {
         match request_fifo_for_threads("RustDDS", TRANSPORT_PRIORITY) {
             Ok(n) => {
-                // With the loop on the same CPU (see `transport_cpu`).
-                let pinned = transport_cpu().map(|cpu| (cpu, pin_threads("RustDDS", cpu)));
-                match pinned {
+                // Beside the loop, with `sim.cpu_affinity` (see `pin_thread`).
+                let cpu = usize::try_from(cfg.sim.cpu_affinity).ok();
+                match cpu.map(|cpu| (cpu, pin_threads("RustDDS", cpu))) {
                     Some((cpu, Ok(_))) => log::info!(
                         "{n} middleware threads run under SCHED_FIFO {TRANSPORT_PRIORITY} on \
                          CPU {cpu}, with the loop"
                     ),
-                    Some((_, Err(e))) => log::warn!(
+                    Some((cpu, Err(e))) => log::warn!(
                         "{n} middleware threads run under SCHED_FIFO {TRANSPORT_PRIORITY}; \
-                         pinning them to the loop's CPU refused ({e})"
+                         sim.cpu_affinity {cpu}: pinning refused ({e}), not pinned"
                     ),
                     None => log::info!(
                         "{n} middleware threads run under SCHED_FIFO {TRANSPORT_PRIORITY}"

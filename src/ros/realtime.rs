@@ -146,6 +146,9 @@ pub struct Timing {
     pub always_clock: bool,
     /// Ask for `SCHED_FIFO` on the loop thread.
     pub realtime_priority: bool,
+    /// Pin the loop, while under `SCHED_FIFO`, to this CPU (`sim.cpu_affinity`, see
+    /// [`pin_thread`]).
+    pub cpu: Option<usize>,
 }
 
 /// Command handling (from the `command.*` settings).
@@ -518,26 +521,17 @@ fn set_affinity(tid: libc::pid_t, set: &libc::cpu_set_t) -> std::io::Result<()> 
     Ok(())
 }
 
-/// The CPU the real-time loop shares with the middleware's event-loop thread: the last CPU
-/// this process may run on, `None` with fewer than two (nothing to gain by pinning).
-///
-/// A tick publishes three samples (`joint_states`, `tip_deflection`, `tip_position`). On one
-/// CPU, the loop (`SCHED_FIFO` [`FIFO_PRIORITY`]) hands all three over before the event loop
-/// ([`TRANSPORT_PRIORITY`]) runs, and one wake-up sends them; on two CPUs the event loop wakes
-/// for each sample, each wake-up an inter-processor interrupt, which a virtual machine makes
-/// expensive. Measured at 1 kHz with a subscriber: node CPU 19 % of a core unpinned, 13–14 %
-/// pinned, the period jitter unchanged.
-pub fn transport_cpu() -> Option<usize> {
-    // SAFETY: getpid has no preconditions.
-    let set = affinity(unsafe { libc::getpid() }).ok()?;
-    let cpus: Vec<usize> = (0..libc::CPU_SETSIZE as usize)
-        // SAFETY: `cpu` is below CPU_SETSIZE.
-        .filter(|&cpu| unsafe { libc::CPU_ISSET(cpu, &set) })
-        .collect();
-    (cpus.len() >= 2).then(|| cpus[cpus.len() - 1])
-}
-
 /// Restricts thread `tid` (0: the calling thread) to `cpu`.
+///
+/// With `sim.cpu_affinity` the node pins the real-time loop and the middleware's event-loop
+/// thread to one CPU. A tick publishes three samples (`joint_states`, `tip_deflection`,
+/// `tip_position`); on one CPU the loop (`SCHED_FIFO` [`FIFO_PRIORITY`]) hands all three
+/// over before the event loop ([`TRANSPORT_PRIORITY`]) runs, and one wake-up sends them; on
+/// two CPUs the event loop wakes for each sample, each wake-up an inter-processor interrupt,
+/// which a virtual machine makes expensive. Measured at 1 kHz with a subscriber: node CPU
+/// 19 % of a core unpinned, 13–15 % pinned. Not the default: every twin on a machine would
+/// pick the same CPU, and several twins (or a twin and a controller) pinned together share
+/// one CPU while the others idle.
 ///
 /// # Errors
 /// The refusal of `sched_setaffinity`.
@@ -747,15 +741,16 @@ impl<P: Plant, S: Sink> RtLoop<P, S> {
                 self.stats
                     .realtime_scheduling
                     .store(true, Ordering::Relaxed);
-                let cpu = transport_cpu();
+                let cpu = self.timing.cpu;
                 match cpu.map(|c| pin_thread(0, c)) {
                     Some(Ok(())) => log::info!(
                         "real-time loop runs under SCHED_FIFO priority {FIFO_PRIORITY} on CPU {}",
                         cpu.unwrap_or_default()
                     ),
                     Some(Err(e)) => log::warn!(
-                        "real-time loop runs under SCHED_FIFO priority {FIFO_PRIORITY}; pinning \
-                         it to the middleware's CPU refused ({e})"
+                        "real-time loop runs under SCHED_FIFO priority {FIFO_PRIORITY}; \
+                         sim.cpu_affinity {}: pinning refused ({e}), not pinned",
+                        cpu.unwrap_or_default()
                     ),
                     None => {
                         log::info!("real-time loop runs under SCHED_FIFO priority {FIFO_PRIORITY}")
@@ -1001,9 +996,12 @@ mod tests {
         };
         // SAFETY: getpid has no preconditions.
         let process = count(&affinity(unsafe { libc::getpid() }).expect("affinity"));
-        let cpu = transport_cpu();
-        assert_eq!(cpu.is_some(), process >= 2, "{cpu:?} with {process} CPUs");
-        let Some(cpu) = cpu else { return };
+        // The last CPU the process may run on.
+        // SAFETY: getpid has no preconditions; `c` is below CPU_SETSIZE.
+        let set = affinity(unsafe { libc::getpid() }).expect("affinity");
+        let cpu = (0..libc::CPU_SETSIZE as usize)
+            .rfind(|&c| unsafe { libc::CPU_ISSET(c, &set) })
+            .expect("a CPU");
         std::thread::spawn(move || {
             pin_thread(0, cpu).expect("pin");
             let set = affinity(0).expect("affinity");
@@ -1014,6 +1012,7 @@ mod tests {
             assert_eq!(unsafe { libc::sched_getcpu() }, cpu as i32);
             unpin_current_thread().expect("unpin");
             assert_eq!(count(&affinity(0).expect("affinity")), process);
+            assert!(process >= 1);
         })
         .join()
         .expect("the pinned thread");
@@ -1152,6 +1151,7 @@ mod tests {
             pacing,
             always_clock: false,
             realtime_priority: false,
+            cpu: None,
         }
     }
 

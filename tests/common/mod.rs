@@ -34,8 +34,15 @@ use std::time::{Duration, Instant};
 use serde_json::Value;
 
 /// Longest life of any spawned process [s]: `timeout` ends it even if the test binary is
-/// killed before its guards run.
-const PROCESS_LIFETIME_S: u32 = 600;
+/// killed before its guards run. 10 min; 11 h with `SFF_TWIN_LONG=1`, whose long runs last
+/// up to 10 h.
+fn process_lifetime_s() -> u32 {
+    if std::env::var("SFF_TWIN_LONG").is_ok_and(|v| v == "1") {
+        11 * 3600
+    } else {
+        600
+    }
+}
 /// How long an interrupted child gets to shut down (and remove its shared memory) before it is
 /// killed.
 const GRACE: Duration = Duration::from_secs(3);
@@ -162,7 +169,8 @@ fn start_holder(user: bool) -> Result<(Child, bool), String> {
     }
     cmd.args(["-n", "--", "sh", "-c"])
         .arg(format!(
-            "ip link set lo up && echo up && exec sleep {PROCESS_LIFETIME_S}"
+            "ip link set lo up && echo up && exec sleep {}",
+            process_lifetime_s()
         ))
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
@@ -275,7 +283,7 @@ impl Bench {
             Isolation::LocalhostOnly => cmd = Command::new("timeout"),
         }
         cmd.args(["-s", "TERM", "-k", "5"])
-            .arg(PROCESS_LIFETIME_S.to_string())
+            .arg(process_lifetime_s().to_string())
             .arg(program)
             .args(args);
         cmd.env_clear();
