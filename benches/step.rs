@@ -51,6 +51,11 @@
 //! fixed-step RK4 loop (45× before); `sff_twin simulate --duration 60 --torque pulse:3:2`
 //! 0.31–0.37 s wall (0.61 s for the build before).
 //!
+//! 2026-12-18, `scripts/bench` on an otherwise idle machine: `twin_step/4_modes` 2.9–3.05 µs,
+//! `node_tick/step_and_messages` (the same step of the default twin, its sample, the three
+//! state messages built and CDR-serialized) 3.25 µs, so the loop thread's own work per 1 kHz
+//! tick is 0.33 % of the period; the rest of the node's CPU is the middleware.
+//!
 //! The 1e6 steps/s target at 4 modes is still missed: each step is an implicit Gauss–Legendre
 //! solve converged to round-off (≈ 6.3 simplified-Newton iterations, 2 model evaluations of
 //! ≈ 1.3k instructions each, a 24 × 24 matrix-vector product, plus a Jacobian refresh every
