@@ -28,6 +28,7 @@ use std::time::{Duration, Instant};
 use common::{Bench, Proc, ensure_rclpy, run_cli, secs};
 use node_support::*;
 use serde_json::{Value, json};
+use sff_twin::ros::hz::StallWatch;
 
 /// The default publish rate (config/default.yaml) [Hz].
 const RATE_HZ: f64 = 200.0;
@@ -393,6 +394,9 @@ fn a_hundred_concurrent_frequency_calls_are_all_answered_like_the_cli() {
                    "centrifugal_model": 0, "num_modes": 0})
         })
         .collect();
+    // The machine's own stalls over the same span: on a virtual machine the loop now and then
+    // misses a deadline whatever runs beside it (sff_twin hz's sleepers, one per CPU).
+    let machine = StallWatch::start();
     let before = {
         let mut s = session_in_background(&bench, 1.2);
         let ev = s.collect_until("done", secs(60.0));
@@ -412,6 +416,7 @@ fn a_hundred_concurrent_frequency_calls_are_all_answered_like_the_cli() {
         s.expect_success(secs(10.0));
         messages(&ev, "/diagnostics")[0].clone()
     };
+    let stalls = machine.stop();
     assert_eq!(answers["unanswered"], 0, "{answers}");
     let responses = answers["responses"].as_array().expect("responses");
     assert_eq!(responses.len(), 100);
@@ -442,17 +447,36 @@ fn a_hundred_concurrent_frequency_calls_are_all_answered_like_the_cli() {
             );
         }
     }
+    // An overrun is a tick that ended over one physics period (1 ms) after its deadline; a
+    // sleeper wake-up over one period late is the machine missing a deadline on its own.
+    let machine_missed = stalls
+        .iter()
+        .filter(|&&(due, woke)| woke.duration_since(due) > Duration::from_millis(1))
+        .count();
+    let overruns = diag(&after, "loop_overruns")
+        .parse::<u64>()
+        .expect("overruns")
+        - diag(&before, "loop_overruns")
+            .parse::<u64>()
+            .expect("overruns");
     eprintln!(
         "100 concurrent frequency calls: first answer {:.3} s, last {:.3} s after sending; \
-         overruns before {} after {}",
+         {overruns} loop overruns, {machine_missed} machine-missed deadlines ({} stalls over \
+         0.5 ms) in the same span",
         answers["first_s"].as_f64().unwrap_or(f64::NAN),
         answers["last_s"].as_f64().unwrap_or(f64::NAN),
-        diag(&before, "loop_overruns"),
-        diag(&after, "loop_overruns"),
+        stalls.len(),
     );
+    // A solve on the loop thread would stall it for tens of ms: a re-anchoring (a lag over
+    // 100 ms, far beyond any machine stall here) or more overruns than the machine explains.
     assert_eq!(
-        diag(&before, "loop_overruns"),
-        diag(&after, "loop_overruns"),
-        "the calls caused physics overruns"
+        diag(&before, "loop_resyncs"),
+        diag(&after, "loop_resyncs"),
+        "the calls stalled the loop"
+    );
+    assert!(
+        overruns as usize <= machine_missed,
+        "the calls caused physics overruns: {overruns}, while the machine itself missed \
+         {machine_missed} deadlines"
     );
 }

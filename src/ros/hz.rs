@@ -138,35 +138,64 @@ pub struct HzReport {
     pub realtime: bool,
 }
 
-/// Runs the per-CPU sleepers until `stop`; returns the stalls `(start, end)`.
-fn sleepers(stop: &Arc<AtomicBool>) -> Vec<std::thread::JoinHandle<Vec<(Instant, Instant)>>> {
-    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
-    (0..cpus)
-        .filter_map(|cpu| {
-            let stop = stop.clone();
-            std::thread::Builder::new()
-                .name(format!("sff_twin-stall{cpu}"))
-                .spawn(move || {
-                    let _ = pin_thread(0, cpu);
-                    let _ = request_fifo(SLEEPER_PRIORITY);
-                    let mut stalls = Vec::with_capacity(4096);
-                    let mut next = Instant::now();
-                    while !stop.load(Ordering::Relaxed) {
-                        next += SLEEPER_PERIOD;
-                        sleep_until(next);
-                        let now = Instant::now();
-                        if now.duration_since(next).as_secs_f64() > STALL_THRESHOLD_S {
-                            stalls.push((next, now));
-                        }
-                        if now > next + 100 * SLEEPER_PERIOD {
-                            next = now;
-                        }
-                    }
-                    stalls
-                })
-                .ok()
-        })
-        .collect()
+/// The machine's stalls, as seen by one `SCHED_FIFO` [`SLEEPER_PRIORITY`] sleeper pinned to each
+/// CPU (see the module docs), from [`StallWatch::start`] to [`StallWatch::stop`].
+#[derive(Debug)]
+pub struct StallWatch {
+    stop: Arc<AtomicBool>,
+    threads: Vec<std::thread::JoinHandle<Vec<(Instant, Instant)>>>,
+}
+
+impl StallWatch {
+    /// Starts one sleeper per CPU (at normal priority where `SCHED_FIFO` is refused).
+    pub fn start() -> Self {
+        let stop = Arc::new(AtomicBool::new(false));
+        let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let threads = (0..cpus)
+            .filter_map(|cpu| {
+                let stop = stop.clone();
+                std::thread::Builder::new()
+                    .name(format!("sff_twin-stall{cpu}"))
+                    .spawn(move || sleeper(cpu, &stop))
+                    .ok()
+            })
+            .collect();
+        Self { stop, threads }
+    }
+
+    /// Stops the sleepers; returns every wake-up later than [`STALL_THRESHOLD_S`] as
+    /// `(deadline, wake-up)`, sorted by deadline. A sleeper catches up on missed deadlines one
+    /// by one (as the twin's loop does), so a stall of `n` periods gives `n` entries.
+    pub fn stop(self) -> Vec<(Instant, Instant)> {
+        self.stop.store(true, Ordering::Relaxed);
+        let mut stalls: Vec<(Instant, Instant)> = self
+            .threads
+            .into_iter()
+            .filter_map(|h| h.join().ok())
+            .flatten()
+            .collect();
+        stalls.sort_by_key(|&(s, _)| s);
+        stalls
+    }
+}
+
+fn sleeper(cpu: usize, stop: &AtomicBool) -> Vec<(Instant, Instant)> {
+    let _ = pin_thread(0, cpu);
+    let _ = request_fifo(SLEEPER_PRIORITY);
+    let mut stalls = Vec::with_capacity(4096);
+    let mut next = Instant::now();
+    while !stop.load(Ordering::Relaxed) {
+        next += SLEEPER_PERIOD;
+        sleep_until(next);
+        let now = Instant::now();
+        if now.duration_since(next).as_secs_f64() > STALL_THRESHOLD_S {
+            stalls.push((next, now));
+        }
+        if now > next + 100 * SLEEPER_PERIOD {
+            next = now;
+        }
+    }
+    stalls
 }
 
 fn sleep_until(t: Instant) {
@@ -282,8 +311,7 @@ async fn record(opts: &HzOptions, name: Name, realtime: bool) -> Result<HzReport
     let warm_end = first + Duration::from_secs_f64(opts.warmup_s);
     while next(warm_end).await?.is_some() {}
 
-    let stop = Arc::new(AtomicBool::new(false));
-    let sleepers = sleepers(&stop);
+    let watch = StallWatch::start();
     let expected = opts.nominal_hz.unwrap_or(1000.0) * opts.duration_s;
     let mut rx: Vec<(Instant, f64)> = Vec::with_capacity((2.0 * expected) as usize + 16);
     let start = Instant::now();
@@ -291,14 +319,11 @@ async fn record(opts: &HzOptions, name: Name, realtime: bool) -> Result<HzReport
     while let Some(sample) = next(end).await? {
         rx.push(sample);
     }
-    stop.store(true, Ordering::Relaxed);
-    let mut stalls: Vec<(Instant, Instant)> = sleepers
+    let stalls: Vec<(Instant, Instant)> = watch
+        .stop()
         .into_iter()
-        .filter_map(|h| h.join().ok())
-        .flatten()
         .filter(|&(s, e)| e > start && s < end)
         .collect();
-    stalls.sort_by_key(|&(s, _)| s);
     Ok(report(opts, start, &rx, &stalls, realtime))
 }
 
