@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
 
-use common::{Bench, Rclpy, ensure_rclpy, secs};
+use common::{Bench, Rclpy, ensure_rclpy, run_cli, secs};
 use node_support::*;
 use serde_json::{Value, json};
 
@@ -142,11 +142,31 @@ fn run_record_writes_every_topic_readable_as_ros2_mcap() {
         "{diag} diagnostics at 1 Hz over {span} s"
     );
     assert_eq!(num(&ch["/tip_deflection"]["modes"]), 4.0);
-    let f = ch["/natural_frequencies"]["frequencies_hz"]
-        .as_array()
-        .expect("frequencies");
-    // At rest the free-motor first mode is 4.1815 Hz (README); the arm turns slowly here.
-    assert!((num(&f[0]) - 4.18).abs() < 0.05, "{f:?}");
+    // The last recorded natural_frequencies: the twin's answer at the hub speed it names (the
+    // arm turns during the recording, and stiffening raises the frequencies with it), equal to
+    // the CLI's exact solve at that speed within the cache's 1e-6 (relative).
+    let nf = &ch["/natural_frequencies"];
+    let f = nf["frequencies_hz"].as_array().expect("frequencies");
+    assert_eq!(nf["boundary"], 0, "free motor: {nf}");
+    let speed = format!("{:?}", num(&nf["hub_speed"]));
+    let mut args = vec!["frequencies", "--json", "--hub-speed", &speed];
+    if nf["softening"] == true {
+        args.push("--softening");
+    }
+    let cli: Value = serde_json::from_str(&run_cli(TWIN, &args)).expect("CLI JSON");
+    let want = cli["frequencies_hz"].as_array().expect("CLI frequencies");
+    assert_eq!(f.len(), want.len(), "{nf} vs {cli}");
+    for (g, w) in f.iter().zip(want) {
+        assert!(
+            (num(g) - num(w)).abs() <= 1e-6 * num(w),
+            "recorded {g} Hz vs CLI {w} Hz at {speed} rad/s"
+        );
+    }
+    // Near rest the first mode is the README's 4.1815 Hz, raised a little by the speed.
+    assert!(
+        num(&f[0]) >= 4.18 && num(&f[0]) < 4.5,
+        "{f:?} at {speed} rad/s"
+    );
     let keys = ch["/diagnostics"]["keys"].as_array().expect("keys");
     assert!(keys.iter().any(|k| k == "applied_torque_nm"), "{keys:?}");
 

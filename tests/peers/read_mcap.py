@@ -56,6 +56,9 @@ def main():
                 c["modes"] = len(decoded.modal_coordinates)
             if channel.topic.endswith("/natural_frequencies"):
                 c["frequencies_hz"] = list(decoded.frequencies_hz)
+                c["hub_speed"] = decoded.hub_speed
+                c["boundary"] = decoded.boundary
+                c["softening"] = decoded.softening
             if channel.topic == "/diagnostics":
                 c["keys"] = [kv.key for kv in decoded.status[0].values]
         print(json.dumps({
