@@ -91,21 +91,15 @@ fn human(r: &HzReport) -> String {
             " (not real-time: SCHED_FIFO refused)"
         }
     );
-    if let Some(g) = r.gap {
-        out += &format!(
-            "gaps p50 / p99 / max: {} / {} / {}\n",
-            us(g.p50_s),
-            us(g.p99_s),
-            us(g.max_s)
-        );
-    }
-    if let Some(j) = r.jitter {
-        out += &format!(
-            "period jitter p50 / p99 / max: {} / {} / {}\n",
-            us(j.p50_s),
-            us(j.p99_s),
-            us(j.max_s)
-        );
+    for (what, spread) in [("gaps", r.gap), ("period jitter", r.jitter)] {
+        if let Some(v) = spread {
+            out += &format!(
+                "{what} p50 / p99 / max: {} / {} / {}\n",
+                us(v.p50_s),
+                us(v.p99_s),
+                us(v.max_s)
+            );
+        }
     }
     if let Some(limit) = r.long_gap_limit_s {
         out += &format!(

@@ -664,8 +664,10 @@ async fn serve_node<P: Plant + 'static>(
         match request_fifo_for_threads("RustDDS", TRANSPORT_PRIORITY) {
             Ok(n) => {
                 // Beside the loop, with `sim.cpu_affinity` (see `pin_thread`).
-                let cpu = usize::try_from(cfg.sim.cpu_affinity).ok();
-                match cpu.map(|cpu| (cpu, pin_threads("RustDDS", cpu))) {
+                match timing_of(&cfg)
+                    .cpu
+                    .map(|cpu| (cpu, pin_threads("RustDDS", cpu)))
+                {
                     Some((cpu, Ok(_))) => log::info!(
                         "{n} middleware threads run under SCHED_FIFO {TRANSPORT_PRIORITY} on \
                          CPU {cpu}, with the loop"

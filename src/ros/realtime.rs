@@ -995,10 +995,10 @@ mod tests {
             unsafe { libc::CPU_COUNT(set) as usize }
         };
         // SAFETY: getpid has no preconditions.
-        let process = count(&affinity(unsafe { libc::getpid() }).expect("affinity"));
-        // The last CPU the process may run on.
-        // SAFETY: getpid has no preconditions; `c` is below CPU_SETSIZE.
         let set = affinity(unsafe { libc::getpid() }).expect("affinity");
+        let process = count(&set);
+        // The last CPU the process may run on.
+        // SAFETY: `c` is below CPU_SETSIZE.
         let cpu = (0..libc::CPU_SETSIZE as usize)
             .rfind(|&c| unsafe { libc::CPU_ISSET(c, &set) })
             .expect("a CPU");
@@ -1012,7 +1012,6 @@ mod tests {
             assert_eq!(unsafe { libc::sched_getcpu() }, cpu as i32);
             unpin_current_thread().expect("unpin");
             assert_eq!(count(&affinity(0).expect("affinity")), process);
-            assert!(process >= 1);
         })
         .join()
         .expect("the pinned thread");
