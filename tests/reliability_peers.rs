@@ -9,10 +9,11 @@
 //! - Ten subscribers at once: each receives every message (judged on the header stamps: a
 //!   Python subscriber sharing two cores with ten others may read late), and the twin's own
 //!   `/diagnostics` show the full publish rate and real time held.
-//! - A torque flood (two rclpy processes set to 10 kHz each; they reach 12-15 kHz together on
-//!   this 2-core machine, at least 10 kHz is asserted; 5 s by default, 30 s with
-//!   `SFF_TWIN_LONG=1`): the publish rate and the simulation-time rate are held, the node's
-//!   resident memory (`VmRSS` of `/proc/PID/status`) stays flat, and the last command wins.
+//! - A torque flood at 20 kHz from `sff_twin drive` (a real-time Rust publisher; an rclpy one
+//!   tops out near 10 kHz here), 5 s by default, 30 s with `SFF_TWIN_LONG=1`: the flood holds
+//!   its rate within 2 % with no command refused, the publish rate and the simulation-time
+//!   rate (seen by an rclpy subscriber) are held, the node's resident memory (`VmRSS` of
+//!   `/proc/PID/status`) stays flat, and the last command wins (seen by an rclpy watcher).
 //! - 100 concurrent `get_natural_frequencies` calls (100 different speeds, sent before the
 //!   first answer is read): every one answered, equal to `sff_twin frequencies --json` for the
 //!   same speed, and not one physics overrun caused by them.
@@ -23,6 +24,7 @@
 mod common;
 mod node_support;
 
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use common::{Bench, Proc, ensure_rclpy, run_cli, secs};
@@ -34,6 +36,9 @@ use sff_twin::ros::hz::StallWatch;
 const RATE_HZ: f64 = 200.0;
 /// Allowed relative deviation of a received rate (as tests/ros_rate.rs).
 const RATE_TOLERANCE: f64 = 0.02;
+/// Rate of the torque flood [Hz].
+const FLOOD_HZ: f64 = 20_000.0;
+const BIN: &str = env!("CARGO_BIN_EXE_sff_twin");
 
 fn long() -> bool {
     std::env::var("SFF_TWIN_LONG").is_ok_and(|v| v == "1")
@@ -270,45 +275,34 @@ fn a_torque_flood_holds_rates_and_memory_and_the_last_command_wins() {
     let mut watch = bench.peer("joint_watch.py", &["--max-seconds", "300"]);
     watch.expect_event("first", secs(30.0));
     let mut rate = rate_peer(&bench, flood_s + 1.0);
-    // Two processes at 10 kHz each (one rclpy process tops out near 10 kHz here); the second
-    // stops 1.5 s early (their starts differ by the Python start-up, well under that; checked
-    // below), so the first one's final 0.123 N·m is the last command of all.
-    let d = flood_s.to_string();
-    let d2 = (flood_s - 1.5).to_string();
-    let mut flood = stream(
-        &bench,
+    // A chirp sweeping 1-100 Hz (every command differs from the one before), then 0.123 N·m.
+    let domain = bench.domain_id().to_string();
+    let duration = flood_s.to_string();
+    let rate_arg = FLOOD_HZ.to_string();
+    let mut flood = bench.spawn(
+        "sff_twin drive",
+        Path::new(BIN),
         &[
+            "drive",
+            "--json",
+            "--domain-id",
+            &domain,
             "--rate",
-            "10000",
+            &rate_arg,
             "--duration",
-            &d,
-            "--random-amplitude",
-            "1.0",
-            "--seed",
-            "1",
+            &duration,
+            "--torque",
+            "chirp:1.0:1:100",
             "--final",
             "0.123",
             "--settle",
             "2.5",
+            "--match-timeout",
+            "30",
         ],
+        &[],
     );
-    let mut flood2 = stream(
-        &bench,
-        &[
-            "--rate",
-            "10000",
-            "--duration",
-            &d2,
-            "--random-amplitude",
-            "1.0",
-            "--seed",
-            "2",
-            "--settle",
-            "2.5",
-        ],
-    );
-    flood.expect_event("streaming", secs(30.0));
-    flood2.expect_event("streaming", secs(30.0));
+    flood.expect_event("streaming", secs(40.0));
     let rss_before = rss_kib(pid);
     let t0 = Instant::now();
     let mut samples = vec![(0.0, rss_before)];
@@ -338,27 +332,23 @@ fn a_torque_flood_holds_rates_and_memory_and_the_last_command_wins() {
     let stats = rate.expect_event("stats", secs(60.0));
     rate.expect_success(secs(10.0));
     flood.expect_success(secs(10.0));
-    let done2 = flood2.expect_event("done", secs(30.0));
-    flood2.expect_success(secs(10.0));
+    // How many the twin took off its keep-last 10 command reader (reported: under a flood,
+    // keep-last lets a stalled reader skip to the newest commands by design).
+    let diagnostics = {
+        let mut s = session_in_background(&bench, 1.2);
+        let ev = s.collect_until("done", secs(60.0));
+        s.expect_success(secs(10.0));
+        messages(&ev, "/diagnostics")[0].clone()
+    };
+    let taken = diag(&diagnostics, "commands_received").to_string();
 
-    let sent = done["count"].as_u64().expect("count") + done2["count"].as_u64().expect("count");
-    // Averaged over the whole flood (the first process's span; the second stops early).
-    let achieved = sent as f64 / done["seconds"].as_f64().expect("seconds");
     let growth_mib = (rss_after as f64 - rss_before as f64) / 1024.0;
+    let achieved = done["rate_hz"].as_f64().expect("rate_hz");
     eprintln!(
-        "torque flood: {sent} commands in {:.1} s ({achieved:.0} Hz achieved); joint_states \
-         {stats}; node RSS {:.1} MiB before, {:.1} MiB after ({growth_mib:+.2} MiB); \
-         samples (s, KiB) {samples:?}",
-        done["seconds"].as_f64().unwrap_or(0.0),
+        "torque flood: {done}; commands taken by the twin: {taken}; joint_states {stats}; node RSS {:.1} MiB before, {:.1} MiB \
+         after ({growth_mib:+.2} MiB); samples (s, KiB) {samples:?}",
         rss_before as f64 / 1024.0,
         rss_after as f64 / 1024.0,
-    );
-    // Two rclpy publishers on two shared cores reach 12-15 kHz on average together here, not
-    // the 20 kHz they are set to; what is asserted is a flood of over 10 kHz, the rate
-    // reported.
-    assert!(
-        done2["t_end"].as_f64() < done["t_end"].as_f64(),
-        "the second flood ended after the first one's final command: {done} {done2}"
     );
     assert!(
         last.is_some(),
@@ -368,16 +358,73 @@ fn a_torque_flood_holds_rates_and_memory_and_the_last_command_wins() {
         later.is_empty(),
         "a command overtook the last one: {later:?}"
     );
+    // The publisher holds the set rate on average (it catches up after a stall of the
+    // machine), and its writer never refused a command: the twin took them as fast.
     assert!(
-        achieved > 10_000.0,
-        "the flood reached only {achieved:.0} Hz"
+        (achieved - FLOOD_HZ).abs() <= RATE_TOLERANCE * FLOOD_HZ,
+        "the flood reached {achieved:.0} Hz, set {FLOOD_HZ} Hz: {done}"
     );
+    assert_eq!(done["refused"], 0, "commands refused by the writer: {done}");
     assert_rate_held(&stats, "under the torque flood");
     // Flat: what one reader's history and the middleware's buffers may add once (well under
     // 1 MiB for keep-last 10 of 8-byte samples), not a growth with the command count.
     assert!(
         growth_mib <= 1.0,
-        "node RSS grew {growth_mib:.2} MiB over a {flood_s} s flood of {sent} commands"
+        "node RSS grew {growth_mib:.2} MiB over a {flood_s} s flood of {} commands",
+        done["sent"]
+    );
+}
+
+#[test]
+fn drive_refuses_bad_options_before_touching_the_network() {
+    let Some(rclpy) = ensure_rclpy() else { return };
+    let bench = Bench::new(rclpy);
+    let cases: [(&[&str], &[&str]); 5] = [
+        (&["--rate", "0"], &["--rate", "> 0 and <= 100000 Hz", "0"]),
+        (&["--rate", "1e6"], &["--rate", "100000", "1000000"]),
+        (&["--duration", "NaN"], &["--duration", "> 0", "NaN"]),
+        (&["--final", "inf"], &["--final", "finite", "inf"]),
+        (&["--domain-id", "300"], &["--domain-id", "232", "300"]),
+    ];
+    for (args, words) in cases {
+        let mut all = vec!["drive", "--torque", "step:0.1", "--match-timeout", "1"];
+        all.extend_from_slice(args);
+        let mut p = bench.spawn("sff_twin drive", Path::new(BIN), &all, &[]);
+        let status = p.wait_exit(secs(10.0));
+        let err = p.stderr_text();
+        let line = err.trim_end();
+        assert_eq!(status.code(), Some(2), "{args:?}: {err}");
+        assert_eq!(
+            line.lines().count(),
+            1,
+            "{args:?}: one line expected: {err:?}"
+        );
+        for w in words {
+            assert!(line.contains(w), "{args:?}: `{w}` missing in {line:?}");
+        }
+    }
+    // Nobody listening: an error naming the topic and the domain, after the match timeout.
+    let domain = bench.domain_id().to_string();
+    let mut p = bench.spawn(
+        "sff_twin drive",
+        Path::new(BIN),
+        &[
+            "drive",
+            "--torque",
+            "step:0.1",
+            "--match-timeout",
+            "1",
+            "--domain-id",
+            &domain,
+        ],
+        &[],
+    );
+    let status = p.wait_exit(secs(20.0));
+    let err = p.stderr_text();
+    assert_eq!(status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("no subscriber on /torque_cmd within 1 s") && err.contains(&domain),
+        "{err}"
     );
 }
 

@@ -12,6 +12,7 @@ use crate::config::Config;
 use crate::model::ModelError;
 
 pub mod campbell;
+pub mod drive;
 pub mod frequencies;
 pub mod hz;
 pub mod modes;
@@ -67,6 +68,9 @@ enum Command {
     /// Receive rate, gaps and jitter of a running twin's joint_states, from a real-time Rust
     /// subscriber, with the machine's own stalls beside them.
     Hz(hz::HzArgs),
+    /// Play a torque profile into a running twin's torque_cmd at a fixed rate, from a
+    /// real-time publisher (up to 100 kHz).
+    Drive(drive::DriveArgs),
 }
 
 /// Whether an error is the user's input (exit status 2) rather than a failure (1).
@@ -134,5 +138,6 @@ fn run(cli: Cli) -> crate::Result<()> {
         Some(Command::Campbell(args)) => campbell::run(&cfg, &args),
         Some(Command::Modes(args)) => modes::run(&cfg, &args),
         Some(Command::Hz(args)) => hz::run(&args),
+        Some(Command::Drive(args)) => drive::run(&args),
     }
 }

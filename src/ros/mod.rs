@@ -8,11 +8,13 @@
 //! - [`services`]: the frequency service (off the real-time path, cached) and the command
 //!   services;
 //! - [`msgs`]: the wire types;
+//! - [`drive`]: `sff_twin drive`, a torque profile played into a running twin at a fixed rate;
 //! - [`hz`]: `sff_twin hz`, the twin's stream seen from a real-time Rust subscriber;
 //! - [`record`]: `--record FILE.mcap`, every published topic in the ROS 2 MCAP profile;
 //! - [`rtps_nudge`]: the ACKNACK that makes a new Fast DDS writer resend its first sample
 //!   (docs/UPSTREAM_RUSTDDS.md).
 
+pub mod drive;
 pub mod hz;
 pub mod msgs;
 pub mod node;

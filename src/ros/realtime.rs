@@ -392,7 +392,7 @@ pub fn monotonic_ns() -> i64 {
 }
 
 /// Sleeps until the monotonic clock reads `deadline_ns` (absolute, so no drift).
-fn sleep_until(deadline_ns: i64) {
+pub(crate) fn sleep_until(deadline_ns: i64) {
     let ts = libc::timespec {
         tv_sec: deadline_ns.div_euclid(1_000_000_000),
         tv_nsec: deadline_ns.rem_euclid(1_000_000_000),
