@@ -386,23 +386,12 @@ fn drive_refuses_bad_options_before_touching_the_network() {
         (&["--final", "inf"], &["--final", "finite", "inf"]),
         (&["--domain-id", "300"], &["--domain-id", "232", "300"]),
     ];
-    for (args, words) in cases {
-        let mut all = vec!["drive", "--torque", "step:0.1", "--match-timeout", "1"];
-        all.extend_from_slice(args);
-        let mut p = bench.spawn("sff_twin drive", Path::new(BIN), &all, &[]);
-        let status = p.wait_exit(secs(10.0));
-        let err = p.stderr_text();
-        let line = err.trim_end();
-        assert_eq!(status.code(), Some(2), "{args:?}: {err}");
-        assert_eq!(
-            line.lines().count(),
-            1,
-            "{args:?}: one line expected: {err:?}"
-        );
-        for w in words {
-            assert!(line.contains(w), "{args:?}: `{w}` missing in {line:?}");
-        }
-    }
+    bench.assert_refusals(
+        "sff_twin drive",
+        Path::new(BIN),
+        &["drive", "--torque", "step:0.1", "--match-timeout", "1"],
+        &cases,
+    );
     // Nobody listening: an error naming the topic and the domain, after the match timeout.
     let domain = bench.domain_id().to_string();
     let mut p = bench.spawn(

@@ -226,21 +226,5 @@ fn hz_refuses_bad_options() {
         (&["--domain-id", "300"], &["--domain-id", "232", "300"]),
         (&["--depth", "0"], &["--depth", "1 to 1000000", "0"]),
     ];
-    for (args, words) in cases {
-        let mut all = vec!["hz"];
-        all.extend_from_slice(args);
-        let mut p = bench.spawn("sff_twin hz", Path::new(BIN), &all, &[]);
-        let status = p.wait_exit(secs(10.0));
-        let err = p.stderr_text();
-        let line = err.trim_end();
-        assert_eq!(status.code(), Some(2), "{args:?}: {err}");
-        assert_eq!(
-            line.lines().count(),
-            1,
-            "{args:?}: one line expected: {err:?}"
-        );
-        for w in words {
-            assert!(line.contains(w), "{args:?}: `{w}` missing in {line:?}");
-        }
-    }
+    bench.assert_refusals("sff_twin hz", Path::new(BIN), &["hz"], &cases);
 }

@@ -85,11 +85,7 @@ fn human(r: &DriveReport) -> String {
         r.sent,
         r.seconds,
         r.rate_hz,
-        if r.realtime {
-            ""
-        } else {
-            " (not real-time: SCHED_FIFO refused)"
-        },
+        super::realtime_note(r.realtime),
         r.last_torque,
         r.refused,
         r.resyncs,

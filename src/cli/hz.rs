@@ -85,11 +85,7 @@ fn human(r: &HzReport) -> String {
         r.count,
         r.span_s,
         r.rate_hz,
-        if r.realtime {
-            ""
-        } else {
-            " (not real-time: SCHED_FIFO refused)"
-        }
+        super::realtime_note(r.realtime)
     );
     for (what, spread) in [("gaps", r.gap), ("period jitter", r.jitter)] {
         if let Some(v) = spread {

@@ -73,6 +73,15 @@ enum Command {
     Drive(drive::DriveArgs),
 }
 
+/// What a human report adds when a real-time tool's thread ran at normal priority.
+fn realtime_note(realtime: bool) -> &'static str {
+    if realtime {
+        ""
+    } else {
+        " (not real-time: SCHED_FIFO refused)"
+    }
+}
+
 /// Whether an error is the user's input (exit status 2) rather than a failure (1).
 fn is_usage_error(e: &crate::Error) -> bool {
     match e {

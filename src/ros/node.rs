@@ -1182,7 +1182,7 @@ async fn serve_node<P: Plant + 'static>(
                 let cfg2 = cfg.clone();
                 let spectrum = tokio::task::spawn_blocking(move || {
                     lower_priority();
-                    f2.spectrum(&cfg2, &q)
+                    f2.spectrum_once(&cfg2, &q)
                 })
                 .await;
                 match spectrum {

@@ -150,6 +150,21 @@ impl Frequencies {
     /// # Errors
     /// The solver's refusal (e.g. an absurd speed), as text.
     pub fn spectrum(&self, cfg: &Config, q: &Query) -> Result<Arc<Spectrum>, String> {
+        self.spectrum_kept(cfg, q, true)
+    }
+
+    /// As [`Frequencies::spectrum`], but a solved answer is not kept: for the live hub speed
+    /// (the `natural_frequencies` topic, `use_current_speed` in torque mode), whose exact value never comes
+    /// again, so that keeping it would only fill the cache (a 10 h run filled it to its
+    /// capacity, about 5 MiB of resident memory, with answers never asked for twice).
+    ///
+    /// # Errors
+    /// The solver's refusal, as text.
+    pub fn spectrum_once(&self, cfg: &Config, q: &Query) -> Result<Arc<Spectrum>, String> {
+        self.spectrum_kept(cfg, q, false)
+    }
+
+    fn spectrum_kept(&self, cfg: &Config, q: &Query, keep: bool) -> Result<Arc<Spectrum>, String> {
         let key = Key::of(cfg, q);
         if let Some(hit) = self.lock().get(&key) {
             return Ok(hit.clone());
@@ -158,12 +173,19 @@ impl Frequencies {
             (self.solver)(cfg, q.hub_speed, q.boundary, q.centrifugal, q.modes)
                 .map_err(|e| e.to_string())?,
         );
-        let mut cache = self.lock();
-        if cache.len() >= CACHE_CAPACITY {
-            cache.clear();
+        if keep {
+            let mut cache = self.lock();
+            if cache.len() >= CACHE_CAPACITY {
+                cache.clear();
+            }
+            cache.insert(key, s.clone());
         }
-        cache.insert(key, s.clone());
         Ok(s)
+    }
+
+    /// Number of answers kept.
+    pub fn cached(&self) -> usize {
+        self.lock().len()
     }
 
     /// Whether [`Frequencies::answer`] can answer `req` without solving anything (both of its
@@ -199,7 +221,13 @@ impl Frequencies {
             Ok(q) => q,
             Err(m) => return refused(m, req.hub_speed),
         };
-        let rotating = match self.spectrum(cfg, &q) {
+        // The measured hub speed never comes again; a speed set-point does.
+        let live = if req.use_current_speed && stats.speed_setpoint().is_none() {
+            Self::spectrum_once
+        } else {
+            Self::spectrum
+        };
+        let rotating = match live(self, cfg, &q) {
             Ok(s) => s,
             Err(m) => return refused(m, q.hub_speed),
         };
@@ -295,6 +323,30 @@ mod tests {
         heavier.arm.payload_mass = 1.0;
         f.answer(&heavier, &req(10.0), &stats);
         assert_eq!(calls.load(Ordering::SeqCst), 4);
+    }
+
+    #[test]
+    fn live_speed_answers_are_not_kept() {
+        let (f, calls) = counting();
+        let cfg = Config::default();
+        let q = |w: f64| Query {
+            hub_speed: w,
+            boundary: Boundary::FreeMotor,
+            centrifugal: Centrifugal::Stiffening,
+            modes: 4,
+        };
+        // The live speed of the topic: a new value each time, none kept.
+        for k in 0..100 {
+            f.spectrum_once(&cfg, &q(1.0 + 1e-3 * f64::from(k)))
+                .expect("solved");
+        }
+        assert_eq!(f.cached(), 0);
+        assert_eq!(calls.load(Ordering::SeqCst), 100);
+        // What was kept is still served from the cache.
+        f.spectrum(&cfg, &q(2.0)).expect("solved");
+        f.spectrum_once(&cfg, &q(2.0)).expect("cached");
+        assert_eq!(calls.load(Ordering::SeqCst), 101);
+        assert_eq!(f.cached(), 1);
     }
 
     #[test]

@@ -347,6 +347,35 @@ impl Bench {
         all.extend_from_slice(&["--domain-id", &domain]);
         self.spawn("sff_twin", Path::new(bin), &all, &[])
     }
+
+    /// Runs `program base case` in this bench for each `(case, words)`: it must exit with
+    /// status 2 and write one line to stderr that contains every word (the field, the allowed
+    /// range, the value).
+    pub(crate) fn assert_refusals(
+        &self,
+        label: &str,
+        program: &Path,
+        base: &[&str],
+        cases: &[(&[&str], &[&str])],
+    ) {
+        for (args, words) in cases {
+            let mut all = base.to_vec();
+            all.extend_from_slice(args);
+            let mut p = self.spawn(label, program, &all, &[]);
+            let status = p.wait_exit(secs(10.0));
+            let err = p.stderr_text();
+            let line = err.trim_end();
+            assert_eq!(status.code(), Some(2), "{args:?}: {err}");
+            assert_eq!(
+                line.lines().count(),
+                1,
+                "{args:?}: one line expected: {err:?}"
+            );
+            for w in *words {
+                assert!(line.contains(w), "{args:?}: `{w}` missing in {line:?}");
+            }
+        }
+    }
 }
 
 impl Drop for Bench {
