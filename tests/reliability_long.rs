@@ -10,8 +10,9 @@
 //!   last third's peak rate at most the first third's plus the same bound's 10 %); the pace
 //!   held (simulation time over wall time within 2 % of 20) and the loop's resyncs (a stall
 //!   of over 100 ms) not accumulating (the last third of the run adds at most one more than
-//!   the first; at most one per minute). Node memory flat (`VmRSS` growth ≤ 1 MiB after the
-//!   first window) is a test of its own on the same run.
+//!   the first; at most one per minute). Node memory flat (`VmRSS`: the peak of the last
+//!   third of the run at most 1 MiB above the middle third's, see `assert_memory_flat`) is a
+//!   test of its own on the same run.
 //! - `SFF_TWIN_LONG=1` only: 30 min of real time at 1 kHz publish rate: rate held, no resync,
 //!   memory flat.
 //! - `config/fastdds_publisher_profile.xml` (20 ms writer heartbeat): a fresh rclpy process
@@ -227,16 +228,48 @@ fn fast_mode_with_damping_and_random_torque_stays_bounded_and_paced() {
     );
 }
 
+/// Resident memory flat at steady state: the peak of the last third of the windows at most
+/// [`FLAT_MIB`] above the peak of the middle third, and every window under [`RSS_LIMIT_MIB`].
+///
+/// The first third is the warm-up: over its first minutes the allocator's per-thread arenas
+/// grow to their working set (17 → 20.5 MiB in a 10 h fast-mode run, all of it anonymous
+/// memory in the arenas, then 20.4–21.5 MiB for the remaining 25 minutes). A leak shows as
+/// growth between the middle and the last third; a single window is too noisy to compare
+/// (the 10 s heap release moves it by up to 0.8 MiB).
+fn assert_memory_flat(windows: &[Window], what: &str) {
+    let mib = |w: &Window| w.rss_kib as f64 / 1024.0;
+    let third = windows.len() / 3;
+    assert!(third >= 1, "{what}: too few windows: {}", windows.len());
+    let peak = |ws: &[Window]| ws.iter().map(mib).fold(0.0, f64::max);
+    let (middle, last) = (
+        peak(&windows[third..2 * third]),
+        peak(&windows[2 * third..]),
+    );
+    eprintln!(
+        "{what}: RSS peak {:.2} MiB in the first third, {middle:.2} in the middle, {last:.2} \
+         in the last",
+        peak(&windows[..third])
+    );
+    assert!(
+        last - middle <= FLAT_MIB,
+        "{what}: node RSS peak grew {:.2} MiB from the middle third of the run to the last",
+        last - middle
+    );
+    let max = peak(windows);
+    assert!(max < RSS_LIMIT_MIB, "{what}: node RSS reached {max:.2} MiB");
+}
+
+/// Allowed growth of the resident memory at steady state \[MiB\].
+const FLAT_MIB: f64 = 1.0;
+/// The resident-memory target of the node \[MiB\].
+const RSS_LIMIT_MIB: f64 = 50.0;
+
 #[test]
 fn fast_mode_long_run_node_memory_stays_flat() {
     let Some(run) = long_run() else { return };
-    let (a, b) = (&run.windows[0], run.windows.last().expect("windows"));
-    let growth_mib = (b.rss_kib as f64 - a.rss_kib as f64) / 1024.0;
-    // Flat: after the first 5 s window nothing more than allocator noise (≤ 1 MiB).
-    assert!(
-        growth_mib <= 1.0,
-        "node RSS grew {growth_mib:.2} MiB over {} s of simulated time",
-        run.sim_s
+    assert_memory_flat(
+        &run.windows,
+        &format!("fast mode, {} s simulated", run.sim_s),
     );
 }
 
@@ -255,7 +288,6 @@ fn half_an_hour_at_1khz_real_time_holds_rate_and_memory() {
     let (a, b) = (&windows[1], windows.last().expect("windows"));
     let received: u64 = windows[1..].iter().map(|w| w.count).sum();
     let rate = received as f64 / (b.t - a.t + 5.0);
-    let growth_mib = (b.rss_kib as f64 - a.rss_kib as f64) / 1024.0;
     eprintln!(
         "30 min at 1 kHz: {rate:.1} Hz received, resyncs {:?}, RSS {:.1} → {:.1} MiB",
         b.resyncs,
@@ -265,7 +297,7 @@ fn half_an_hour_at_1khz_real_time_holds_rate_and_memory() {
     assert!((rate - 1000.0).abs() <= 20.0, "{rate} Hz");
     assert_eq!(b.resyncs, Some(0));
     assert!(windows.iter().all(|w| !w.non_finite));
-    assert!(growth_mib <= 1.0, "node RSS grew {growth_mib:.2} MiB");
+    assert_memory_flat(&windows, "30 min at 1 kHz");
 }
 
 #[test]
