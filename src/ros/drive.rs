@@ -315,7 +315,8 @@ mod tests {
 
     #[test]
     fn every_bad_field_is_named_with_its_range_and_value() {
-        let cases: [(fn(&mut DriveOptions), &str); 7] = [
+        type Spoil = fn(&mut DriveOptions);
+        let cases: [(Spoil, &str); 7] = [
             (
                 |o| o.rate_hz = 0.0,
                 "--rate 0: allowed > 0 and <= 100000 Hz",
