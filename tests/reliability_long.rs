@@ -233,7 +233,7 @@ fn fast_mode_with_damping_and_random_torque_stays_bounded_and_paced() {
 ///
 /// The first third is the warm-up: over its first minutes the allocator's per-thread arenas
 /// grow to their working set (17 → 20.5 MiB in a 10 h fast-mode run, all of it anonymous
-/// memory in the arenas, then 20.4–21.5 MiB for the remaining 25 minutes). A leak shows as
+/// memory in the arenas, then 19.1–21.5 MiB for the remaining 25 minutes). A leak shows as
 /// growth between the middle and the last third; a single window is too noisy to compare
 /// (the 10 s heap release moves it by up to 0.8 MiB).
 fn assert_memory_flat(windows: &[Window], what: &str) {
