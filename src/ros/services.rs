@@ -155,8 +155,9 @@ impl Frequencies {
 
     /// As [`Frequencies::spectrum`], but a solved answer is not kept: for the live hub speed
     /// (the `natural_frequencies` topic, `use_current_speed` in torque mode), whose exact value never comes
-    /// again, so that keeping it would only fill the cache (a 10 h run filled it to its
-    /// capacity, about 5 MiB of resident memory, with answers never asked for twice).
+    /// again, so that keeping it would only fill the cache (a 10 h fast-mode run filled it to
+    /// its capacity with answers never asked for twice; without them the node's resident
+    /// memory settled about 1.5 MiB lower).
     ///
     /// # Errors
     /// The solver's refusal, as text.
