@@ -276,17 +276,13 @@ fn a_torque_flood_holds_rates_and_memory_and_the_last_command_wins() {
     watch.expect_event("first", secs(30.0));
     let mut rate = rate_peer(&bench, flood_s + 1.0);
     // A chirp sweeping 1-100 Hz (every command differs from the one before), then 0.123 N·m.
-    let domain = bench.domain_id().to_string();
     let duration = flood_s.to_string();
     let rate_arg = FLOOD_HZ.to_string();
-    let mut flood = bench.spawn(
-        "sff_twin drive",
-        Path::new(BIN),
+    let mut flood = bench.twin_command(
+        BIN,
+        "drive",
         &[
-            "drive",
             "--json",
-            "--domain-id",
-            &domain,
             "--rate",
             &rate_arg,
             "--duration",
@@ -300,7 +296,6 @@ fn a_torque_flood_holds_rates_and_memory_and_the_last_command_wins() {
             "--match-timeout",
             "30",
         ],
-        &[],
     );
     flood.expect_event("streaming", secs(40.0));
     let rss_before = rss_kib(pid);
@@ -394,19 +389,10 @@ fn drive_refuses_bad_options_before_touching_the_network() {
     );
     // Nobody listening: an error naming the topic and the domain, after the match timeout.
     let domain = bench.domain_id().to_string();
-    let mut p = bench.spawn(
-        "sff_twin drive",
-        Path::new(BIN),
-        &[
-            "drive",
-            "--torque",
-            "step:0.1",
-            "--match-timeout",
-            "1",
-            "--domain-id",
-            &domain,
-        ],
-        &[],
+    let mut p = bench.twin_command(
+        BIN,
+        "drive",
+        &["--torque", "step:0.1", "--match-timeout", "1"],
     );
     let status = p.wait_exit(secs(20.0));
     let err = p.stderr_text();

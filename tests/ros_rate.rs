@@ -50,7 +50,6 @@ fn measure(rate_hz: f64, extra: &[&str]) -> Option<(Value, Value)> {
     let window = WINDOW_S.to_string();
     let nominal = rate_hz.to_string();
     let long_gap = MAX_GAP_PERIODS.to_string();
-    let domain = bench.domain_id().to_string();
     // Deep reader queues: a subscriber that falls behind for a moment must not overwrite
     // samples and report the twin's loop as the culprit.
     let mut peer = bench.peer_realtime(
@@ -70,14 +69,11 @@ fn measure(rate_hz: f64, extra: &[&str]) -> Option<(Value, Value)> {
             "60",
         ],
     );
-    let mut hz = bench.spawn(
-        "sff_twin hz",
-        Path::new(BIN),
+    let mut hz = bench.twin_command(
+        BIN,
+        "hz",
         &[
-            "hz",
             "--json",
-            "--domain-id",
-            &domain,
             "--duration",
             &window,
             "--warmup",
@@ -89,7 +85,6 @@ fn measure(rate_hz: f64, extra: &[&str]) -> Option<(Value, Value)> {
             "--match-timeout",
             "30",
         ],
-        &[],
     );
     let stats = peer.expect_event("stats", secs(60.0));
     peer.expect_success(secs(10.0));

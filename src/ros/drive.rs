@@ -23,14 +23,15 @@
 use std::time::{Duration, Instant};
 
 use ros2_client::{
-    Context, ContextOptions, MessageTypeName, Name, NodeName, NodeOptions, Publisher, QosProfile,
+    MessageTypeName, Name, Publisher, QosProfile,
     qos::{Durability, History, Reliability, WhenFull},
 };
 use serde::Serialize;
 
 use crate::profile::TorqueProfile;
 use crate::ros::msgs::Float64;
-use crate::ros::realtime::{monotonic_ns, request_fifo, request_fifo_for_threads, sleep_until};
+use crate::ros::node::tool_node;
+use crate::ros::realtime::{monotonic_ns, request_fifo, sleep_until};
 use crate::{Error, Result};
 
 /// `SCHED_FIFO` priority of the publishing thread and of this process's middleware threads:
@@ -100,11 +101,12 @@ fn check(what: &str, v: f64, ok: bool, range: &str) -> Result<()> {
 }
 
 impl DriveOptions {
-    /// Checks every field (the error names it, its range and the value).
+    /// Checks every field (the error names it, its range and the value); returns the topic
+    /// name, parsed.
     ///
     /// # Errors
     /// [`Error::Usage`].
-    pub fn validate(&self) -> Result<()> {
+    pub fn validate(&self) -> Result<Name> {
         let finite_pos = |v: f64| v.is_finite() && v > 0.0;
         let finite_non_neg = |v: f64| v.is_finite() && v >= 0.0;
         check(
@@ -147,8 +149,7 @@ impl DriveOptions {
             )));
         }
         Name::parse(&self.topic)
-            .map_err(|e| Error::Usage(format!("drive: topic `{}`: {e}", self.topic)))?;
-        Ok(())
+            .map_err(|e| Error::Usage(format!("drive: topic `{}`: {e}", self.topic)))
     }
 
     /// Commands the profile makes: one per period over `[0, duration)`.
@@ -164,23 +165,14 @@ impl DriveOptions {
 /// [`Error::Usage`] for invalid options; [`Error::Ros`] when the middleware fails or no
 /// subscriber matches within the match timeout.
 pub fn drive(opts: &DriveOptions, on_start: impl FnOnce() + Send) -> Result<DriveReport> {
-    opts.validate()?;
-    let name = Name::parse(&opts.topic)
-        .map_err(|e| Error::Usage(format!("drive: topic `{}`: {e}", opts.topic)))?;
+    let name = opts.validate()?;
     let ros = |e: &dyn std::fmt::Display| Error::Ros(e.to_string());
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
         .enable_all()
         .build()
         .map_err(|e| ros(&e))?;
-    let context = Context::with_options(ContextOptions::new().domain_id(opts.domain_id))
-        .map_err(|e| ros(&e))?;
-    let _ = request_fifo_for_threads("RustDDS", DRIVE_PRIORITY);
-    let node_name = NodeName::new("/", &format!("sff_twin_drive_{}", std::process::id()))
-        .map_err(|e| ros(&e))?;
-    let mut node = context
-        .new_node(node_name, NodeOptions::new().enable_rosout(false))
-        .map_err(|e| ros(&e))?;
+    let (context, mut node) = tool_node(opts.domain_id, "drive", Some(DRIVE_PRIORITY))?;
     let qos = QosProfile::publisher_default()
         .reliability(Reliability::Reliable {
             when_full: WhenFull::DEFAULT,

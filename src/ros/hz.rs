@@ -24,13 +24,14 @@ use std::time::{Duration, Instant};
 
 use futures::StreamExt;
 use ros2_client::{
-    Context, ContextOptions, MessageTypeName, Name, NodeName, NodeOptions, QosProfile,
+    MessageTypeName, Name, QosProfile,
     qos::{Durability, History, Reliability, WhenFull},
 };
 use serde::Serialize;
 
 use crate::ros::msgs::JointState;
-use crate::ros::realtime::{pin_thread, request_fifo, request_fifo_for_threads};
+use crate::ros::node::tool_node;
+use crate::ros::realtime::{pin_thread, request_fifo};
 use crate::{Error, Result};
 
 /// `SCHED_FIFO` priority of the subscriber: below the twin's threads (48–50) and above
@@ -267,16 +268,7 @@ pub fn measure(opts: &HzOptions) -> Result<HzReport> {
 
 async fn record(opts: &HzOptions, name: Name, realtime: bool) -> Result<HzReport> {
     let ros = |e: &dyn std::fmt::Display| Error::Ros(e.to_string());
-    let context = Context::with_options(ContextOptions::new().domain_id(opts.domain_id))
-        .map_err(|e| ros(&e))?;
-    if realtime {
-        let _ = request_fifo_for_threads("RustDDS", PROBE_PRIORITY);
-    }
-    let node_name =
-        NodeName::new("/", &format!("sff_twin_hz_{}", std::process::id())).map_err(|e| ros(&e))?;
-    let mut node = context
-        .new_node(node_name, NodeOptions::new().enable_rosout(false))
-        .map_err(|e| ros(&e))?;
+    let (_context, mut node) = tool_node(opts.domain_id, "hz", realtime.then_some(PROBE_PRIORITY))?;
     let qos = QosProfile::subscription_default()
         .reliability(Reliability::Reliable {
             when_full: WhenFull::DEFAULT,

@@ -134,6 +134,26 @@ fn ros_err(e: impl std::fmt::Display) -> Error {
     Error::Ros(e.to_string())
 }
 
+/// The participant and node of a command-line tool (`sff_twin hz`, `sff_twin drive`) on
+/// `domain_id`: node `/sff_twin_<role>_<pid>`, without rosout; with `fifo`, the participant's
+/// middleware threads under `SCHED_FIFO` at that priority where the process may.
+///
+/// # Errors
+/// [`Error::Ros`] when the middleware refuses.
+pub(crate) fn tool_node(domain_id: u16, role: &str, fifo: Option<i32>) -> Result<(Context, Node)> {
+    let context =
+        Context::with_options(ContextOptions::new().domain_id(domain_id)).map_err(ros_err)?;
+    if let Some(priority) = fifo {
+        let _ = request_fifo_for_threads("RustDDS", priority);
+    }
+    let name =
+        NodeName::new("/", &format!("sff_twin_{role}_{}", std::process::id())).map_err(ros_err)?;
+    let node = context
+        .new_node(name, NodeOptions::new().enable_rosout(false))
+        .map_err(ros_err)?;
+    Ok((context, node))
+}
+
 /// The loop's timing from the configuration.
 pub fn timing_of(cfg: &Config) -> Timing {
     Timing {

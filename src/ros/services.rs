@@ -185,7 +185,8 @@ impl Frequencies {
     }
 
     /// Number of answers kept.
-    pub fn cached(&self) -> usize {
+    #[cfg(test)]
+    fn cached(&self) -> usize {
         self.lock().len()
     }
 

@@ -340,12 +340,23 @@ impl Bench {
     /// Starts the twin (`bin` is `env!("CARGO_BIN_EXE_sff_twin")` of the calling test) as
     /// `sff_twin run <args> --domain-id <this test's id>` (`args` may start with `run`).
     pub(crate) fn node(&self, bin: &str, args: &[&str]) -> Proc {
-        let domain = self.domain_id.to_string();
         let args = args.strip_prefix(&["run"]).unwrap_or(args);
-        let mut all: Vec<&str> = vec!["run"];
+        self.twin_command(bin, "run", args)
+    }
+
+    /// Starts `sff_twin <command> <args> --domain-id <this test's id>` (`bin` as for
+    /// [`Bench::node`]), e.g. the `hz` and `drive` tools; labelled `sff_twin <command>`.
+    pub(crate) fn twin_command(&self, bin: &str, command: &str, args: &[&str]) -> Proc {
+        let domain = self.domain_id.to_string();
+        let mut all: Vec<&str> = vec![command];
         all.extend_from_slice(args);
         all.extend_from_slice(&["--domain-id", &domain]);
-        self.spawn("sff_twin", Path::new(bin), &all, &[])
+        let label = if command == "run" {
+            "sff_twin".to_string()
+        } else {
+            format!("sff_twin {command}")
+        };
+        self.spawn(&label, Path::new(bin), &all, &[])
     }
 
     /// Runs `program base case` in this bench for each `(case, words)`: it must exit with
