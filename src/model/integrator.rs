@@ -4,8 +4,10 @@
 //! # Why this scheme
 //! - **Momentum**: `θm` and `θ` are cyclic, so `p_θm + p_θ` obeys `ṗ = τ − bm θ̇m` with no
 //!   dependence on the rest of the state. Every Runge–Kutta method keeps linear invariants: the
-//!   update `y₁ = y₀ + h Σ bᵢ F(Yᵢ)` changes `p_θm + p_θ` by exactly `hτ − bm Δθm`, to
-//!   round-off, whatever the accuracy of the stage solve.
+//!   update `y₁ = y₀ + h Σ bᵢ F(Yᵢ)` changes `p_θm + p_θ` by exactly `hτ − bm h Σ bᵢ θ̇m(Yᵢ)`,
+//!   to round-off, whatever the accuracy of the stage solve (with motor friction, `Δθm` is
+//!   that sum to the solve's round-off: the velocity form takes `q₁` from the stage velocities
+//!   after their last correction).
 //! - **Energy**: Gauss–Legendre methods are symplectic and keep every quadratic invariant
 //!   exactly (so the linear modal dynamics conserve `E` to round-off); on the nonlinear model the
 //!   energy error stays bounded, `O(h⁴)`, with no drift.
@@ -17,39 +19,61 @@
 //! The measured order is 4 (test `dynamics_integrator_order`).
 //!
 //! # Stage solve
-//! Simplified Newton: the iteration matrix `I − h (A ⊗ J₀)` uses the Jacobian `J₀` of the
-//! linearisation at rest (exact for the linear part, including the dissipation), inverted once
-//! in [`Integrator::new`] for each sub-step size. The stage values are predicted by
-//! extrapolating the previous step's collocation polynomial (error `O(h³)`). Iterations stop at
-//! round-off: when the block-wise relative correction (angles, `z`, and their momenta) is
-//! below 1e-13, or when the error it leaves, estimated from the observed linear contraction
-//! rate `θ = ‖Δzₖ‖/‖Δzₖ₋₁‖ < ½` as `‖Δzₖ‖·θ/(1 − θ)`, is below 1e-13 (this saves the last
+//! For the compiled sizes (2, 4, 6, 8 modes: 4, 6, 8, 10 degrees of freedom) the collocation
+//! equations are solved for the **stage velocities** `Vᵢ`, with `Qᵢ = q₀ + h Σⱼ aᵢⱼ Vⱼ` and
+//! the residual
+//! ```text
+//! Rᵢ(V) = M(Qᵢ) Vᵢ − p₀ − h Σⱼ aᵢⱼ g(Qⱼ, Vⱼ),     g(q, q̇) = ṗ = ∂T/∂q|_q̇ − ∂V/∂q + Q,
+//! ```
+//! then `y₁ = y₀ + h Σ bᵢ (Vᵢ, gᵢ)`. It is the same Gauss–Legendre method (the same solution
+//! as for the stage values of `(q, p)`, where `Vᵢ = M(Qᵢ)⁻¹Pᵢ`), but an evaluation needs the
+//! momentum `M(q)q̇` instead of the velocity `M(q)⁻¹p` (no factorisation), and the Newton
+//! system has `2d` unknowns instead of `4d`. Simplified Newton: `ΔV = −(I ⊗ Mᵢ⁻¹) N R`, with
+//! `Mᵢ` each stage's mass matrix at its predicted value (factored once per sub-step, so the
+//! `O(1)` change of `M` along the motion never slows the iteration) and `N` the inverse of
+//! the iteration matrix in the variables `MᵢVᵢ`,
+//! `I + h A ⊗ (∂(Mq̇)/∂q − ∂g/∂q̇)M⁻¹ − h² A² ⊗ (∂g/∂q)M⁻¹`, formed at rest
+//! (`I + hA ⊗ Dv M₀⁻¹ + h²A² ⊗ K₀M₀⁻¹`: exact for the linear part, including the dissipation)
+//! and inverted once in [`Integrator::new`] for each sub-step size. The stage velocities are
+//! predicted by the cubic through the previous two sub-steps' stage velocities (error
+//! `O(h⁴)`), by the previous sub-step's alone after a restart. The error measured at each
+//! iteration is block-wise relative (angles, `z`, and their momenta): for the coordinates the
+//! change `h Σⱼ aᵢⱼ ΔVⱼ` the correction makes to the stage increments, for the momenta the
+//! residual `R`, the disagreement of the stage momenta.
+//!
+//! Other sizes (a custom basis, the full-FEM reference) solve the same equations for the
+//! stage increments of `(q, p)` with the iteration matrix `I − h (A ⊗ J₀)`, `J₀` the Jacobian
+//! of the linearisation at rest, the stages predicted by extrapolating the previous step's
+//! collocation polynomial (error `O(h³)`).
+//!
+//! Iterations stop at round-off: when the block-wise relative error is below 1e-13, or when
+//! the error it leaves, estimated from the observed linear contraction rate
+//! `θ = ‖Δzₖ‖/‖Δzₖ₋₁‖ < ½` as `‖Δzₖ‖·θ/(1 − θ)`, is below 1e-13 (this saves the last
 //! iteration, whose correction would be at the rounding floor), or when it stops decreasing
-//! while below 1e-8 (the rounding floor of a block that is tiny against the others). When a sub-step needs more than 8 iterations the level-0 iteration
-//! matrix is re-formed from a finite-difference Jacobian at the current state. A step whose iteration fails (non-finite state, no convergence) is retried with
-//! 2, 4, 8 and 16 times as many sub-steps before it is reported as diverged.
+//! while below 1e-8 (the rounding floor of a block that is tiny against the others). When a
+//! sub-step needs more than 8 iterations the level-0 iteration matrix is re-formed from a
+//! finite-difference Jacobian at the current state. A step whose iteration fails (non-finite
+//! state, no convergence) is retried with 2, 4, 8 and 16 times as many sub-steps before it is
+//! reported as diverged.
 //!
 //! # Cost
-//! For the compiled sizes (2, 4, 6, 8 modes: 4, 6, 8, 10 degrees of freedom) the sub-step runs
-//! on stack arrays of fixed length, the Newton correction is a sum of the stored inverse's
-//! columns scaled by the residual (a vector operation), and the inverse of a refreshed
-//! iteration matrix is a fixed-size Gauss–Jordan elimination on whole rows. With AVX2
-//! present those paths are compiled a second time for 4-wide vectors: the same source and
-//! the same order of every operation (no fused multiply-add), so the results are
-//! bit-identical with or without it. Measured at 4 modes in the bench state (free vibration
-//! at ≈ 8.6 rad/s): 6.3 iterations per step, 41 refreshes per 1000 steps, ≈ 26k instructions
-//! per physics step (102k before). The contraction rate of the simplified Newton iteration is
-//! ≈ 0.003 just after a refresh and ≈ 0.1 twenty steps later; refreshing more often (after
-//! more than 5 or 6 iterations instead of 8) lowers the iterations to 4.8 and 5.1 but costs
-//! more than it saves (28.3k and 26.7k instructions per step), and a looser stopping
-//! threshold (1e-12, 1e-11) saves at most 0.6 iterations, so both are kept as they are.
+//! For the compiled sizes the sub-step runs on stack arrays of fixed length, the Newton
+//! correction is a sum of the stored inverse's columns scaled by the residual (a vector
+//! operation) and two small triangular solves, and the inverse of a refreshed iteration
+//! matrix is a fixed-size Gauss–Jordan elimination on whole rows. With AVX2 present those
+//! paths are compiled a second time for 4-wide vectors: the same source and the same order of
+//! every operation (no fused multiply-add), so the results are bit-identical with or without
+//! it. Measured at 4 modes in the bench state (free vibration at ≈ 8.6 rad/s): 3.8
+//! iterations per step, no refresh in 1000 steps, contraction rate 0.003–0.01 (the
+//! `(q, p)` form before it: 6.3 iterations, 41 refreshes per 1000 steps, contraction 0.003
+//! just after a refresh and 0.1 twenty steps later). Step times are in `benches/step.rs`.
 //!
 //! No allocation per step: every buffer is sized in [`Integrator::new`].
 
 use nalgebra::DMatrix;
 
 use crate::model::ModelError;
-use crate::model::reduced::{DampingForces, EvalWorkspace, ReducedModel};
+use crate::model::reduced::{CholeskyFixed, DampingForces, EvalWorkspace, ReducedModel};
 
 /// `√3/6`.
 const SQRT3_6: f64 = 0.288_675_134_594_812_9;
@@ -57,6 +81,33 @@ const SQRT3_6: f64 = 0.288_675_134_594_812_9;
 const A: [[f64; 2]; 2] = [[0.25, 0.25 - SQRT3_6], [0.25 + SQRT3_6, 0.25]];
 /// Nodes `cᵢ`.
 const C: [f64; 2] = [0.5 - SQRT3_6, 0.5 + SQRT3_6];
+/// Whether `dofs` is one of the compiled sizes, integrated in the velocity form.
+fn velocity_form(dofs: usize) -> bool {
+    matches!(dofs, 4 | 6 | 8 | 10)
+}
+
+/// Weights of the cubic through the stage values at `t = c₁ − 2, c₂ − 2, c₁ − 1, c₂ − 1`
+/// (the two previous sub-steps, in units of the sub-step) evaluated at `t = c₁` and `c₂`.
+const CUBIC: [[f64; 4]; 2] = [cubic_weights(C[0]), cubic_weights(C[1])];
+
+/// Lagrange weights at `s` of the nodes `c₁ − 2, c₂ − 2, c₁ − 1, c₂ − 1`.
+const fn cubic_weights(s: f64) -> [f64; 4] {
+    let t = [C[0] - 2.0, C[1] - 2.0, C[0] - 1.0, C[1] - 1.0];
+    let mut w = [1.0; 4];
+    let mut k = 0;
+    while k < 4 {
+        let mut m = 0;
+        while m < 4 {
+            if m != k {
+                w[k] *= (s - t[m]) / (t[k] - t[m]);
+            }
+            m += 1;
+        }
+        k += 1;
+    }
+    w
+}
+
 /// Number of retry levels (sub-step multipliers 2¹…2⁴).
 const RETRY_LEVELS: usize = 4;
 /// Most Newton iterations per sub-step before the step is retried finer.
@@ -112,6 +163,17 @@ pub struct Integrator {
     prev_z: Vec<f64>,
     prev_inc: Vec<f64>,
     predictor_valid: bool,
+    /// Velocity form (the compiled sizes): inverted iteration matrices at rest, one per
+    /// retry level, column-major `(2d)²`.
+    newton_v: Vec<Vec<f64>>,
+    /// Velocity-form iteration matrix from a recent state (level 0), column-major `(2d)²`.
+    live_v: Vec<f64>,
+    /// The previous sub-step's stage velocities, `2d`.
+    prev_v: Vec<f64>,
+    /// The stage velocities of the sub-step before, `2d`, and whether they are of the
+    /// sub-step just before the previous one at the same size.
+    prev2_v: Vec<f64>,
+    prev2_valid: bool,
 }
 
 impl Integrator {
@@ -164,6 +226,11 @@ impl Integrator {
             prev_z: vec![0.0; 4 * d],
             prev_inc: vec![0.0; 2 * d],
             predictor_valid: false,
+            newton_v: Vec::new(),
+            live_v: vec![0.0; 4 * d * d],
+            prev_v: vec![0.0; 2 * d],
+            prev2_v: vec![0.0; 2 * d],
+            prev2_valid: false,
         };
         me.rebuild(model, forces)?;
         Ok(me)
@@ -181,14 +248,6 @@ impl Integrator {
         let d = model.dofs();
         assert_eq!(d, self.dofs, "model size changed; build a new Integrator");
         let (m0, k0) = model.linearised(0.0);
-        let minv = m0
-            .clone()
-            .cholesky()
-            .ok_or(ModelError::NotPositiveDefinite {
-                what: "mass matrix at rest",
-                pivot: 0,
-            })?
-            .inverse();
         // Velocity damping matrix Dv: ṗ = … − Dv q̇.
         let mut dv = DMatrix::<f64>::zeros(d, d);
         let (c, bm) = (forces.joint, forces.motor);
@@ -204,32 +263,77 @@ impl Integrator {
                 }
             }
         }
-        let mut jac = DMatrix::<f64>::zeros(2 * d, 2 * d);
-        jac.view_mut((0, d), (d, d)).copy_from(&minv);
-        jac.view_mut((d, 0), (d, d)).copy_from(&(-&k0));
-        jac.view_mut((d, d), (d, d)).copy_from(&(-(&dv * &minv)));
         self.newton.clear();
-        for level in 0..=RETRY_LEVELS {
-            let h = self.substep(level);
+        self.newton_v.clear();
+        if velocity_form(d) {
+            // Velocity form at rest: P = I, C = Dv M0⁻¹, G = −K0 M0⁻¹.
+            let minv = m0
+                .clone()
+                .cholesky()
+                .ok_or(ModelError::NotPositiveDefinite {
+                    what: "mass matrix at rest",
+                    pivot: 0,
+                })?
+                .inverse();
+            let c = &dv * &minv;
+            let g = -(&k0 * &minv);
+            let identity = DMatrix::<f64>::identity(d, d);
+            let row_major = |m: &DMatrix<f64>| m.transpose().as_slice().to_vec();
+            let (p, c, g) = (row_major(&identity), row_major(&c), row_major(&g));
             let s = 2 * d;
-            let mut it = DMatrix::<f64>::identity(2 * s, 2 * s);
-            for i in 0..2 {
-                for j in 0..2 {
-                    let block = -h * A[i][j] * &jac;
-                    let mut v = it.view_mut((i * s, j * s), (s, s));
-                    v += block;
+            for level in 0..=RETRY_LEVELS {
+                let h = self.substep(level);
+                let mut it = vec![0.0; s * s];
+                velocity_iteration_matrix(d, h, &p, &c, &g, &mut it);
+                let mut inv = vec![0.0; s * s];
+                if !invert_in_place(&mut it, &mut inv, s) {
+                    return Err(ModelError::NoConvergence {
+                        what: "Gauss-Legendre iteration matrix",
+                    });
                 }
-            }
-            let inv = it.lu().try_inverse().ok_or(ModelError::NoConvergence {
-                what: "Gauss-Legendre iteration matrix",
-            })?;
-            let mut flat = vec![0.0; 4 * s * s];
-            for r in 0..2 * s {
-                for col in 0..2 * s {
-                    flat[col * 2 * s + r] = inv[(r, col)];
+                let mut flat = vec![0.0; s * s];
+                for r in 0..s {
+                    for col in 0..s {
+                        flat[col * s + r] = inv[r * s + col];
+                    }
                 }
+                self.newton_v.push(flat);
             }
-            self.newton.push(flat);
+        } else {
+            let minv = m0
+                .clone()
+                .cholesky()
+                .ok_or(ModelError::NotPositiveDefinite {
+                    what: "mass matrix at rest",
+                    pivot: 0,
+                })?
+                .inverse();
+            let mut jac = DMatrix::<f64>::zeros(2 * d, 2 * d);
+            jac.view_mut((0, d), (d, d)).copy_from(&minv);
+            jac.view_mut((d, 0), (d, d)).copy_from(&(-&k0));
+            jac.view_mut((d, d), (d, d)).copy_from(&(-(&dv * &minv)));
+            for level in 0..=RETRY_LEVELS {
+                let h = self.substep(level);
+                let s = 2 * d;
+                let mut it = DMatrix::<f64>::identity(2 * s, 2 * s);
+                for i in 0..2 {
+                    for j in 0..2 {
+                        let block = -h * A[i][j] * &jac;
+                        let mut v = it.view_mut((i * s, j * s), (s, s));
+                        v += block;
+                    }
+                }
+                let inv = it.lu().try_inverse().ok_or(ModelError::NoConvergence {
+                    what: "Gauss-Legendre iteration matrix",
+                })?;
+                let mut flat = vec![0.0; 4 * s * s];
+                for r in 0..2 * s {
+                    for col in 0..2 * s {
+                        flat[col * 2 * s + r] = inv[(r, col)];
+                    }
+                }
+                self.newton.push(flat);
+            }
         }
         self.predictor_valid = false;
         self.live_valid = false;
@@ -416,19 +520,19 @@ impl Integrator {
         level: usize,
     ) -> Option<(f64, usize)> {
         match self.dofs {
-            4 => self.substep_fixed::<4, 8, 16>(model, forces, y, torque, level),
-            6 => self.substep_fixed::<6, 12, 24>(model, forces, y, torque, level),
-            8 => self.substep_fixed::<8, 16, 32>(model, forces, y, torque, level),
-            10 => self.substep_fixed::<10, 20, 40>(model, forces, y, torque, level),
+            4 => self.substep_fixed::<4, 8, 2, 3>(model, forces, y, torque, level),
+            6 => self.substep_fixed::<6, 12, 4, 5>(model, forces, y, torque, level),
+            8 => self.substep_fixed::<8, 16, 6, 7>(model, forces, y, torque, level),
+            10 => self.substep_fixed::<10, 20, 8, 9>(model, forces, y, torque, level),
             _ => self.substep_gl(model, forces, y, torque, level),
         }
     }
 
-    /// [`Integrator::substep_gl`] for `D` degrees of freedom known at compile time
-    /// (`S = 2D` state entries, `M = 4D` stage unknowns): the same arithmetic on stack arrays
-    /// with loops of fixed length.
+    /// One Gauss–Legendre sub-step for `D` degrees of freedom known at compile time
+    /// (`S = 2D` stage unknowns, `N = D − 2` flexible coordinates, `N1 = N + 1`), solved for
+    /// the stage velocities (see the module docs), on stack arrays with loops of fixed length.
     #[inline(always)]
-    fn substep_fixed<const D: usize, const S: usize, const M: usize>(
+    fn substep_fixed<const D: usize, const S: usize, const N: usize, const N1: usize>(
         &mut self,
         model: &ReducedModel,
         forces: &DampingForces,
@@ -436,25 +540,48 @@ impl Integrator {
         torque: f64,
         level: usize,
     ) -> Option<(f64, usize)> {
-        debug_assert!(D == self.dofs && S == 2 * D && M == 4 * D);
+        debug_assert!(D == self.dofs && S == 2 * D && N + 2 == D && N1 == N + 1);
         let y: &mut [f64; S] = y.try_into().ok()?;
         let h = self.substep(level);
-        let mut z = [0.0f64; M];
-        if self.predictor_valid && level == 0 {
-            let (c1, c2) = (C[0], C[1]);
-            let prev_z = &self.prev_z[..M];
-            let prev_inc = &self.prev_inc[..S];
+        let (a00, a01, a10, a11) = (h * A[0][0], h * A[0][1], h * A[1][0], h * A[1][1]);
+        let inv_jm = 1.0 / model.arm().motor_inertia;
+        let mut q0 = [0.0f64; D];
+        let mut p0 = [0.0f64; D];
+        q0.copy_from_slice(&y[..D]);
+        p0.copy_from_slice(&y[D..]);
+        let warm = self.predictor_valid && level == 0;
+        // Stage velocities V = [V₁, V₂]: extrapolated from the previous two sub-steps' stages
+        // (a cubic in t, error O(h⁴)), from the previous one's (the derivative of its
+        // collocation polynomial, linear in t) if it is the only one, else both at q̇(y₀).
+        let mut v = [0.0f64; S];
+        if warm && self.prev2_valid {
+            let (older, prev) = (&self.prev2_v[..S], &self.prev_v[..S]);
             for i in 0..2 {
-                let sg = 1.0 + C[i];
-                let l1 = sg * (sg - c2) / (c1 * (c1 - c2));
-                let l2 = sg * (sg - c1) / (c2 * (c2 - c1));
-                for j in 0..S {
-                    z[i * S + j] = l1 * prev_z[j] + l2 * prev_z[S + j] - prev_inc[j];
+                let w = &CUBIC[i];
+                for j in 0..D {
+                    v[i * D + j] =
+                        w[0] * older[j] + w[1] * older[D + j] + w[2] * prev[j] + w[3] * prev[D + j];
                 }
             }
+        } else if warm {
+            let prev = &self.prev_v[..S];
+            for i in 0..2 {
+                let w2 = (1.0 + C[i] - C[0]) / (C[1] - C[0]);
+                let w1 = 1.0 - w2;
+                for j in 0..D {
+                    v[i * D + j] = w1 * prev[j] + w2 * prev[D + j];
+                }
+            }
+        } else {
+            let fac = CholeskyFixed::<N1>::new(model.arm_mass_fixed::<N, N1>(&q0))?;
+            let mut v0 = p0;
+            v0[0] *= inv_jm;
+            fac.solve(&mut v0[1..]);
+            v[..D].copy_from_slice(&v0);
+            v[D..].copy_from_slice(&v0);
         }
-        // Scale of each block (angles, z, their momenta) in y₀: the stage scale below is
-        // the larger of this and the stage increment.
+        // Scale of each block of y₀ (angles, z, their momenta): the floor of the relative size
+        // of a stage error.
         const BLOCKS: usize = 4;
         let bounds = [(0, 2), (2, D), (D, D + 2), (D + 2, S)];
         let mut y_scale = [f64::MIN_POSITIVE; BLOCKS];
@@ -463,52 +590,99 @@ impl Integrator {
                 y_scale[b] = y_scale[b].max(y[r].abs());
             }
         }
-        let mut f = [0.0f64; M];
-        let mut res = [0.0f64; M];
-        let mut ys = [0.0f64; S];
+        let newton = if level == 0 && self.live_valid {
+            &self.live_v[..S * S]
+        } else {
+            &self.newton_v[level][..S * S]
+        };
+        let (cols, _) = newton.as_chunks::<S>();
+        // Forces at the last evaluated stages; each stage's mass matrix at the first
+        // (predicted) stage values, factored: what its corrections are scaled by.
+        let mut g = [0.0f64; S];
+        let mut facs = [CholeskyFixed::<N1> {
+            l: [[0.0; N1]; N1],
+            inv: [0.0; N1],
+        }; 2];
         let mut diss = [0.0; 2];
         let mut last_err = f64::INFINITY;
         let mut converged = false;
         let mut iterations = 0;
         while iterations < MAX_ITERATIONS {
             iterations += 1;
+            // Stage increments of q: Zᵢ = h Σⱼ aᵢⱼ Vⱼ.
+            let mut zq = [0.0f64; S];
+            for j in 0..D {
+                let (v0, v1) = (v[j], v[D + j]);
+                zq[j] = a00 * v0 + a01 * v1;
+                zq[D + j] = a10 * v0 + a11 * v1;
+            }
+            let mut mom = [0.0f64; S];
             for i in 0..2 {
-                for j in 0..S {
-                    ys[j] = y[j] + z[i * S + j];
+                let mut qi = [0.0f64; D];
+                for j in 0..D {
+                    qi[j] = q0[j] + zq[i * D + j];
                 }
-                let (q, p) = ys.split_at(D);
-                let (fq, fp) = f[i * S..(i + 1) * S].split_at_mut(D);
-                diss[i] = model
-                    .derivatives(q, p, torque, forces, fq, fp, &mut self.work)?
-                    .dissipated;
+                let (d, m) = model.momenta_forces_fixed::<N, N1>(
+                    &qi,
+                    &v[i * D..(i + 1) * D],
+                    torque,
+                    forces,
+                    &mut mom[i * D..(i + 1) * D],
+                    &mut g[i * D..(i + 1) * D],
+                );
+                diss[i] = d;
+                if iterations == 1 {
+                    facs[i] = CholeskyFixed::<N1>::new(m)?;
+                }
             }
-            let (a00, a01, a10, a11) = (h * A[0][0], h * A[0][1], h * A[1][0], h * A[1][1]);
-            for j in 0..S {
-                let (f0, f1) = (f[j], f[S + j]);
-                res[j] = -z[j] + (a00 * f0 + a01 * f1);
-                res[S + j] = -z[S + j] + (a10 * f0 + a11 * f1);
+            // Rᵢ = M(Qᵢ)Vᵢ − p₀ − h Σⱼ aᵢⱼ g(Qⱼ, Vⱼ), and the momentum increments h Σⱼ aᵢⱼ gⱼ.
+            let mut res = [0.0f64; S];
+            let mut zp = [0.0f64; S];
+            let mut total = 0.0;
+            for j in 0..D {
+                let (g0, g1) = (g[j], g[D + j]);
+                zp[j] = a00 * g0 + a01 * g1;
+                zp[D + j] = a10 * g0 + a11 * g1;
+                res[j] = mom[j] - p0[j] - zp[j];
+                res[D + j] = mom[D + j] - p0[j] - zp[D + j];
+                total += res[j] + res[D + j];
             }
-            let newton = if level == 0 && self.live_valid {
-                &self.live[..M * M]
-            } else {
-                &self.newton[level][..M * M]
-            };
-            // dz = N res as a sum of the columns of N scaled by res (vectorises).
-            let mut dz = [0.0f64; M];
-            let (cols, _) = newton.as_chunks::<M>();
+            if !total.is_finite() {
+                return None;
+            }
+            // ΔV = −(I ⊗ M⁻¹) N R: N R as a sum of the columns of N scaled by R (vectorises),
+            // then each stage's block through the mass factor.
+            let mut dv = [0.0f64; S];
             for (col, &rc) in cols.iter().zip(&res) {
-                for r in 0..M {
-                    dz[r] += rc * col[r];
+                for r in 0..S {
+                    dv[r] -= rc * col[r];
                 }
             }
-            // Block-wise relative size of the correction: angles, z, their momenta.
+            for (stage, fac) in facs.iter().enumerate() {
+                let b = &mut dv[stage * D..(stage + 1) * D];
+                b[0] *= inv_jm;
+                fac.solve(&mut b[1..]);
+            }
+            // Block-wise relative size of the stage error: for q the correction of Zᵢ it
+            // makes, h Σⱼ aᵢⱼ ΔVⱼ; for p the residual (the stage momenta's disagreement).
             let mut err: f64 = 0.0;
             for (b, &(lo, hi)) in bounds.iter().enumerate() {
                 let (mut num, mut den) = (0.0f64, y_scale[b]);
                 for stage in 0..2 {
                     for r in lo..hi {
-                        num = num.max(dz[stage * S + r].abs());
-                        den = den.max(z[stage * S + r].abs());
+                        let (e, z) = if r < D {
+                            let (d0, d1) = (dv[r], dv[D + r]);
+                            let dz = if stage == 0 {
+                                a00 * d0 + a01 * d1
+                            } else {
+                                a10 * d0 + a11 * d1
+                            };
+                            (dz, zq[stage * D + r])
+                        } else {
+                            (res[stage * D + r - D], zp[stage * D + r - D])
+                        };
+                        num = num.max(e.abs());
+                        den = den.max(z.abs());
                     }
                 }
                 err = err.max(num / den);
@@ -516,9 +690,10 @@ impl Integrator {
             if !err.is_finite() {
                 return None;
             }
-            for r in 0..M {
-                z[r] += dz[r];
+            for r in 0..S {
+                v[r] += dv[r];
             }
+
             if stage_solve_converged(err, last_err, iterations) {
                 converged = true;
                 break;
@@ -528,21 +703,99 @@ impl Integrator {
         if !converged {
             return None;
         }
-        // y₁ = y₀ + h Σ bᵢ F(Yᵢ) (F at the last evaluated stages: keeps p_θm + p_θ exact).
+        // y₁ = y₀ + h Σ bᵢ (Vᵢ, gᵢ): the stage velocities with the last correction applied (so
+        // that q₁ carries only the error that correction leaves), the forces as last evaluated
+        // (their error is the last correction's times hJ). p_θm + p_θ changes by exactly
+        // hτ − bm h Σ bᵢ θ̇m at the evaluated stages.
         let half_h = 0.5 * h;
-        let prev_inc = &mut self.prev_inc[..S];
-        for j in 0..S {
-            let inc = half_h * (f[j] + f[S + j]);
-            prev_inc[j] = inc;
-            y[j] += inc;
+        for j in 0..D {
+            y[j] += half_h * (v[j] + v[D + j]);
+            y[D + j] += half_h * (g[j] + g[D + j]);
         }
-        self.prev_z[..M].copy_from_slice(&z);
+        self.prev2_v[..S].copy_from_slice(&self.prev_v[..S]);
+        self.prev_v[..S].copy_from_slice(&v);
+        self.prev2_valid = warm;
         self.predictor_valid = true;
         if level == 0 && iterations > REFRESH_ITERATIONS {
-            self.refresh_live(model, forces, y, torque);
+            self.refresh_live_v::<D, S, N, N1>(model, forces, y, torque, &facs[1]);
             self.refreshed += 1;
         }
         Some((half_h * (diss[0] + diss[1]), iterations))
+    }
+
+    /// Re-forms the level-0 velocity-form iteration matrix at the state `y` (see the module
+    /// docs) from finite differences of the momenta and forces, scaled by the mass factor
+    /// `fac` the corrections will be scaled by; leaves the rest matrix in use if the state
+    /// cannot be evaluated.
+    #[inline(always)]
+    fn refresh_live_v<const D: usize, const S: usize, const N: usize, const N1: usize>(
+        &mut self,
+        model: &ReducedModel,
+        forces: &DampingForces,
+        y: &[f64; S],
+        torque: f64,
+        fac: &CholeskyFixed<N1>,
+    ) {
+        self.live_valid = false;
+        let inv_jm = 1.0 / model.arm().motor_inertia;
+        let mut q = [0.0f64; D];
+        let mut v = [0.0f64; D];
+        q.copy_from_slice(&y[..D]);
+        v.copy_from_slice(&y[D..]);
+        v[0] *= inv_jm;
+        fac.solve(&mut v[1..]);
+        let (mut mom, mut g) = ([0.0f64; D], [0.0f64; D]);
+        model.momenta_forces_fixed::<N, N1>(&q, &v, torque, forces, &mut mom, &mut g);
+        // ∂(M q̇, ṗ)/∂q and ∂ṗ/∂q̇ by columns, row-major D × D: Φq − gv and gq.
+        let mut phi_gv = [[0.0f64; D]; D];
+        let mut g_q = [[0.0f64; D]; D];
+        let (mut m1, mut g1) = ([0.0f64; D], [0.0f64; D]);
+        for j in 0..D {
+            let saved = q[j];
+            let delta = 1e-7 * (1.0 + saved.abs());
+            q[j] = saved + delta;
+            model.momenta_forces_fixed::<N, N1>(&q, &v, torque, forces, &mut m1, &mut g1);
+            q[j] = saved;
+            for i in 0..D {
+                phi_gv[i][j] = (m1[i] - mom[i]) / delta;
+                g_q[i][j] = (g1[i] - g[i]) / delta;
+            }
+            let saved = v[j];
+            let delta = 1e-7 * (1.0 + saved.abs());
+            v[j] = saved + delta;
+            model.momenta_forces_fixed::<N, N1>(&q, &v, torque, forces, &mut m1, &mut g1);
+            v[j] = saved;
+            for i in 0..D {
+                phi_gv[i][j] -= (g1[i] - g[i]) / delta;
+            }
+        }
+        // Right-multiplied by M⁻¹ (M symmetric: each row through the factor).
+        for row in phi_gv.iter_mut().chain(g_q.iter_mut()) {
+            row[0] *= inv_jm;
+            fac.solve(&mut row[1..]);
+        }
+        let mut identity = [[0.0f64; D]; D];
+        for (i, row) in identity.iter_mut().enumerate() {
+            row[i] = 1.0;
+        }
+        let h = self.substep(0);
+        let (flat, inv) = (&mut self.scratch[..S * S], &mut self.jac_inv[..S * S]);
+        velocity_iteration_matrix(
+            D,
+            h,
+            identity.as_flattened(),
+            phi_gv.as_flattened(),
+            g_q.as_flattened(),
+            flat,
+        );
+        if invert_fixed::<S>(flat, inv) && inv.iter().all(|x| x.is_finite()) {
+            for r in 0..S {
+                for c in 0..S {
+                    self.live_v[c * S + r] = inv[r * S + c];
+                }
+            }
+            self.live_valid = true;
+        }
     }
 
     /// One Gauss–Legendre sub-step at retry `level`; returns the dissipated energy and the
@@ -728,8 +981,28 @@ fn invert_fixed<const M: usize>(a: &mut [f64], out: &mut [f64]) -> bool {
     true
 }
 
-/// Inverts the row-major `n × n` matrix `a` into `out` by Gauss–Jordan elimination with
-/// partial pivoting (`a` is destroyed). Returns `false` if `a` is singular or not finite.
+/// The row-major `2d × 2d` iteration matrix of the velocity form for the stage size `h`, in
+/// the variables `M·Vᵢ` (see the module docs): block `(i, k)` is
+/// `δᵢₖ P + h aᵢₖ C − h² (A²)ᵢₖ G`, from row-major `d × d` blocks `P` (`I`, or `M M⁻¹` for a
+/// mass matrix other than the scaling one), `C = (∂(M q̇)/∂q − ∂ṗ/∂q̇) M⁻¹` and
+/// `G = (∂ṗ/∂q) M⁻¹`.
+fn velocity_iteration_matrix(d: usize, h: f64, p: &[f64], c: &[f64], g: &[f64], out: &mut [f64]) {
+    let s = 2 * d;
+    for bi in 0..2 {
+        for bk in 0..2 {
+            let a = h * A[bi][bk];
+            let a2 = h * h * (A[bi][0] * A[0][bk] + A[bi][1] * A[1][bk]);
+            let diag = if bi == bk { 1.0 } else { 0.0 };
+            for r in 0..d {
+                for col in 0..d {
+                    let k = r * d + col;
+                    out[(bi * d + r) * s + bk * d + col] = diag * p[k] + a * c[k] - a2 * g[k];
+                }
+            }
+        }
+    }
+}
+
 /// The stopping rule of the stage solve (see the module docs): the correction `err` of
 /// iteration `iterations` is at round-off, or the error it leaves under linear convergence at
 /// the observed rate `θ = err/last_err` (at most `err·θ/(1 − θ)`, the standard
@@ -748,6 +1021,8 @@ fn stage_solve_converged(err: f64, last_err: f64, iterations: usize) -> bool {
         || (iterations >= 3 && err >= 0.5 * last_err && err < 1e-8)
 }
 
+/// Inverts the row-major `n × n` matrix `a` into `out` by Gauss–Jordan elimination with
+/// partial pivoting (`a` is destroyed). Returns `false` if `a` is singular or not finite.
 fn invert_in_place(a: &mut [f64], out: &mut [f64], n: usize) -> bool {
     for i in 0..n {
         for j in 0..n {

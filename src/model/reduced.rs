@@ -300,45 +300,75 @@ type Contractions<const N: usize, const N1: usize> = (
     [[f64; N]; N],
 );
 
-/// Solves `A x = b` in place for a symmetric positive definite `A` of compile-time size `M`
-/// by Cholesky factorisation (lower triangle of `a` overwritten by the factor, `b` by `x`).
-/// Returns `false` on a non-positive or non-finite pivot.
-#[inline(always)]
-fn cholesky_solve_fixed<const M: usize>(a: &mut [[f64; M]; M], b: &mut [f64; M]) -> bool {
-    let mut inv = [0.0f64; M];
-    for j in 0..M {
-        let mut d = a[j][j];
-        for k in 0..j {
-            d -= a[j][k] * a[j][k];
-        }
-        if !(d > 0.0 && d.is_finite()) {
-            return false;
-        }
-        let r = 1.0 / d.sqrt();
-        inv[j] = r;
-        for i in j + 1..M {
-            let mut s = a[i][j];
+/// Cholesky factor `A = L Lᵀ` of a symmetric positive definite matrix of compile-time size
+/// `M`, with the reciprocals of its diagonal (so that a solve has no division).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct CholeskyFixed<const M: usize> {
+    /// `L` in the lower triangle (the upper one holds whatever `A` had there).
+    pub(crate) l: [[f64; M]; M],
+    /// `1 / Lᵢᵢ`.
+    pub(crate) inv: [f64; M],
+}
+
+impl<const M: usize> CholeskyFixed<M> {
+    /// Factors `a`; `None` on a non-positive or non-finite pivot.
+    #[inline(always)]
+    pub(crate) fn new(mut a: [[f64; M]; M]) -> Option<Self> {
+        let mut inv = [0.0f64; M];
+        for j in 0..M {
+            let mut d = a[j][j];
             for k in 0..j {
-                s -= a[i][k] * a[j][k];
+                d -= a[j][k] * a[j][k];
             }
-            a[i][j] = s * r;
+            if !(d > 0.0 && d.is_finite()) {
+                return None;
+            }
+            let r = 1.0 / d.sqrt();
+            inv[j] = r;
+            for i in j + 1..M {
+                let mut s = a[i][j];
+                for k in 0..j {
+                    s -= a[i][k] * a[j][k];
+                }
+                a[i][j] = s * r;
+            }
+        }
+        Some(Self { l: a, inv })
+    }
+
+    /// Overwrites `b` with `A⁻¹ b`.
+    #[inline(always)]
+    pub(crate) fn solve(&self, b: &mut [f64]) {
+        let (a, inv) = (&self.l, &self.inv);
+        let b = &mut b[..M];
+        for i in 0..M {
+            let mut s = b[i];
+            for k in 0..i {
+                s -= a[i][k] * b[k];
+            }
+            b[i] = s * inv[i];
+        }
+        for i in (0..M).rev() {
+            let mut s = b[i];
+            for k in i + 1..M {
+                s -= a[k][i] * b[k];
+            }
+            b[i] = s * inv[i];
         }
     }
-    for i in 0..M {
-        let mut s = b[i];
-        for k in 0..i {
-            s -= a[i][k] * b[k];
+}
+
+/// Solves `A x = b` in place for a symmetric positive definite `A` of compile-time size `M`
+/// by Cholesky factorisation. Returns `false` on a non-positive or non-finite pivot.
+#[inline(always)]
+fn cholesky_solve_fixed<const M: usize>(a: &[[f64; M]; M], b: &mut [f64; M]) -> bool {
+    match CholeskyFixed::new(*a) {
+        Some(f) => {
+            f.solve(b);
+            true
         }
-        b[i] = s * inv[i];
+        None => false,
     }
-    for i in (0..M).rev() {
-        let mut s = b[i];
-        for k in i + 1..M {
-            s -= a[k][i] * b[k];
-        }
-        b[i] = s * inv[i];
-    }
-    true
 }
 
 /// Tip kinematics in one state.
@@ -1070,20 +1100,91 @@ impl ReducedModel {
         let pdot = &mut pdot[..N + 2];
         let mut z = [0.0f64; N];
         z.copy_from_slice(&q[2..]);
-        let (mut m, r, sz, y) = self.contract_fixed::<N, N1>(&z);
+        let (m, r, sz, y) = self.contract_fixed::<N, N1>(&z);
         let mut v = [0.0f64; N1];
         v.copy_from_slice(&p[1..]);
-        if !cholesky_solve_fixed(&mut m, &mut v) {
+        if !cholesky_solve_fixed(&m, &mut v) {
             return None;
         }
+        let thm_dot = p[0] / self.arm.motor_inertia;
+        qdot[0] = thm_dot;
+        qdot[1..].copy_from_slice(&v);
+        let dissipated =
+            self.forces_fixed::<N, N1>(q, &z, thm_dot, &v, &r, &sz, &y, torque, forces, pdot);
+        Some(Powers { dissipated })
+    }
+
+    /// Momenta and generalised forces from velocities, for a size `N` (`N1 = N + 1`) known at
+    /// compile time: `p = M(q) q̇` and `ṗ = ∂T/∂q|_q̇ − ∂V/∂q + Q` (the right-hand side of
+    /// [`ReducedModel::derivatives`] at the same state, with no linear solve). Writes `p` and
+    /// `ṗ` (length `N + 2`) and returns the dissipated power (W) and the arm mass matrix
+    /// `M(z)` (index 0 = θ). A non-finite state gives non-finite results.
+    #[inline(always)]
+    pub(crate) fn momenta_forces_fixed<const N: usize, const N1: usize>(
+        &self,
+        q: &[f64],
+        qdot: &[f64],
+        torque: f64,
+        forces: &DampingForces,
+        p: &mut [f64],
+        pdot: &mut [f64],
+    ) -> (f64, [[f64; N1]; N1]) {
+        let q = &q[..N + 2];
+        let qdot = &qdot[..N + 2];
+        let p = &mut p[..N + 2];
+        let mut z = [0.0f64; N];
+        z.copy_from_slice(&q[2..]);
+        let (m, r, sz, y) = self.contract_fixed::<N, N1>(&z);
+        let mut v = [0.0f64; N1];
+        v.copy_from_slice(&qdot[1..]);
+        p[0] = self.arm.motor_inertia * qdot[0];
+        for (pi, mi) in p[1..].iter_mut().zip(&m) {
+            let mut s = 0.0;
+            for (a, b) in mi.iter().zip(&v) {
+                s += a * b;
+            }
+            *pi = s;
+        }
+        let dissipated =
+            self.forces_fixed::<N, N1>(q, &z, qdot[0], &v, &r, &sz, &y, torque, forces, pdot);
+        (dissipated, m)
+    }
+
+    /// The arm mass matrix `M(z)` (index 0 = θ) for a size `N` known at compile time.
+    #[inline(always)]
+    pub(crate) fn arm_mass_fixed<const N: usize, const N1: usize>(
+        &self,
+        q: &[f64],
+    ) -> [[f64; N1]; N1] {
+        let mut z = [0.0f64; N];
+        z.copy_from_slice(&q[2..N + 2]);
+        self.contract_fixed::<N, N1>(&z).0
+    }
+
+    /// `ṗ` (length `N + 2`) at the configuration `q` (deflection `z`), motor speed `thm_dot`
+    /// and arm velocities `v = [θ̇, ż]`, from the contractions of
+    /// [`ReducedModel::contract_fixed`]; returns the dissipated power (W).
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn forces_fixed<const N: usize, const N1: usize>(
+        &self,
+        q: &[f64],
+        z: &[f64; N],
+        thm_dot: f64,
+        v: &[f64; N1],
+        r: &[[[f64; N]; N]; N],
+        sz: &[[f64; N]; N],
+        y: &[[f64; N]; N],
+        torque: f64,
+        forces: &DampingForces,
+        pdot: &mut [f64],
+    ) -> f64 {
+        let pdot = &mut pdot[..N + 2];
         let mwg = &self.mwg[..N * N];
         let kz = &self.kz[..N * N];
-        let thm_dot = p[0] / self.arm.motor_inertia;
         let th_dot = v[0];
         let mut zd = [0.0f64; N];
         zd.copy_from_slice(&v[1..]);
-        qdot[0] = thm_dot;
-        qdot[1..].copy_from_slice(&v);
         let k = self.arm.joint_stiffness;
         let spring = k * (q[0] - q[1]);
         let rel = thm_dot - th_dot;
@@ -1133,7 +1234,7 @@ impl ReducedModel {
                 dissipated += f * zd[a];
             }
         }
-        Some(Powers { dissipated })
+        dissipated
     }
 
     /// [`ReducedModel::derivatives`] with the size known at compile time (`0`: runtime).
@@ -1244,7 +1345,8 @@ impl ReducedModel {
 
     /// [`ReducedModel::velocities_with`] for a size `N` known at compile time; `false` if the
     /// mass matrix is not positive definite.
-    fn velocities_fixed<const N: usize, const N1: usize>(
+    #[inline(always)]
+    pub(crate) fn velocities_fixed<const N: usize, const N1: usize>(
         &self,
         q: &[f64],
         p: &[f64],
@@ -1252,10 +1354,10 @@ impl ReducedModel {
     ) -> bool {
         let mut z = [0.0f64; N];
         z.copy_from_slice(&q[2..N + 2]);
-        let (mut m, _, _, _) = self.contract_fixed::<N, N1>(&z);
+        let (m, _, _, _) = self.contract_fixed::<N, N1>(&z);
         let mut v = [0.0f64; N1];
         v.copy_from_slice(&p[1..N + 2]);
-        if !cholesky_solve_fixed(&mut m, &mut v) {
+        if !cholesky_solve_fixed(&m, &mut v) {
             return false;
         }
         qdot[0] = p[0] / self.arm.motor_inertia;
