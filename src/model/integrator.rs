@@ -263,23 +263,21 @@ impl Integrator {
                 }
             }
         }
-        self.newton.clear();
+        let minv = m0
+            .clone()
+            .cholesky()
+            .ok_or(ModelError::NotPositiveDefinite {
+                what: "mass matrix at rest",
+                pivot: 0,
+            })?
+            .inverse();
         self.newton_v.clear();
         if velocity_form(d) {
             // Velocity form at rest: P = I, C = Dv M0⁻¹, G = −K0 M0⁻¹.
-            let minv = m0
-                .clone()
-                .cholesky()
-                .ok_or(ModelError::NotPositiveDefinite {
-                    what: "mass matrix at rest",
-                    pivot: 0,
-                })?
-                .inverse();
-            let c = &dv * &minv;
-            let g = -(&k0 * &minv);
-            let identity = DMatrix::<f64>::identity(d, d);
             let row_major = |m: &DMatrix<f64>| m.transpose().as_slice().to_vec();
-            let (p, c, g) = (row_major(&identity), row_major(&c), row_major(&g));
+            let p = row_major(&DMatrix::<f64>::identity(d, d));
+            let c = row_major(&(&dv * &minv));
+            let g = row_major(&(-(&k0 * &minv)));
             let s = 2 * d;
             for level in 0..=RETRY_LEVELS {
                 let h = self.substep(level);
@@ -299,41 +297,35 @@ impl Integrator {
                 }
                 self.newton_v.push(flat);
             }
-        } else {
-            let minv = m0
-                .clone()
-                .cholesky()
-                .ok_or(ModelError::NotPositiveDefinite {
-                    what: "mass matrix at rest",
-                    pivot: 0,
-                })?
-                .inverse();
-            let mut jac = DMatrix::<f64>::zeros(2 * d, 2 * d);
-            jac.view_mut((0, d), (d, d)).copy_from(&minv);
-            jac.view_mut((d, 0), (d, d)).copy_from(&(-&k0));
-            jac.view_mut((d, d), (d, d)).copy_from(&(-(&dv * &minv)));
-            for level in 0..=RETRY_LEVELS {
-                let h = self.substep(level);
-                let s = 2 * d;
-                let mut it = DMatrix::<f64>::identity(2 * s, 2 * s);
-                for i in 0..2 {
-                    for j in 0..2 {
-                        let block = -h * A[i][j] * &jac;
-                        let mut v = it.view_mut((i * s, j * s), (s, s));
-                        v += block;
-                    }
+        }
+        // The (q, p) form: the other sizes' solver, formed for every size so that the two
+        // forms can be checked against each other.
+        let mut jac = DMatrix::<f64>::zeros(2 * d, 2 * d);
+        jac.view_mut((0, d), (d, d)).copy_from(&minv);
+        jac.view_mut((d, 0), (d, d)).copy_from(&(-&k0));
+        jac.view_mut((d, d), (d, d)).copy_from(&(-(&dv * &minv)));
+        self.newton.clear();
+        for level in 0..=RETRY_LEVELS {
+            let h = self.substep(level);
+            let s = 2 * d;
+            let mut it = DMatrix::<f64>::identity(2 * s, 2 * s);
+            for i in 0..2 {
+                for j in 0..2 {
+                    let block = -h * A[i][j] * &jac;
+                    let mut v = it.view_mut((i * s, j * s), (s, s));
+                    v += block;
                 }
-                let inv = it.lu().try_inverse().ok_or(ModelError::NoConvergence {
-                    what: "Gauss-Legendre iteration matrix",
-                })?;
-                let mut flat = vec![0.0; 4 * s * s];
-                for r in 0..2 * s {
-                    for col in 0..2 * s {
-                        flat[col * 2 * s + r] = inv[(r, col)];
-                    }
-                }
-                self.newton.push(flat);
             }
+            let inv = it.lu().try_inverse().ok_or(ModelError::NoConvergence {
+                what: "Gauss-Legendre iteration matrix",
+            })?;
+            let mut flat = vec![0.0; 4 * s * s];
+            for r in 0..2 * s {
+                for col in 0..2 * s {
+                    flat[col * 2 * s + r] = inv[(r, col)];
+                }
+            }
+            self.newton.push(flat);
         }
         self.predictor_valid = false;
         self.live_valid = false;
@@ -1086,6 +1078,101 @@ fn two_rows(a: &mut [f64], r: usize, c: usize, n: usize) -> (&mut [f64], &[f64])
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::{ArmParams, Damping};
+
+    /// A model of `modes` with every dissipation on, its forces, an integrator at 1 ms and a
+    /// state after 0.3 s of 2 N·m from rest (hub turning, link bent and vibrating).
+    fn moving(modes: usize) -> (ReducedModel, DampingForces, Integrator, Vec<f64>) {
+        let model = ReducedModel::new(&ArmParams::default(), modes, 10).unwrap();
+        let damping = Damping {
+            link_damping_ratio: 0.02,
+            joint_damping: 0.05,
+            motor_friction: 0.01,
+        };
+        let forces = model.damping_forces(&damping).unwrap();
+        let mut integrator = Integrator::new(&model, &forces, 1e-3).unwrap();
+        let mut y = vec![0.0; 2 * model.dofs()];
+        for k in 0..300 {
+            integrator
+                .advance(&model, &forces, &mut y, 2.0, k as f64 * 1e-3)
+                .unwrap();
+        }
+        (model, forces, integrator, y)
+    }
+
+    #[test]
+    fn velocity_form_is_the_same_method_as_the_state_form() {
+        // Both stage solves converge to the same Gauss–Legendre solution: from the same
+        // state, 50 steps of the two agree to the solves' accumulated round-off (measured
+        // 1e-12–1.5e-10 of each block; the largest at 8 modes, where the (q, p) form needs
+        // ~18 iterations and stops on its rounding-floor rule), far closer than the same
+        // steps taken at a quarter of the sub-step, which move the state by the scheme's
+        // truncation error (measured 1.8e-9–2.4e-7).
+        for modes in [2, 4, 6, 8] {
+            let (model, forces, mut fast, y0) = moving(modes);
+            let mut general = fast.clone();
+            fast.invalidate_predictor();
+            general.invalidate_predictor();
+            let mut quarter =
+                Integrator::new(&model, &forces, 0.25e-3 / fast.base_substeps() as f64).unwrap();
+            let (mut ya, mut yb, mut yc) = (y0.clone(), y0.clone(), y0);
+            for k in 0..50 * fast.base_substeps() {
+                fast.substep_sized(&model, &forces, &mut ya, 0.5, 0)
+                    .unwrap();
+                general
+                    .substep_gl(&model, &forces, &mut yb, 0.5, 0)
+                    .unwrap();
+                for j in 0..4 {
+                    quarter
+                        .advance(&model, &forces, &mut yc, 0.5, (4 * k + j) as f64)
+                        .unwrap();
+                }
+            }
+            let d = model.dofs();
+            for (block, range) in [("q", 0..d), ("p", d..2 * d)] {
+                let scale = yb[range.clone()].iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                let worst = |y: &[f64]| {
+                    range
+                        .clone()
+                        .map(|i| (y[i] - yb[i]).abs() / scale)
+                        .fold(0.0f64, f64::max)
+                };
+                let (forms, truncation) = (worst(&ya), worst(&yc));
+                eprintln!(
+                    "{modes} modes, {block}: forms differ by {forms:.1e}, a quarter sub-step \
+                     moves it by {truncation:.1e}"
+                );
+                assert!(
+                    forms <= 5e-10 && forms < 0.1 * truncation,
+                    "{modes} modes, {block}: the forms differ by {forms:.1e} of the block, \
+                     a quarter sub-step by {truncation:.1e}"
+                );
+            }
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx2_build_gives_the_same_bits() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            eprintln!("no AVX2 on this CPU: nothing to compare");
+            return;
+        }
+        for modes in [2, 4, 6, 8] {
+            let (model, forces, integrator, y0) = moving(modes);
+            let (mut base, mut wide) = (integrator.clone(), integrator);
+            let (mut ya, mut yb) = (y0.clone(), y0);
+            for _ in 0..200 {
+                base.substep_sized(&model, &forces, &mut ya, 1.0, 0)
+                    .unwrap();
+                // SAFETY: AVX2 is present (checked above).
+                unsafe { wide.substep_avx2(&model, &forces, &mut yb, 1.0, 0) }.unwrap();
+            }
+            for (i, (a, b)) in ya.iter().zip(&yb).enumerate() {
+                assert_eq!(a.to_bits(), b.to_bits(), "{modes} modes: y[{i}] {a} vs {b}");
+            }
+        }
+    }
 
     #[test]
     fn fixed_size_inverse_is_the_inverse() {

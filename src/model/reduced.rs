@@ -1326,13 +1326,18 @@ impl ReducedModel {
         qdot: &mut [f64],
         w: &mut EvalWorkspace,
     ) -> Result<(), ModelError> {
-        let ok = match self.n {
-            2 => self.velocities_fixed::<2, 3>(q, p, qdot),
-            4 => self.velocities_fixed::<4, 5>(q, p, qdot),
-            6 => self.velocities_fixed::<6, 7>(q, p, qdot),
-            8 => self.velocities_fixed::<8, 9>(q, p, qdot),
-            _ => return self.velocities_general(q, p, qdot, w),
+        if !matches!(self.n, 2 | 4 | 6 | 8) {
+            return self.velocities_general(q, p, qdot, w);
+        }
+        #[cfg(target_arch = "x86_64")]
+        let ok = if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            unsafe { self.velocities_avx2(q, p, qdot) }
+        } else {
+            self.velocities_sized(q, p, qdot)
         };
+        #[cfg(not(target_arch = "x86_64"))]
+        let ok = self.velocities_sized(q, p, qdot);
         if ok {
             Ok(())
         } else {
@@ -1340,6 +1345,25 @@ impl ReducedModel {
                 what: "mass matrix M(q)",
                 pivot: 0,
             })
+        }
+    }
+
+    /// [`ReducedModel::velocities_sized`] compiled for AVX2 (the same source, bit-identical).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn velocities_avx2(&self, q: &[f64], p: &[f64], qdot: &mut [f64]) -> bool {
+        self.velocities_sized(q, p, qdot)
+    }
+
+    /// Dispatch of [`ReducedModel::velocities_fixed`] on the compiled sizes.
+    #[inline(always)]
+    fn velocities_sized(&self, q: &[f64], p: &[f64], qdot: &mut [f64]) -> bool {
+        match self.n {
+            2 => self.velocities_fixed::<2, 3>(q, p, qdot),
+            4 => self.velocities_fixed::<4, 5>(q, p, qdot),
+            6 => self.velocities_fixed::<6, 7>(q, p, qdot),
+            8 => self.velocities_fixed::<8, 9>(q, p, qdot),
+            _ => unreachable!("velocities_sized is called for the compiled sizes only"),
         }
     }
 
