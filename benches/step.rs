@@ -56,13 +56,28 @@
 //! state messages built and CDR-serialized) 3.25 µs, so the loop thread's own work per 1 kHz
 //! tick is 0.33 % of the period; the rest of the node's CPU is the middleware.
 //!
-//! The 1e6 steps/s target at 4 modes is still missed: each step is an implicit Gauss–Legendre
-//! solve converged to round-off (≈ 6.3 simplified-Newton iterations, 2 model evaluations of
-//! ≈ 1.3k instructions each, a 24 × 24 matrix-vector product, plus a Jacobian refresh every
-//! ≈ 25 steps). The iteration count is set by the contraction rate, ≈ 0.003 right after a
-//! refresh and ≈ 0.1 twenty steps later; refreshing more often costs more than it saves
-//! (see the integrator's module doc). 8 modes also pay 3 sub-steps (`hω ≤ 0.6` for the
-//! 216 Hz mode) and a 40 × 40 iteration matrix.
+//! 2026-12-18, the stage solve in the velocity form (no factorisation per evaluation, a
+//! `2d`-unknown Newton system, each stage's correction scaled by its own mass matrix, a cubic
+//! predictor; see the integrator's module doc). Criterion medians, the binaries before and
+//! after run back to back twice on an otherwise idle machine:
+//!
+//! | modes | iterations per step | refreshes per 1000 steps | before | after |
+//! |---|---|---|---|---|
+//! | 2 | 6.20 → 3.31 | 20 → 0 | 1.09, 1.08 µs | 450, 465 ns |
+//! | 4 | 6.31 → 3.76 | 41 → 0 | 2.91, 2.93 µs | 1.43, 1.45 µs |
+//! | 8 | 18.06 → 12.52 | 21 → 8 | 50.6, 55.3 µs | 34.6, 35.0 µs |
+//!
+//! The outputs' `q̇ = M⁻¹p` on the AVX2 build as well: 4 modes 1.416 → 1.39 µs. With it,
+//! `scripts/bench --no-rt`: 1.42 µs per step at 4 modes (7.1e5 steps/s), 92× the numpy
+//! fixed-step RK4 loop; `node_tick` 1.76 µs; `simulate --duration 60` 0.09–0.13 s.
+//!
+//! The 1e6 steps/s target at 4 modes is still missed. One model evaluation costs 46 ns on its
+//! own (throughput; 7.5 per step, 0.35 µs); the rest of the step is the iteration's dependent
+//! chain. Tried and measured slower: the correction `N R` with two or four partial sums
+//! (1.44 → 1.59–1.78 µs), the stage inverse mass matrices formed explicitly instead of two
+//! triangular solves, the error loops unrolled by hand (no change). A Jacobian refresh
+//! whenever a step needs more than 3 iterations lowers them to 3.30 but costs ≈ 2 µs each
+//! (301 per 1000 steps).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use sff_twin::config::Config;
