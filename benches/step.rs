@@ -71,8 +71,15 @@
 //! `scripts/bench --no-rt`: 1.42 µs per step at 4 modes (7.1e5 steps/s), 92× the numpy
 //! fixed-step RK4 loop; `node_tick` 1.76 µs; `simulate --duration 60` 0.09–0.13 s.
 //!
-//! The 1e6 steps/s target at 4 modes is still missed. One model evaluation costs 46 ns on its
-//! own (throughput; 7.5 per step, 0.35 µs); the rest of the step is the iteration's dependent
+//! The quartic tensor on index pairs (`Y` and the quartic force's `B` each a 10 × 10 sum of
+//! scaled rows at 4 modes instead of the 4⁴ contraction and its two follow-ups), back to back
+//! twice against the build before: 2 modes 461, 458 → 464, 458 ns; 4 modes 1.66, 1.42 →
+//! 1.30, 1.29 µs; 8 modes 34.3, 37.8 → 21.1, 21.2 µs. `scripts/bench --no-rt` after it:
+//! 1.33 µs at 4 modes (7.5e5 steps/s), 92× the numpy loop (122 µs that run), `node_tick`
+//! 1.57 µs.
+//!
+//! The 1e6 steps/s target at 4 modes is still missed. One model evaluation cost 46 ns on its
+//! own (before the pair form) (throughput; 7.5 per step, 0.35 µs); the rest of the step is the iteration's dependent
 //! chain. Tried and measured slower: the correction `N R` with two or four partial sums
 //! (1.44 → 1.59–1.78 µs), the stage inverse mass matrices formed explicitly instead of two
 //! triangular solves, the error loops unrolled by hand (no change). A Jacobian refresh

@@ -49,13 +49,16 @@
 //!
 //! # Evaluation cost
 //! For the compiled sizes (`n` = 2, 4, 6, 8) the equations of motion are evaluated on stack
-//! arrays of fixed size: `Q4` is stored a second time with its contracted index first, so
-//! that `R_ijk = Σ_l Q4_ijkl z_l` is a sum of `n` contiguous blocks scaled by `z_l`; the
-//! quartic part of `M_zz` is `Y_ak = Σ_j R_ajk z_j = ∫ρ (Az)_a (Az)_k`, and the `Hz` of
-//! `M_θθ` is `Y z` (both from the same contraction); every further contraction is a sum of
-//! scaled rows, and the `(n+1)²` Cholesky factorisation is unrolled. The `n⁴` work is the
-//! first contraction only (256 multiply-adds at 4 modes). With AVX2 present the same source
-//! is compiled for 4-wide vectors, bit-identical (no fused multiply-add).
+//! arrays of fixed size, and the quartic tensor enters through its two contractions with two
+//! vectors, each on index pairs `j ≤ l` (`P = n(n+1)/2` of them, 10 at 4 modes), both
+//! symmetric in their free pair: the quartic part of `M_zz`,
+//! `Y_ak = Σ_jl Q4_ajkl z_j z_l = ∫ρ (Az)_a (Az)_k`, and the `B_ia = Σ_jl Q4_iajl ż_j z_l`
+//! of the quartic force `½ żᵀ ∂Y/∂z_a ż = Σ_i ż_i B_ia`, each a sum of `P` rows of `P`
+//! scaled by a pair product (2 × 100 multiply-adds at 4 modes, against 256 + 64 + 64 for the
+//! contraction with one vector and its two follow-ups). The `Hz` of `M_θθ` is `Y z`; every
+//! further contraction is a sum of scaled rows, and the `(n+1)²` Cholesky factorisation is
+//! unrolled. With AVX2 present the same source is compiled for 4-wide vectors,
+//! bit-identical (no fused multiply-add).
 
 use nalgebra::{DMatrix, DVector};
 
@@ -292,13 +295,14 @@ pub(crate) fn cholesky_solve(l: &[f64], n: usize, b: &mut [f64]) {
     }
 }
 
-/// What [`ReducedModel::contract_fixed`] returns: `(M, R, Sz, Y)`.
-type Contractions<const N: usize, const N1: usize> = (
-    [[f64; N1]; N1],
-    [[[f64; N]; N]; N],
-    [[f64; N]; N],
-    [[f64; N]; N],
-);
+/// What [`ReducedModel::contract_fixed`] returns: `(M, Sz, Y)`.
+type Contractions<const N: usize, const N1: usize> =
+    ([[f64; N1]; N1], [[f64; N]; N], [[f64; N]; N]);
+
+/// Number of index pairs `j ≤ l` of `n` coordinates.
+const fn pairs(n: usize) -> usize {
+    n * (n + 1) / 2
+}
 
 /// Cholesky factor `A = L Lᵀ` of a symmetric positive definite matrix of compile-time size
 /// `M`, with the reciprocals of its diagonal (so that a solve has no division).
@@ -484,9 +488,13 @@ pub struct ReducedModel {
     kz: Vec<f64>,
     s3: Vec<f64>,
     q4: Vec<f64>,
-    /// `Q4` re-laid for the compiled sizes (empty otherwise): index `((l·n + k)·n + i)·n + j`
-    /// holds `Q4_ijkl`, so `R_ijk = Σ_l Q4_ijkl z_l` is a sum of `n` contiguous `n³` blocks.
-    q4_by_last: Vec<f64>,
+    /// `Q4` on index pairs for the compiled sizes (empty otherwise), `P = n(n+1)/2` pairs
+    /// `j ≤ l` in the order `(0,0), (0,1), …, (1,1), …`, row `q` (a pair `(j,l)`) then column
+    /// `p` (a pair `(a,k)`): `Y_ak = Σ_jl Q4_ajkl z_j z_l = Σ_q y_pairs[q][p] (z_j z_l)`.
+    y_pairs: Vec<f64>,
+    /// The same for `B_ia = Σ_jl Q4_iajl ż_j z_l = Σ_q b_pairs[q][p] w_q`, with
+    /// `w_q = ż_j z_l + ż_l z_j` (`j < l`), `ż_j z_j` (`j = l`).
+    b_pairs: Vec<f64>,
     tip_w: Vec<f64>,
     tip_slope: Vec<f64>,
     tip_a: Vec<f64>,
@@ -714,17 +722,22 @@ impl ReducedModel {
         let (clamped_omega, clamped_vectors) =
             generalized_eigen(&kz_m, &mj_m, "link mass matrix of the modal basis")?;
         let clamped_omega = clamped_omega.iter().map(|w2| w2.max(0.0).sqrt()).collect();
-        let mut q4_by_last = Vec::new();
+        let (mut y_pairs, mut b_pairs) = (Vec::new(), Vec::new());
         if matches!(n, 2 | 4 | 6 | 8) {
-            q4_by_last = vec![0.0; n2 * n2];
-            for i in 0..n {
-                for j in 0..n {
-                    for k in 0..n {
-                        for l in 0..n {
-                            q4_by_last[((l * n + k) * n + i) * n + j] =
-                                q4[((i * n + j) * n + k) * n + l];
-                        }
-                    }
+            let np = pairs(n);
+            let list: Vec<(usize, usize)> =
+                (0..n).flat_map(|j| (j..n).map(move |l| (j, l))).collect();
+            let q4_at = |i: usize, j: usize, k: usize, l: usize| q4[((i * n + j) * n + k) * n + l];
+            y_pairs = vec![0.0; np * np];
+            b_pairs = vec![0.0; np * np];
+            for (q, &(j, l)) in list.iter().enumerate() {
+                for (p, &(a, k)) in list.iter().enumerate() {
+                    y_pairs[q * np + p] = if j == l {
+                        q4_at(a, j, k, l)
+                    } else {
+                        q4_at(a, j, k, l) + q4_at(a, l, k, j)
+                    };
+                    b_pairs[q * np + p] = q4_at(a, k, j, l);
                 }
             }
         }
@@ -743,7 +756,8 @@ impl ReducedModel {
             kz,
             s3,
             q4,
-            q4_by_last,
+            y_pairs,
+            b_pairs,
             tip_w,
             tip_slope,
             tip_a,
@@ -1008,37 +1022,47 @@ impl ReducedModel {
     /// The contractions of the quartic and cubic tensors with `z` and the arm mass matrix
     /// `M(z)` (index 0 = θ), for a size `N` (`N1 = N + 1`) known at compile time: every array
     /// on the stack, every loop of fixed length, and each contraction written as a sum of
-    /// contiguous rows scaled by one coordinate, so that it vectorises.
+    /// contiguous rows scaled by one coordinate (or one product of two), so that it
+    /// vectorises.
     ///
-    /// Returns `(M, R, Sz, Y)` with `R[k][i][j] = R_ijk = Σ_l Q4_ijkl z_l` (symmetric in
-    /// `i, j`), `Sz[k][j] = Σ_m S_kjm z_m` and `Y[k][a] = Σ_j R_ajk z_j`
-    /// (`= ∫ρ (Az)_a (Az)_k`, the quartic part of `M_zz`).
+    /// Returns `(M, Sz, Y)` with `Sz[k][j] = Σ_m S_kjm z_m` and
+    /// `Y[k][a] = Σ_jl Q4_ajkl z_j z_l` (`= ∫ρ (Az)_a (Az)_k`, the quartic part of `M_zz`,
+    /// symmetric), from the pair form of `Q4`.
     #[inline(always)]
     fn contract_fixed<const N: usize, const N1: usize>(&self, z: &[f64; N]) -> Contractions<N, N1> {
         debug_assert_eq!(N1, N + 1);
         debug_assert_eq!(self.n, N);
-        let q4 = &self.q4_by_last[..N * N * N * N];
+        let np = pairs(N);
+        let y_pairs = &self.y_pairs[..np * np];
         let s3 = &self.s3[..N * N * N];
         let mwg = &self.mwg[..N * N];
         let mj = &self.mj[..N * N];
         let c = &self.c[..N];
-        let mut r = [[[0.0f64; N]; N]; N];
-        for (l, block) in q4.chunks_exact(N * N * N).enumerate() {
-            let zl = z[l];
-            for (rk, bk) in r.iter_mut().zip(block.chunks_exact(N * N)) {
-                for (rki, bki) in rk.iter_mut().zip(bk.chunks_exact(N)) {
-                    for (x, b) in rki.iter_mut().zip(bki) {
-                        *x += zl * b;
+        // Y = Σ_q (z_j z_l) y_pairs[q], a sum of scaled rows over the pairs q = (j, l), j ≤ l;
+        // the N² buffers below hold the P ≤ N² pair values first.
+        let mut y_pair = [[0.0f64; N]; N];
+        {
+            let out = &mut y_pair.as_flattened_mut()[..np];
+            let mut q = 0;
+            for j in 0..N {
+                for l in j..N {
+                    let zz = z[j] * z[l];
+                    for (x, b) in out.iter_mut().zip(&y_pairs[q * np..(q + 1) * np]) {
+                        *x += zz * b;
                     }
+                    q += 1;
                 }
             }
         }
-        // Y[k][a] = Σ_j R_ajk z_j = Σ_j z_j R[k][j][a] (R[k] symmetric).
         let mut y = [[0.0f64; N]; N];
-        for (yk, rk) in y.iter_mut().zip(&r) {
-            for (rkj, zj) in rk.iter().zip(z) {
-                for (x, b) in yk.iter_mut().zip(rkj) {
-                    *x += zj * b;
+        {
+            let flat = y_pair.as_flattened();
+            let mut p = 0;
+            for a in 0..N {
+                for k in a..N {
+                    y[a][k] = flat[p];
+                    y[k][a] = flat[p];
+                    p += 1;
                 }
             }
         }
@@ -1079,7 +1103,7 @@ impl ReducedModel {
                 m[1 + i][1 + j] = mj[i * N + j] + y[j][i];
             }
         }
-        (m, r, sz, y)
+        (m, sz, y)
     }
 
     /// [`ReducedModel::derivatives`] for a size `N` (`N1 = N + 1`) known at compile time, on
@@ -1100,7 +1124,7 @@ impl ReducedModel {
         let pdot = &mut pdot[..N + 2];
         let mut z = [0.0f64; N];
         z.copy_from_slice(&q[2..]);
-        let (m, r, sz, y) = self.contract_fixed::<N, N1>(&z);
+        let (m, sz, y) = self.contract_fixed::<N, N1>(&z);
         let mut v = [0.0f64; N1];
         v.copy_from_slice(&p[1..]);
         if !cholesky_solve_fixed(&m, &mut v) {
@@ -1110,7 +1134,7 @@ impl ReducedModel {
         qdot[0] = thm_dot;
         qdot[1..].copy_from_slice(&v);
         let dissipated =
-            self.forces_fixed::<N, N1>(q, &z, thm_dot, &v, &r, &sz, &y, torque, forces, pdot);
+            self.forces_fixed::<N, N1>(q, &z, thm_dot, &v, &sz, &y, torque, forces, pdot);
         Some(Powers { dissipated })
     }
 
@@ -1134,7 +1158,7 @@ impl ReducedModel {
         let p = &mut p[..N + 2];
         let mut z = [0.0f64; N];
         z.copy_from_slice(&q[2..]);
-        let (m, r, sz, y) = self.contract_fixed::<N, N1>(&z);
+        let (m, sz, y) = self.contract_fixed::<N, N1>(&z);
         let mut v = [0.0f64; N1];
         v.copy_from_slice(&qdot[1..]);
         p[0] = self.arm.motor_inertia * qdot[0];
@@ -1146,7 +1170,7 @@ impl ReducedModel {
             *pi = s;
         }
         let dissipated =
-            self.forces_fixed::<N, N1>(q, &z, qdot[0], &v, &r, &sz, &y, torque, forces, pdot);
+            self.forces_fixed::<N, N1>(q, &z, qdot[0], &v, &sz, &y, torque, forces, pdot);
         (dissipated, m)
     }
 
@@ -1172,7 +1196,6 @@ impl ReducedModel {
         z: &[f64; N],
         thm_dot: f64,
         v: &[f64; N1],
-        r: &[[[f64; N]; N]; N],
         sz: &[[f64; N]; N],
         y: &[[f64; N]; N],
         torque: f64,
@@ -1193,20 +1216,47 @@ impl ReducedModel {
         pdot[0] = torque - spring - joint - motor;
         pdot[1] = spring + joint;
         let mut dissipated = joint * rel + motor * thm_dot;
-        // ½ żᵀ ∂Y/∂z_a ż = Σ_i ż_i Σ_j R_iaj ż_j = Σ_j ż_j Σ_i ż_i R[j][i][a];
+        // ½ żᵀ ∂Y/∂z_a ż = Σ_ijl Q4_iajl ż_i ż_j z_l = Σ_i ż_i B_ia, B = Σ_q w_q b_pairs[q]
+        // over the pairs q = (j, l), j ≤ l (w_q = ż_j z_l + ż_l z_j, or ż_j z_j);
         // θ̇ ż·∂M_θz/∂z_a = 2θ̇ Σ_k ż_k Sz[k][a].
+        let np = pairs(N);
+        let b_pairs = &self.b_pairs[..np * np];
+        let mut b_pair = [[0.0f64; N]; N];
+        {
+            let out = &mut b_pair.as_flattened_mut()[..np];
+            let mut q = 0;
+            for j in 0..N {
+                for l in j..N {
+                    let w = if j == l {
+                        zd[j] * z[j]
+                    } else {
+                        zd[j] * z[l] + zd[l] * z[j]
+                    };
+                    for (x, b) in out.iter_mut().zip(&b_pairs[q * np..(q + 1) * np]) {
+                        *x += w * b;
+                    }
+                    q += 1;
+                }
+            }
+        }
+        let mut bm = [[0.0f64; N]; N];
+        {
+            let flat = b_pair.as_flattened();
+            let mut p = 0;
+            for i in 0..N {
+                for a in i..N {
+                    bm[i][a] = flat[p];
+                    bm[a][i] = flat[p];
+                    p += 1;
+                }
+            }
+        }
         let mut quartic = [0.0f64; N];
         let mut coriolis = [0.0f64; N];
         for j in 0..N {
-            let mut t = [0.0f64; N];
-            for (rji, zdi) in r[j].iter().zip(&zd) {
-                for (x, b) in t.iter_mut().zip(rji) {
-                    *x += zdi * b;
-                }
-            }
             let zdj = zd[j];
             for a in 0..N {
-                quartic[a] += zdj * t[a];
+                quartic[a] += zdj * bm[j][a];
                 coriolis[a] += zdj * sz[j][a];
             }
         }
@@ -1378,7 +1428,7 @@ impl ReducedModel {
     ) -> bool {
         let mut z = [0.0f64; N];
         z.copy_from_slice(&q[2..N + 2]);
-        let (m, _, _, _) = self.contract_fixed::<N, N1>(&z);
+        let (m, _, _) = self.contract_fixed::<N, N1>(&z);
         let mut v = [0.0f64; N1];
         v.copy_from_slice(&p[1..N + 2]);
         if !cholesky_solve_fixed(&m, &mut v) {
