@@ -170,6 +170,10 @@ fn one_shot_torque_reaches_a_running_twin() {
     assert!(twin.is_running(), "the twin must still run");
 }
 
+/// The same thin margin as the running twin's (its doc above), met so far: 100/100 at full size
+/// on 2026-12-18 (median 19 ms, max 117 ms) on an idle machine; one CI run that day lost one
+/// of its 20 trials (19/20, the others median 23 ms, max 89 ms), the next CI run and the
+/// full-size run after it lost none.
 #[test]
 fn one_shot_torque_reaches_a_fresh_twin() {
     let Some(rclpy) = ensure_rclpy() else { return };
