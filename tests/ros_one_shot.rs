@@ -42,12 +42,15 @@ const APPLIED_WITHIN_S: f64 = 1.0;
 /// Fresh-process `set_torque` calls.
 const SERVICE_TRIALS: usize = 5;
 
-/// Warm and cold trial counts: the CI counts, or the full ones under `SFF_TWIN_LONG=1`.
+/// Warm and cold trial counts: the CI counts, or the full ones under `SFF_TWIN_LONG=1`. The
+/// cold count is 100 in CI as well (about 90 s): with fewer trials a 99 % bound means no miss
+/// at all, which a delivery rate just above 99 % fails by chance (20 trials: 1 run in 5 at
+/// 99 %); 100 trials test the bound itself.
 fn trial_counts() -> (usize, usize) {
     if std::env::var("SFF_TWIN_LONG").is_ok_and(|v| v == "1") {
         (200, 100)
     } else {
-        (100, 20)
+        (100, 100)
     }
 }
 
@@ -170,10 +173,9 @@ fn one_shot_torque_reaches_a_running_twin() {
     assert!(twin.is_running(), "the twin must still run");
 }
 
-/// The same thin margin as the running twin's (its doc above), met so far: 100/100 at full size
-/// on 2026-12-18 (median 19 ms, max 117 ms) on an idle machine; one CI run that day lost one
-/// of its 20 trials (19/20, the others median 23 ms, max 89 ms), the next CI run and the
-/// full-size run after it lost none.
+/// The same thin margin as the running twin's (its doc above), met so far: 100/100 on
+/// 2026-12-18 (median 19 ms, max 117 ms) on an idle machine; a CI run that day with 20 trials
+/// lost one (19/20, the others median 23 ms, max 89 ms), the next CI run lost none.
 #[test]
 fn one_shot_torque_reaches_a_fresh_twin() {
     let Some(rclpy) = ensure_rclpy() else { return };
