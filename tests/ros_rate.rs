@@ -108,8 +108,11 @@ fn number(v: &Value, path: &[&str]) -> f64 {
         .unwrap_or_else(|| panic!("{} missing: {v}", path.join(".")))
 }
 
-/// Rate and stamps as `rate.py` received them; its gaps too when `judge_gaps`.
-fn check_rclpy(stats: &Value, rate_hz: f64, judge_gaps: bool) {
+/// Rate and stamps as `rate.py` received them; its gaps too when `judge_gaps`: none over
+/// [`MAX_GAP_PERIODS`] periods beyond `machine_stall_s`, the longest machine stall that
+/// covered a long gap at the Rust subscriber over the same window (zero when it saw none; an
+/// rclpy subscriber has no stall watch of its own, and a stall of the machine delays both).
+fn check_rclpy(stats: &Value, rate_hz: f64, judge_gaps: bool, machine_stall_s: f64) {
     let num = |k: &str| number(stats, &[k]);
     let period = 1.0 / rate_hz;
     let rate = num("rate_hz");
@@ -125,11 +128,12 @@ fn check_rclpy(stats: &Value, rate_hz: f64, judge_gaps: bool) {
     );
     if judge_gaps {
         assert!(
-            num("max_gap_s") <= MAX_GAP_PERIODS * period,
+            num("max_gap_s") <= MAX_GAP_PERIODS * period + machine_stall_s,
             "rclpy: a gap of {:.3} ms between messages, more than {MAX_GAP_PERIODS} periods \
-             of {:.3} ms: {stats}",
+             of {:.3} ms and the {:.3} ms the machine stalled: {stats}",
             num("max_gap_s") * 1e3,
-            period * 1e3
+            period * 1e3,
+            machine_stall_s * 1e3
         );
     }
     assert_eq!(
@@ -143,6 +147,17 @@ fn check_rclpy(stats: &Value, rate_hz: f64, judge_gaps: bool) {
             && (num("stamp_p50_gap_s") - period).abs() < 1e-6,
         "rclpy: stamp gaps must all be one period ({period} s): {stats}"
     );
+}
+
+/// The longest machine stall that covered a long gap at the Rust subscriber, in s.
+fn explained_stall(report: &Value) -> f64 {
+    report["long_gaps"]
+        .as_array()
+        .expect("long_gaps")
+        .iter()
+        .filter(|g| g["explained_by_machine"] == true)
+        .map(|g| number(g, &["machine_stalled_s"]))
+        .fold(0.0, f64::max)
 }
 
 /// Rate, stamps and gaps as the Rust subscriber received them.
@@ -186,7 +201,7 @@ fn joint_states_at_200_hz() {
     let Some((stats, report)) = measure(200.0, &[]) else {
         return;
     };
-    check_rclpy(&stats, 200.0, true);
+    check_rclpy(&stats, 200.0, true, explained_stall(&report));
     check_rust(&report, 200.0);
 }
 
@@ -201,7 +216,7 @@ fn joint_states_at_1_khz() {
     let Some((stats, report)) = measure(1000.0, &["-p", "sim.publish_rate_hz:=1000"]) else {
         return;
     };
-    check_rclpy(&stats, 1000.0, false);
+    check_rclpy(&stats, 1000.0, false, explained_stall(&report));
     check_rust(&report, 1000.0);
 }
 
