@@ -304,6 +304,41 @@ const fn pairs(n: usize) -> usize {
     n * (n + 1) / 2
 }
 
+/// `Σ_q w(j, l) table[q]` over the index pairs `q = (j, l)`, `j ≤ l` (row `q` of the
+/// `P × P` `table`, `P = N(N+1)/2`, a sum of scaled rows), unpacked from its pair entries
+/// into the symmetric `N × N` matrix it stands for.
+#[inline(always)]
+fn pair_contract<const N: usize>(table: &[f64], w: impl Fn(usize, usize) -> f64) -> [[f64; N]; N] {
+    let np = pairs(N);
+    let table = &table[..np * np];
+    // The N² buffer holds the P ≤ N² pair values first.
+    let mut packed = [[0.0f64; N]; N];
+    {
+        let out = &mut packed.as_flattened_mut()[..np];
+        let mut q = 0;
+        for j in 0..N {
+            for l in j..N {
+                let wq = w(j, l);
+                for (x, b) in out.iter_mut().zip(&table[q * np..(q + 1) * np]) {
+                    *x += wq * b;
+                }
+                q += 1;
+            }
+        }
+    }
+    let flat = packed.as_flattened();
+    let mut m = [[0.0f64; N]; N];
+    let mut p = 0;
+    for a in 0..N {
+        for k in a..N {
+            m[a][k] = flat[p];
+            m[k][a] = flat[p];
+            p += 1;
+        }
+    }
+    m
+}
+
 /// Cholesky factor `A = L Lᵀ` of a symmetric positive definite matrix of compile-time size
 /// `M`, with the reciprocals of its diagonal (so that a solve has no division).
 #[derive(Debug, Clone, Copy)]
@@ -1032,40 +1067,12 @@ impl ReducedModel {
     fn contract_fixed<const N: usize, const N1: usize>(&self, z: &[f64; N]) -> Contractions<N, N1> {
         debug_assert_eq!(N1, N + 1);
         debug_assert_eq!(self.n, N);
-        let np = pairs(N);
-        let y_pairs = &self.y_pairs[..np * np];
         let s3 = &self.s3[..N * N * N];
         let mwg = &self.mwg[..N * N];
         let mj = &self.mj[..N * N];
         let c = &self.c[..N];
-        // Y = Σ_q (z_j z_l) y_pairs[q], a sum of scaled rows over the pairs q = (j, l), j ≤ l;
-        // the N² buffers below hold the P ≤ N² pair values first.
-        let mut y_pair = [[0.0f64; N]; N];
-        {
-            let out = &mut y_pair.as_flattened_mut()[..np];
-            let mut q = 0;
-            for j in 0..N {
-                for l in j..N {
-                    let zz = z[j] * z[l];
-                    for (x, b) in out.iter_mut().zip(&y_pairs[q * np..(q + 1) * np]) {
-                        *x += zz * b;
-                    }
-                    q += 1;
-                }
-            }
-        }
-        let mut y = [[0.0f64; N]; N];
-        {
-            let flat = y_pair.as_flattened();
-            let mut p = 0;
-            for a in 0..N {
-                for k in a..N {
-                    y[a][k] = flat[p];
-                    y[k][a] = flat[p];
-                    p += 1;
-                }
-            }
-        }
+        // Y = Σ_q (z_j z_l) y_pairs[q] over the pairs q = (j, l), j ≤ l.
+        let y = pair_contract::<N>(&self.y_pairs, |j, l| z[j] * z[l]);
         // Sz[k][j] = Σ_m S_kjm z_m = Σ_m z_m S_kmj (S symmetric in its last two indices).
         let mut sz = [[0.0f64; N]; N];
         for (szk, sk) in sz.iter_mut().zip(s3.chunks_exact(N * N)) {
@@ -1219,38 +1226,13 @@ impl ReducedModel {
         // ½ żᵀ ∂Y/∂z_a ż = Σ_ijl Q4_iajl ż_i ż_j z_l = Σ_i ż_i B_ia, B = Σ_q w_q b_pairs[q]
         // over the pairs q = (j, l), j ≤ l (w_q = ż_j z_l + ż_l z_j, or ż_j z_j);
         // θ̇ ż·∂M_θz/∂z_a = 2θ̇ Σ_k ż_k Sz[k][a].
-        let np = pairs(N);
-        let b_pairs = &self.b_pairs[..np * np];
-        let mut b_pair = [[0.0f64; N]; N];
-        {
-            let out = &mut b_pair.as_flattened_mut()[..np];
-            let mut q = 0;
-            for j in 0..N {
-                for l in j..N {
-                    let w = if j == l {
-                        zd[j] * z[j]
-                    } else {
-                        zd[j] * z[l] + zd[l] * z[j]
-                    };
-                    for (x, b) in out.iter_mut().zip(&b_pairs[q * np..(q + 1) * np]) {
-                        *x += w * b;
-                    }
-                    q += 1;
-                }
+        let bm = pair_contract::<N>(&self.b_pairs, |j, l| {
+            if j == l {
+                zd[j] * z[j]
+            } else {
+                zd[j] * z[l] + zd[l] * z[j]
             }
-        }
-        let mut bm = [[0.0f64; N]; N];
-        {
-            let flat = b_pair.as_flattened();
-            let mut p = 0;
-            for i in 0..N {
-                for a in i..N {
-                    bm[i][a] = flat[p];
-                    bm[a][i] = flat[p];
-                    p += 1;
-                }
-            }
-        }
+        });
         let mut quartic = [0.0f64; N];
         let mut coriolis = [0.0f64; N];
         for j in 0..N {
