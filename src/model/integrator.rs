@@ -73,7 +73,7 @@
 use nalgebra::DMatrix;
 
 use crate::model::ModelError;
-use crate::model::reduced::{CholeskyFixed, DampingForces, EvalWorkspace, ReducedModel};
+use crate::model::reduced::{DampingForces, EvalWorkspace, LdltFixed, ReducedModel};
 
 /// `√3/6`.
 const SQRT3_6: f64 = 0.288_675_134_594_812_9;
@@ -565,7 +565,7 @@ impl Integrator {
                 }
             }
         } else {
-            let fac = CholeskyFixed::<N1>::new(model.arm_mass_fixed::<N, N1>(&q0))?;
+            let fac = LdltFixed::<N1>::new(model.arm_mass_fixed::<N, N1>(&q0))?;
             let mut v0 = p0;
             v0[0] *= inv_jm;
             fac.solve(&mut v0[1..]);
@@ -579,7 +579,7 @@ impl Integrator {
         let mut y_scale = [f64::MIN_POSITIVE; BLOCKS];
         for (b, &(lo, hi)) in bounds.iter().enumerate() {
             for r in lo..hi {
-                y_scale[b] = y_scale[b].max(y[r].abs());
+                y_scale[b] = max_finite(y_scale[b], y[r].abs());
             }
         }
         let newton = if level == 0 && self.live_valid {
@@ -591,9 +591,9 @@ impl Integrator {
         // Forces at the last evaluated stages; each stage's mass matrix at the first
         // (predicted) stage values, factored: what its corrections are scaled by.
         let mut g = [0.0f64; S];
-        let mut facs = [CholeskyFixed::<N1> {
+        let mut facs = [LdltFixed::<N1> {
             l: [[0.0; N1]; N1],
-            inv: [0.0; N1],
+            inv_d: [0.0; N1],
         }; 2];
         let mut diss = [0.0; 2];
         let mut last_err = f64::INFINITY;
@@ -624,7 +624,7 @@ impl Integrator {
                 );
                 diss[i] = d;
                 if iterations == 1 {
-                    facs[i] = CholeskyFixed::<N1>::new(m)?;
+                    facs[i] = LdltFixed::<N1>::new(m)?;
                 }
             }
             // Rᵢ = M(Qᵢ)Vᵢ − p₀ − h Σⱼ aᵢⱼ g(Qⱼ, Vⱼ), and the momentum increments h Σⱼ aᵢⱼ gⱼ.
@@ -657,29 +657,29 @@ impl Integrator {
             }
             // Block-wise relative size of the stage error: for q the correction of Zᵢ it
             // makes, h Σⱼ aᵢⱼ ΔVⱼ; for p the residual (the stage momenta's disagreement).
+            // Row r of y first takes the larger of its two stages' (error, increment).
+            let mut row_err = [0.0f64; S];
+            let mut row_inc = [0.0f64; S];
+            let mut dv_sum = 0.0;
+            for j in 0..D {
+                let (d0, d1) = (dv[j], dv[D + j]);
+                dv_sum += d0 + d1;
+                let (e0, e1) = (a00 * d0 + a01 * d1, a10 * d0 + a11 * d1);
+                row_err[j] = max_finite(e0.abs(), e1.abs());
+                row_inc[j] = max_finite(zq[j].abs(), zq[D + j].abs());
+                row_err[D + j] = max_finite(res[j].abs(), res[D + j].abs());
+                row_inc[D + j] = max_finite(zp[j].abs(), zp[D + j].abs());
+            }
             let mut err: f64 = 0.0;
             for (b, &(lo, hi)) in bounds.iter().enumerate() {
                 let (mut num, mut den) = (0.0f64, y_scale[b]);
-                for stage in 0..2 {
-                    for r in lo..hi {
-                        let (e, z) = if r < D {
-                            let (d0, d1) = (dv[r], dv[D + r]);
-                            let dz = if stage == 0 {
-                                a00 * d0 + a01 * d1
-                            } else {
-                                a10 * d0 + a11 * d1
-                            };
-                            (dz, zq[stage * D + r])
-                        } else {
-                            (res[stage * D + r - D], zp[stage * D + r - D])
-                        };
-                        num = num.max(e.abs());
-                        den = den.max(z.abs());
-                    }
+                for r in lo..hi {
+                    num = max_finite(num, row_err[r]);
+                    den = max_finite(den, row_inc[r]);
                 }
-                err = err.max(num / den);
+                err = max_finite(err, num / den);
             }
-            if !err.is_finite() {
+            if !(err.is_finite() && dv_sum.is_finite()) {
                 return None;
             }
             for r in 0..S {
@@ -726,7 +726,7 @@ impl Integrator {
         forces: &DampingForces,
         y: &[f64; S],
         torque: f64,
-        fac: &CholeskyFixed<N1>,
+        fac: &LdltFixed<N1>,
     ) {
         self.live_valid = false;
         let inv_jm = 1.0 / model.arm().motor_inertia;
@@ -995,12 +995,20 @@ fn velocity_iteration_matrix(d: usize, h: f64, p: &[f64], c: &[f64], g: &[f64], 
     }
 }
 
+/// The larger of `a` and `b`, one instruction: for the stage error measures, whose inputs
+/// are finite (the residual is checked before, the correction after).
+/// Unlike `f64::max` it does not skip a NaN in `b` (it returns it), nor propagate one in `a`.
+#[inline(always)]
+fn max_finite(a: f64, b: f64) -> f64 {
+    if a > b { a } else { b }
+}
+
 /// The stopping rule of the stage solve (see the module docs): the correction `err` of
 /// iteration `iterations` is at round-off, or the error it leaves under linear convergence at
 /// the observed rate `θ = err/last_err` (at most `err·θ/(1 − θ)`, the standard
 /// simplified-Newton estimate) is, or it stopped decreasing at the rounding floor of a tiny
 /// block.
-#[inline]
+#[inline(always)]
 fn stage_solve_converged(err: f64, last_err: f64, iterations: usize) -> bool {
     let rate = err / last_err;
     let remaining = if iterations >= 2 && rate < 0.5 {

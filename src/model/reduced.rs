@@ -295,9 +295,17 @@ pub(crate) fn cholesky_solve(l: &[f64], n: usize, b: &mut [f64]) {
     }
 }
 
-/// What [`ReducedModel::contract_fixed`] returns: `(M, Sz, Y)`.
-type Contractions<const N: usize, const N1: usize> =
-    ([[f64; N1]; N1], [[f64; N]; N], [[f64; N]; N]);
+/// What [`ReducedModel::contract_fixed`] returns.
+struct Contractions<const N: usize, const N1: usize> {
+    /// The arm mass matrix `M(z)` (index 0 = θ).
+    m: [[f64; N1]; N1],
+    /// `Sz[k][j] = Σ_m S_kjm z_m`.
+    sz: [[f64; N]; N],
+    /// `(Mw − G) z`.
+    mz: [f64; N],
+    /// `H z = Y z`.
+    hz: [f64; N],
+}
 
 /// Number of index pairs `j ≤ l` of `n` coordinates.
 const fn pairs(n: usize) -> usize {
@@ -339,69 +347,81 @@ fn pair_contract<const N: usize>(table: &[f64], w: impl Fn(usize, usize) -> f64)
     m
 }
 
-/// Cholesky factor `A = L Lᵀ` of a symmetric positive definite matrix of compile-time size
-/// `M`, with the reciprocals of its diagonal (so that a solve has no division).
+/// Factor `A = L D Lᵀ` (`L` unit lower triangular, `D` diagonal) of a symmetric positive
+/// definite matrix of compile-time size `M`, with the reciprocals of `D`. Against Cholesky's
+/// `L Lᵀ` it has no square root, one reciprocal per column, and no multiplication on the
+/// dependent chain of either triangular solve: the factorisation and the solves are chains of
+/// dependent operations at these sizes, so their latency is their cost.
 #[derive(Debug, Clone, Copy)]
-pub(crate) struct CholeskyFixed<const M: usize> {
-    /// `L` in the lower triangle (the upper one holds whatever `A` had there).
+pub(crate) struct LdltFixed<const M: usize> {
+    /// `L` below the diagonal (the diagonal and upper triangle hold whatever `A` had there).
     pub(crate) l: [[f64; M]; M],
-    /// `1 / Lᵢᵢ`.
-    pub(crate) inv: [f64; M],
+    /// `1 / Dᵢ`.
+    pub(crate) inv_d: [f64; M],
 }
 
-impl<const M: usize> CholeskyFixed<M> {
-    /// Factors `a`; `None` on a non-positive or non-finite pivot.
+impl<const M: usize> LdltFixed<M> {
+    /// Factors `a`; `None` on a non-positive or non-finite pivot `Dⱼ` (`a` is then not
+    /// positive definite, or not finite).
     #[inline(always)]
     pub(crate) fn new(mut a: [[f64; M]; M]) -> Option<Self> {
-        let mut inv = [0.0f64; M];
+        let mut d = [0.0f64; M];
+        let mut inv_d = [0.0f64; M];
         for j in 0..M {
-            let mut d = a[j][j];
+            // w = row j of L scaled by D, the common factor of this column's updates.
+            let mut w = [0.0f64; M];
+            let mut dj = a[j][j];
             for k in 0..j {
-                d -= a[j][k] * a[j][k];
+                w[k] = a[j][k] * d[k];
+                dj -= a[j][k] * w[k];
             }
-            if !(d > 0.0 && d.is_finite()) {
+            if !(dj > 0.0 && dj.is_finite()) {
                 return None;
             }
-            let r = 1.0 / d.sqrt();
-            inv[j] = r;
+            let r = 1.0 / dj;
+            d[j] = dj;
+            inv_d[j] = r;
             for i in j + 1..M {
                 let mut s = a[i][j];
                 for k in 0..j {
-                    s -= a[i][k] * a[j][k];
+                    s -= a[i][k] * w[k];
                 }
                 a[i][j] = s * r;
             }
         }
-        Some(Self { l: a, inv })
+        Some(Self { l: a, inv_d })
     }
 
     /// Overwrites `b` with `A⁻¹ b`.
     #[inline(always)]
     pub(crate) fn solve(&self, b: &mut [f64]) {
-        let (a, inv) = (&self.l, &self.inv);
+        let (l, inv_d) = (&self.l, &self.inv_d);
         let b = &mut b[..M];
-        for i in 0..M {
+        for i in 1..M {
             let mut s = b[i];
             for k in 0..i {
-                s -= a[i][k] * b[k];
+                s -= l[i][k] * b[k];
             }
-            b[i] = s * inv[i];
+            b[i] = s;
         }
-        for i in (0..M).rev() {
+        for i in 0..M {
+            b[i] *= inv_d[i];
+        }
+        for i in (0..M - 1).rev() {
             let mut s = b[i];
             for k in i + 1..M {
-                s -= a[k][i] * b[k];
+                s -= l[k][i] * b[k];
             }
-            b[i] = s * inv[i];
+            b[i] = s;
         }
     }
 }
 
 /// Solves `A x = b` in place for a symmetric positive definite `A` of compile-time size `M`
-/// by Cholesky factorisation. Returns `false` on a non-positive or non-finite pivot.
+/// by its `L D Lᵀ` factorisation. Returns `false` on a non-positive or non-finite pivot.
 #[inline(always)]
-fn cholesky_solve_fixed<const M: usize>(a: &[[f64; M]; M], b: &mut [f64; M]) -> bool {
-    match CholeskyFixed::new(*a) {
+fn ldlt_solve_fixed<const M: usize>(a: &[[f64; M]; M], b: &mut [f64; M]) -> bool {
+    match LdltFixed::new(*a) {
         Some(f) => {
             f.solve(b);
             true
@@ -1060,9 +1080,10 @@ impl ReducedModel {
     /// contiguous rows scaled by one coordinate (or one product of two), so that it
     /// vectorises.
     ///
-    /// Returns `(M, Sz, Y)` with `Sz[k][j] = Σ_m S_kjm z_m` and
-    /// `Y[k][a] = Σ_jl Q4_ajkl z_j z_l` (`= ∫ρ (Az)_a (Az)_k`, the quartic part of `M_zz`,
-    /// symmetric), from the pair form of `Q4`.
+    /// Returns `M`, `Sz[k][j] = Σ_m S_kjm z_m` and the products `(Mw − G)z` and `Yz` that
+    /// `M_θθ` and the forces share, with `Y[k][a] = Σ_jl Q4_ajkl z_j z_l`
+    /// (`= ∫ρ (Az)_a (Az)_k`, the quartic part of `M_zz`, symmetric, from the pair form of
+    /// `Q4`).
     #[inline(always)]
     fn contract_fixed<const N: usize, const N1: usize>(&self, z: &[f64; N]) -> Contractions<N, N1> {
         debug_assert_eq!(N1, N + 1);
@@ -1085,15 +1106,18 @@ impl ReducedModel {
         // M_θθ = J0 + zᵀ(Mw − G)z + ¼ zᵀHz, Hz = Y z.
         let mut quad = 0.0;
         let mut quart = 0.0;
+        let mut mz = [0.0f64; N];
+        let mut hz = [0.0f64; N];
         for a in 0..N {
-            let mut mz = 0.0;
-            let mut hz = 0.0;
+            let (mut mza, mut hza) = (0.0, 0.0);
             for j in 0..N {
-                mz += mwg[a * N + j] * z[j];
-                hz += y[j][a] * z[j];
+                mza += mwg[a * N + j] * z[j];
+                hza += y[j][a] * z[j];
             }
-            quad += mz * z[a];
-            quart += hz * z[a];
+            quad += mza * z[a];
+            quart += hza * z[a];
+            mz[a] = mza;
+            hz[a] = hza;
         }
         let mut m = [[0.0f64; N1]; N1];
         m[0][0] = self.j0 + quad + 0.25 * quart;
@@ -1110,7 +1134,7 @@ impl ReducedModel {
                 m[1 + i][1 + j] = mj[i * N + j] + y[j][i];
             }
         }
-        (m, sz, y)
+        Contractions { m, sz, mz, hz }
     }
 
     /// [`ReducedModel::derivatives`] for a size `N` (`N1 = N + 1`) known at compile time, on
@@ -1131,17 +1155,16 @@ impl ReducedModel {
         let pdot = &mut pdot[..N + 2];
         let mut z = [0.0f64; N];
         z.copy_from_slice(&q[2..]);
-        let (m, sz, y) = self.contract_fixed::<N, N1>(&z);
+        let c = self.contract_fixed::<N, N1>(&z);
         let mut v = [0.0f64; N1];
         v.copy_from_slice(&p[1..]);
-        if !cholesky_solve_fixed(&m, &mut v) {
+        if !ldlt_solve_fixed(&c.m, &mut v) {
             return None;
         }
         let thm_dot = p[0] / self.arm.motor_inertia;
         qdot[0] = thm_dot;
         qdot[1..].copy_from_slice(&v);
-        let dissipated =
-            self.forces_fixed::<N, N1>(q, &z, thm_dot, &v, &sz, &y, torque, forces, pdot);
+        let dissipated = self.forces_fixed::<N, N1>(q, &z, thm_dot, &v, &c, torque, forces, pdot);
         Some(Powers { dissipated })
     }
 
@@ -1165,20 +1188,19 @@ impl ReducedModel {
         let p = &mut p[..N + 2];
         let mut z = [0.0f64; N];
         z.copy_from_slice(&q[2..]);
-        let (m, sz, y) = self.contract_fixed::<N, N1>(&z);
+        let c = self.contract_fixed::<N, N1>(&z);
         let mut v = [0.0f64; N1];
         v.copy_from_slice(&qdot[1..]);
         p[0] = self.arm.motor_inertia * qdot[0];
-        for (pi, mi) in p[1..].iter_mut().zip(&m) {
+        for (pi, mi) in p[1..].iter_mut().zip(&c.m) {
             let mut s = 0.0;
             for (a, b) in mi.iter().zip(&v) {
                 s += a * b;
             }
             *pi = s;
         }
-        let dissipated =
-            self.forces_fixed::<N, N1>(q, &z, qdot[0], &v, &sz, &y, torque, forces, pdot);
-        (dissipated, m)
+        let dissipated = self.forces_fixed::<N, N1>(q, &z, qdot[0], &v, &c, torque, forces, pdot);
+        (dissipated, c.m)
     }
 
     /// The arm mass matrix `M(z)` (index 0 = θ) for a size `N` known at compile time.
@@ -1189,12 +1211,12 @@ impl ReducedModel {
     ) -> [[f64; N1]; N1] {
         let mut z = [0.0f64; N];
         z.copy_from_slice(&q[2..N + 2]);
-        self.contract_fixed::<N, N1>(&z).0
+        self.contract_fixed::<N, N1>(&z).m
     }
 
     /// `ṗ` (length `N + 2`) at the configuration `q` (deflection `z`), motor speed `thm_dot`
     /// and arm velocities `v = [θ̇, ż]`, from the contractions of
-    /// [`ReducedModel::contract_fixed`]; returns the dissipated power (W).
+    /// [`ReducedModel::contract_fixed`] `c`; returns the dissipated power (W).
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     fn forces_fixed<const N: usize, const N1: usize>(
@@ -1203,14 +1225,12 @@ impl ReducedModel {
         z: &[f64; N],
         thm_dot: f64,
         v: &[f64; N1],
-        sz: &[[f64; N]; N],
-        y: &[[f64; N]; N],
+        c: &Contractions<N, N1>,
         torque: f64,
         forces: &DampingForces,
         pdot: &mut [f64],
     ) -> f64 {
         let pdot = &mut pdot[..N + 2];
-        let mwg = &self.mwg[..N * N];
         let kz = &self.kz[..N * N];
         let th_dot = v[0];
         let mut zd = [0.0f64; N];
@@ -1239,21 +1259,18 @@ impl ReducedModel {
             let zdj = zd[j];
             for a in 0..N {
                 quartic[a] += zdj * bm[j][a];
-                coriolis[a] += zdj * sz[j][a];
+                coriolis[a] += zdj * c.sz[j][a];
             }
         }
         let half_w2 = 0.5 * th_dot * th_dot;
         for a in 0..N {
-            let mut mz = 0.0;
             let mut kzz = 0.0;
-            let mut hz = 0.0;
             for j in 0..N {
-                mz += mwg[a * N + j] * z[j];
                 kzz += kz[a * N + j] * z[j];
-                hz += y[j][a] * z[j];
             }
             // ½θ̇² ∂M_θθ/∂z_a = ½θ̇² (2 (Mw−G)z + Hz)_a
-            pdot[2 + a] = half_w2 * (2.0 * mz + hz) + 2.0 * th_dot * coriolis[a] + quartic[a] - kzz;
+            pdot[2 + a] =
+                half_w2 * (2.0 * c.mz[a] + c.hz[a]) + 2.0 * th_dot * coriolis[a] + quartic[a] - kzz;
         }
         if !forces.link.is_empty() {
             let link = &forces.link[..N * N];
@@ -1410,10 +1427,10 @@ impl ReducedModel {
     ) -> bool {
         let mut z = [0.0f64; N];
         z.copy_from_slice(&q[2..N + 2]);
-        let (m, _, _) = self.contract_fixed::<N, N1>(&z);
+        let m = self.contract_fixed::<N, N1>(&z).m;
         let mut v = [0.0f64; N1];
         v.copy_from_slice(&p[1..N + 2]);
-        if !cholesky_solve_fixed(&m, &mut v) {
+        if !ldlt_solve_fixed(&m, &mut v) {
             return false;
         }
         qdot[0] = p[0] / self.arm.motor_inertia;
