@@ -25,7 +25,9 @@
 //! ```text
 //! Rᵢ(V) = M(Qᵢ) Vᵢ − p₀ − h Σⱼ aᵢⱼ g(Qⱼ, Vⱼ),     g(q, q̇) = ṗ = ∂T/∂q|_q̇ − ∂V/∂q + Q,
 //! ```
-//! then `y₁ = y₀ + h Σ bᵢ (Vᵢ, gᵢ)`. It is the same Gauss–Legendre method (the same solution
+//! then `y₁ = y₀ + h Σ bᵢ (Vᵢ, gᵢ)`, `p₁` written as `p₀ + Σ dᵢ (Pᵢ − p₀)`, `dᵀ = bᵀA⁻¹`,
+//! through the stage momenta `Pᵢ` corrected to first order by the last iteration (so that it
+//! misses only what that correction leaves, like `q₁`). It is the same Gauss–Legendre method (the same solution
 //! as for the stage values of `(q, p)`, where `Vᵢ = M(Qᵢ)⁻¹Pᵢ`), but an evaluation needs the
 //! momentum `M(q)q̇` instead of the velocity `M(q)⁻¹p` (no factorisation), and the Newton
 //! system has `2d` unknowns instead of `4d`. Simplified Newton: `ΔV = −(I ⊗ Mᵢ⁻¹) N R`, with
@@ -77,6 +79,8 @@ use crate::model::reduced::{DampingForces, EvalWorkspace, LdltFixed, ReducedMode
 
 /// `√3/6`.
 const SQRT3_6: f64 = 0.288_675_134_594_812_9;
+/// `√3`.
+const SQRT3: f64 = 1.732_050_807_568_877_2;
 /// Gauss–Legendre 2-stage Butcher matrix.
 const A: [[f64; 2]; 2] = [[0.25, 0.25 - SQRT3_6], [0.25 + SQRT3_6, 0.25]];
 /// Nodes `cᵢ`.
@@ -596,6 +600,7 @@ impl Integrator {
             inv_d: [0.0; N1],
         }; 2];
         let mut diss = [0.0; 2];
+        let mut momentum_gap = [0.0f64; S];
         let mut last_err = f64::INFINITY;
         let mut converged = false;
         let mut iterations = 0;
@@ -650,6 +655,11 @@ impl Integrator {
                     dv[r] -= rc * col[r];
                 }
             }
+            // R + ΔW, ΔW = −N R the correction of the stage momenta: what they miss once
+            // corrected, to first order (for p₁ below).
+            for r in 0..S {
+                momentum_gap[r] = res[r] + dv[r];
+            }
             for (stage, fac) in facs.iter().enumerate() {
                 let b = &mut dv[stage * D..(stage + 1) * D];
                 b[0] *= inv_jm;
@@ -695,14 +705,18 @@ impl Integrator {
         if !converged {
             return None;
         }
-        // y₁ = y₀ + h Σ bᵢ (Vᵢ, gᵢ): the stage velocities with the last correction applied (so
-        // that q₁ carries only the error that correction leaves), the forces as last evaluated
-        // (their error is the last correction's times hJ). p_θm + p_θ changes by exactly
-        // hτ − bm h Σ bᵢ θ̇m at the evaluated stages.
+        // q₁ = q₀ + h Σ bᵢ Vᵢ with the last correction applied, so that q₁ carries only the
+        // error that correction leaves. p₁ = p₀ + Σ dᵢ (Pᵢ − p₀), d = bᵀA⁻¹ = (−√3, √3), from
+        // the corrected stage momenta Pᵢ ≈ M(Qᵢ)Vᵢ + ΔWᵢ = p₀ + h Σⱼ aᵢⱼ gⱼ + Rᵢ + ΔWᵢ:
+        // h Σ bᵢ gᵢ at the last evaluated stages plus Σ dᵢ (Rᵢ + ΔWᵢ), so that p₁, too, misses
+        // only what the last correction leaves (the forces alone, evaluated before it, miss
+        // that correction times hJ). p_θm + p_θ changes by hτ − bm Δθm to round-off: the
+        // rest iteration matrix is exact on that linear row.
         let half_h = 0.5 * h;
         for j in 0..D {
             y[j] += half_h * (v[j] + v[D + j]);
-            y[D + j] += half_h * (g[j] + g[D + j]);
+            y[D + j] +=
+                half_h * (g[j] + g[D + j]) + SQRT3 * (momentum_gap[D + j] - momentum_gap[j]);
         }
         self.prev2_v[..S].copy_from_slice(&self.prev_v[..S]);
         self.prev_v[..S].copy_from_slice(&v);
@@ -1005,19 +1019,14 @@ fn max_finite(a: f64, b: f64) -> f64 {
 
 /// The stopping rule of the stage solve (see the module docs): the correction `err` of
 /// iteration `iterations` is at round-off, or the error it leaves under linear convergence at
-/// the observed rate `θ = err/last_err` (at most `err·θ/(1 − θ)`, the standard
-/// simplified-Newton estimate) is, or it stopped decreasing at the rounding floor of a tiny
-/// block.
+/// the observed rate `θ = err/last_err < ½` (at most `err·θ/(1 − θ) = err²/(last_err − err)`,
+/// the standard simplified-Newton estimate, compared without a division) is, or it stopped
+/// decreasing at the rounding floor of a tiny block.
 #[inline(always)]
 fn stage_solve_converged(err: f64, last_err: f64, iterations: usize) -> bool {
-    let rate = err / last_err;
-    let remaining = if iterations >= 2 && rate < 0.5 {
-        err * rate / (1.0 - rate)
-    } else {
-        f64::INFINITY
-    };
+    let linear = iterations >= 2 && 2.0 * err < last_err;
     err <= ROUND_OFF
-        || remaining <= ROUND_OFF
+        || (linear && err * err <= ROUND_OFF * (last_err - err))
         || (iterations >= 3 && err >= 0.5 * last_err && err < 1e-8)
 }
 
