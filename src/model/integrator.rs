@@ -37,8 +37,10 @@
 //! `I + h A ⊗ (∂(Mq̇)/∂q − ∂g/∂q̇)M⁻¹ − h² A² ⊗ (∂g/∂q)M⁻¹`, formed at rest
 //! (`I + hA ⊗ Dv M₀⁻¹ + h²A² ⊗ K₀M₀⁻¹`: exact for the linear part, including the dissipation)
 //! and inverted once in [`Integrator::new`] for each sub-step size. The stage velocities are
-//! predicted by the cubic through the previous two sub-steps' stage velocities (error
-//! `O(h⁴)`), by the previous sub-step's alone after a restart. The error measured at each
+//! predicted by a cubic in `t` (error `O(h⁴)`): at the first sub-step of a step through the
+//! velocity `q̇(y₀)`, which the previous step formed at its end (the twin's output), and three
+//! of the previous two sub-steps' stage velocities; at later sub-steps through their four; by
+//! the previous sub-step's alone after a restart. The error measured at each
 //! iteration is block-wise relative (angles, `z`, and their momenta): for the coordinates the
 //! change `h Σⱼ aᵢⱼ ΔVⱼ` the correction makes to the stage increments, for the momenta the
 //! residual `R`, the disagreement of the stage momenta.
@@ -65,10 +67,17 @@
 //! matrix is a fixed-size Gauss–Jordan elimination on whole rows. With AVX2 present those
 //! paths are compiled a second time for 4-wide vectors: the same source and the same order of
 //! every operation (no fused multiply-add), so the results are bit-identical with or without
-//! it. Measured at 4 modes in the bench state (free vibration at ≈ 8.6 rad/s): 3.8
-//! iterations per step, no refresh in 1000 steps, contraction rate 0.003–0.01 (the
-//! `(q, p)` form before it: 6.3 iterations, 41 refreshes per 1000 steps, contraction 0.003
-//! just after a refresh and 0.1 twenty steps later). Step times are in `benches/step.rs`.
+//! it. Measured at 4 modes in the bench state (free vibration at ≈ 8.6 rad/s): 3.2
+//! iterations per step (3.8 with the four-stage cubic predictor), no refresh in 1000 steps,
+//! contraction rate 0.001–0.007 (the `(q, p)` form before it: 6.3 iterations, 41 refreshes per
+//! 1000 steps, contraction 0.003 just after a refresh and 0.1 twenty steps later). With a
+//! Jacobian re-formed at every step (finite differences) the iterations drop only to 3.3, and
+//! with the exact Jacobian of each stage at its predicted value to 3.2: the rest matrix with
+//! per-stage mass scaling is near the best a simplified Newton iteration gets from this
+//! predictor. The solve stops once the error it leaves is below its tolerance, so the energy
+//! error it adds can grow like the number of steps times 1e-13: after 60 s of free motion
+//! at 9.3 rad/s, 3.3e-9 (1.5e-9 with a tolerance of 3e-14, the truncation error alone, at 3.6
+//! iterations per step). Step times are in `benches/step.rs`.
 //!
 //! No allocation per step: every buffer is sized in [`Integrator::new`].
 
@@ -92,11 +101,26 @@ fn velocity_form(dofs: usize) -> bool {
 
 /// Weights of the cubic through the stage values at `t = c₁ − 2, c₂ − 2, c₁ − 1, c₂ − 1`
 /// (the two previous sub-steps, in units of the sub-step) evaluated at `t = c₁` and `c₂`.
-const CUBIC: [[f64; 4]; 2] = [cubic_weights(C[0]), cubic_weights(C[1])];
+const CUBIC: [[f64; 4]; 2] = [
+    cubic_weights(CUBIC_NODES, C[0]),
+    cubic_weights(CUBIC_NODES, C[1]),
+];
+const CUBIC_NODES: [f64; 4] = [C[0] - 2.0, C[1] - 2.0, C[0] - 1.0, C[1] - 1.0];
 
-/// Lagrange weights at `s` of the nodes `c₁ − 2, c₂ − 2, c₁ − 1, c₂ − 1`.
-const fn cubic_weights(s: f64) -> [f64; 4] {
-    let t = [C[0] - 2.0, C[1] - 2.0, C[0] - 1.0, C[1] - 1.0];
+/// Weights of the cubic through the stage values at `t = c₁ − 2, c₂ − 2, c₂ − 1` and the
+/// velocity `q̇(y₀)` at `t = 0`, evaluated at `t = c₁` and `c₂`. Of the cubics and quartics
+/// through `q̇(y₀)` and some of the previous two sub-steps' stages, this one predicted best
+/// (at 2 and 4 modes: free vibration at 8.6 rad/s, spin-up under 3 N·m, slow motion; 4 modes
+/// in the bench state 3.2 iterations per step against 3.8 for [`CUBIC`], the quartic through
+/// all five 3.7).
+const ENDPOINT_CUBIC: [[f64; 4]; 2] = [
+    cubic_weights(ENDPOINT_NODES, C[0]),
+    cubic_weights(ENDPOINT_NODES, C[1]),
+];
+const ENDPOINT_NODES: [f64; 4] = [C[0] - 2.0, C[1] - 2.0, C[1] - 1.0, 0.0];
+
+/// Lagrange weights at `s` of the nodes `t`.
+const fn cubic_weights(t: [f64; 4], s: f64) -> [f64; 4] {
     let mut w = [1.0; 4];
     let mut k = 0;
     while k < 4 {
@@ -178,6 +202,10 @@ pub struct Integrator {
     /// sub-step just before the previous one at the same size.
     prev2_v: Vec<f64>,
     prev2_valid: bool,
+    /// `q̇` at the state the last [`Integrator::advance`] ended in, `d`, and whether it is
+    /// (cleared by the first sub-step that uses it).
+    end_v: Vec<f64>,
+    end_v_valid: bool,
 }
 
 impl Integrator {
@@ -235,6 +263,8 @@ impl Integrator {
             prev_v: vec![0.0; 2 * d],
             prev2_v: vec![0.0; 2 * d],
             prev2_valid: false,
+            end_v: vec![0.0; d],
+            end_v_valid: false,
         };
         me.rebuild(model, forces)?;
         Ok(me)
@@ -415,9 +445,18 @@ impl Integrator {
     /// Forgets the stage predictor (after a jump of the state).
     pub fn invalidate_predictor(&mut self) {
         self.predictor_valid = false;
+        self.end_v_valid = false;
     }
 
-    /// Advances `y = [q, p]` by one physics step with the torque `torque` (N·m) held constant.
+    /// The velocities `q̇ = M(q)⁻¹p` at the state the last successful
+    /// [`Integrator::advance`] ended in (formed there: the next step's predictor uses them);
+    /// `None` if that state's mass matrix could not be factored or they are not finite.
+    pub fn end_velocities(&self) -> Option<&[f64]> {
+        self.end_v_valid.then_some(&self.end_v[..])
+    }
+
+    /// Advances `y = [q, p]` by one physics step with the torque `torque` (N·m) held constant,
+    /// and forms the velocities at the new state ([`Integrator::end_velocities`]).
     /// On error `y` is left unchanged.
     ///
     /// # Errors
@@ -463,11 +502,17 @@ impl Integrator {
                     self.predictor_valid = false;
                 }
                 report.refreshes = self.refreshed;
+                let (q, p) = y.split_at(self.dofs);
+                self.end_v_valid = model
+                    .velocities_with(q, p, &mut self.end_v, &mut self.work)
+                    .is_ok()
+                    && self.end_v.iter().all(|v| v.is_finite());
                 return Ok(report);
             }
         }
         y.copy_from_slice(&self.y0);
         self.predictor_valid = false;
+        self.end_v_valid = false;
         Err(ModelError::Diverged { t })
     }
 
@@ -546,11 +591,24 @@ impl Integrator {
         q0.copy_from_slice(&y[..D]);
         p0.copy_from_slice(&y[D..]);
         let warm = self.predictor_valid && level == 0;
-        // Stage velocities V = [V₁, V₂]: extrapolated from the previous two sub-steps' stages
-        // (a cubic in t, error O(h⁴)), from the previous one's (the derivative of its
+        // q̇(y₀) is known at the start of a step (the previous step formed it).
+        let start_v = warm && self.end_v_valid;
+        self.end_v_valid = false;
+        // Stage velocities V = [V₁, V₂]: extrapolated by a cubic in t (error O(h⁴)) through
+        // q̇(y₀) and three of the previous two sub-steps' stages when q̇(y₀) is known, else
+        // through their four stages; from the previous one's stages (the derivative of its
         // collocation polynomial, linear in t) if it is the only one, else both at q̇(y₀).
         let mut v = [0.0f64; S];
-        if warm && self.prev2_valid {
+        if start_v && self.prev2_valid {
+            let (older, prev, v0) = (&self.prev2_v[..S], &self.prev_v[..S], &self.end_v[..D]);
+            for i in 0..2 {
+                let w = &ENDPOINT_CUBIC[i];
+                for j in 0..D {
+                    v[i * D + j] =
+                        w[0] * older[j] + w[1] * older[D + j] + w[2] * prev[D + j] + w[3] * v0[j];
+                }
+            }
+        } else if warm && self.prev2_valid {
             let (older, prev) = (&self.prev2_v[..S], &self.prev_v[..S]);
             for i in 0..2 {
                 let w = &CUBIC[i];

@@ -328,13 +328,14 @@ impl Twin {
                 }
             };
         let d = self.model.dofs();
-        let (q, p) = self.y.split_at(d);
-        let ok = self
-            .model
-            .velocities_with(q, p, &mut self.qdot, &mut self.work)
-            .is_ok()
-            && self.qdot.iter().all(|v| v.is_finite())
-            && self.energy().is_finite();
+        // The integrator formed q̇ = M(q)⁻¹p at the new state (for its next predictor).
+        let ok = match self.integrator.end_velocities() {
+            Some(v) => {
+                self.qdot.copy_from_slice(v);
+                true
+            }
+            None => false,
+        } && self.energy().is_finite();
         if !ok {
             self.y.copy_from_slice(&self.y_prev);
             let (q, p) = self.y.split_at(d);
