@@ -78,13 +78,34 @@
 //! 1.33 µs at 4 modes (7.5e5 steps/s), 92× the numpy loop (122 µs that run), `node_tick`
 //! 1.57 µs.
 //!
-//! The 1e6 steps/s target at 4 modes is still missed. One model evaluation cost 46 ns on its
-//! own (before the pair form) (throughput; 7.5 per step, 0.35 µs); the rest of the step is the iteration's dependent
-//! chain. Tried and measured slower: the correction `N R` with two or four partial sums
-//! (1.44 → 1.59–1.78 µs), the stage inverse mass matrices formed explicitly instead of two
-//! triangular solves, the error loops unrolled by hand (no change). A Jacobian refresh
-//! whenever a step needs more than 3 iterations lowers them to 3.30 but costs ≈ 2 µs each
-//! (301 per 1000 steps).
+//! After the pair form the step was at 7.5e5 steps/s. One model evaluation cost 46 ns on its
+//! own (before the pair form) (throughput; 7.5 per step, 0.35 µs); the rest of the step is the
+//! iteration's dependent chain. Tried and measured slower: the correction `N R` with two or
+//! four partial sums (1.44 → 1.59–1.78 µs), the stage inverse mass matrices formed explicitly
+//! instead of two triangular solves, the error loops unrolled by hand (no change), the
+//! sub-step compiled for AVX-512 (1.09 → 1.66 µs). A Jacobian refresh whenever a step needs
+//! more than 3 iterations lowers them to 3.30 but costs ≈ 2 µs each (301 per 1000 steps).
+//!
+//! Then, in a profile (`perf record -e cpu-clock`) the stage factors' Cholesky (square root
+//! and reciprocal on the dependent chain) took ≈ 17 % of the step and `f64::max` in the error
+//! measure ≈ 10 %: the stage factors became `L D Lᵀ`, the maxima one comparison each, the
+//! forces reuse `(Mw − G)z` and `Yz` from `M_θθ`, the stopping rule lost its two divisions
+//! (4 modes 1.34 → 1.08 µs, the same 3.76 iterations, bit-identical maxima); `p₁` is formed
+//! through the corrected stage momenta (more accurate, no slower); the first sub-step's
+//! stage predictor goes through the step's start velocity, which the integrator now forms for
+//! the twin's outputs (3.76 → 3.22 iterations). Criterion medians, the build before all of
+//! these and after run back to back twice on an otherwise idle machine:
+//!
+//! | modes | iterations per step | refreshes per 1000 steps | before | after |
+//! |---|---|---|---|---|
+//! | 2 | 3.31 → 3.00 | 0 → 0 | 534, 457 ns | 466, 395 ns |
+//! | 4 | 3.76 → 3.22 | 0 → 0 | 1.365, 1.308 µs | 983, 956 ns |
+//! | 8 | 12.61 → 12.04 | 11 → 5 | 21.7, 23.6 µs | 19.1, 19.4 µs |
+//! | `node_tick` | | | 1.59, 1.61 µs | 1.39, 1.25 µs |
+//!
+//! `scripts/bench --no-rt` three times after: 0.93, 0.94, 1.19 µs per step at 4 modes
+//! (1.08e6, 1.06e6, 8.4e5 steps/s; the numpy loop 128, 119, 185 µs in the same runs: 139×,
+//! 126×, 156×); `simulate --duration 60 --torque pulse:3:2` 0.06–0.08 s.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use sff_twin::config::Config;
