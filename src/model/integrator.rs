@@ -1279,4 +1279,31 @@ mod tests {
             }
         }
     }
+
+    #[test]
+    fn end_velocities_are_those_of_the_new_state() {
+        // The twin's output velocities come from the integrator: they must be M(q)⁻¹p at the
+        // state the step ended in, for every size (compiled and general), bit for bit.
+        for modes in [2, 4, 3] {
+            let (model, forces, mut integrator, mut y) = moving(modes);
+            integrator
+                .advance(&model, &forces, &mut y, 1.0, 0.3)
+                .unwrap();
+            let d = model.dofs();
+            let mut qdot = vec![0.0; d];
+            let mut work = model.workspace();
+            model
+                .velocities_with(&y[..d], &y[d..], &mut qdot, &mut work)
+                .unwrap();
+            assert_eq!(
+                integrator.end_velocities(),
+                Some(&qdot[..]),
+                "{modes} modes"
+            );
+            assert!(qdot.iter().any(|v| v.abs() > 1e-3), "a moving state");
+            // A jump of the state forgets them.
+            integrator.invalidate_predictor();
+            assert_eq!(integrator.end_velocities(), None);
+        }
+    }
 }

@@ -1880,4 +1880,48 @@ mod tests {
             }
         }
     }
+
+    #[test]
+    fn ldlt_solves_and_rejects_what_is_not_positive_definite() {
+        // A = B Bᵀ + I, well away from singular; the solve against nalgebra's Cholesky.
+        let b = [
+            [1.0, 0.3, -0.2, 0.5, 0.1],
+            [0.2, 2.0, 0.4, -0.3, 0.6],
+            [-0.5, 0.1, 1.5, 0.2, -0.4],
+            [0.3, -0.6, 0.2, 0.8, 0.3],
+            [0.1, 0.4, -0.3, 0.2, 1.2],
+        ];
+        let mut a = [[0.0f64; 5]; 5];
+        for i in 0..5 {
+            for j in 0..5 {
+                a[i][j] =
+                    (0..5).map(|k| b[i][k] * b[j][k]).sum::<f64>() + f64::from(u8::from(i == j));
+            }
+        }
+        let rhs = [1.0, -2.0, 0.5, 3.0, -1.5];
+        let mut x = rhs;
+        LdltFixed::new(a).unwrap().solve(&mut x);
+        let am = DMatrix::from_fn(5, 5, |i, j| a[i][j]);
+        let want = am
+            .cholesky()
+            .unwrap()
+            .solve(&DVector::from_column_slice(&rhs));
+        for i in 0..5 {
+            assert!(
+                (x[i] - want[i]).abs() < 1e-13 * want.amax(),
+                "{i}: {} vs {}",
+                x[i],
+                want[i]
+            );
+        }
+        // Indefinite (a negative eigenvalue), singular, and non-finite matrices are refused.
+        let mut indefinite = a;
+        indefinite[2][2] = -1.0;
+        assert!(LdltFixed::new(indefinite).is_none());
+        let singular = [[1.0f64; 5]; 5];
+        assert!(LdltFixed::new(singular).is_none());
+        let mut nan = a;
+        nan[4][4] = f64::NAN;
+        assert!(LdltFixed::new(nan).is_none());
+    }
 }
