@@ -27,10 +27,10 @@
 //! ```
 //! then `y₁ = y₀ + h Σ bᵢ (Vᵢ, gᵢ)`, `p₁` written as `p₀ + Σ dᵢ (Pᵢ − p₀)`, `dᵀ = bᵀA⁻¹`,
 //! through the stage momenta `Pᵢ` corrected to first order by the last iteration (so that it
-//! misses only what that correction leaves, like `q₁`). It is the same Gauss–Legendre method (the same solution
-//! as for the stage values of `(q, p)`, where `Vᵢ = M(Qᵢ)⁻¹Pᵢ`), but an evaluation needs the
-//! momentum `M(q)q̇` instead of the velocity `M(q)⁻¹p` (no factorisation), and the Newton
-//! system has `2d` unknowns instead of `4d`. Simplified Newton: `ΔV = −(I ⊗ Mᵢ⁻¹) N R`, with
+//! misses only what that correction leaves, like `q₁`). It is the same Gauss–Legendre method
+//! (the same solution as for the stage values of `(q, p)`, where `Vᵢ = M(Qᵢ)⁻¹Pᵢ`), but an
+//! evaluation needs the momentum `M(q)q̇` instead of the velocity `M(q)⁻¹p` (no
+//! factorisation), and the Newton system has `2d` unknowns instead of `4d`. Simplified Newton: `ΔV = −(I ⊗ Mᵢ⁻¹) N R`, with
 //! `Mᵢ` each stage's mass matrix at its predicted value (factored once per sub-step, so the
 //! `O(1)` change of `M` along the motion never slows the iteration) and `N` the inverse of
 //! the iteration matrix in the variables `MᵢVᵢ`,
@@ -599,22 +599,17 @@ impl Integrator {
         // through their four stages; from the previous one's stages (the derivative of its
         // collocation polynomial, linear in t) if it is the only one, else both at q̇(y₀).
         let mut v = [0.0f64; S];
-        if start_v && self.prev2_valid {
-            let (older, prev, v0) = (&self.prev2_v[..S], &self.prev_v[..S], &self.end_v[..D]);
-            for i in 0..2 {
-                let w = &ENDPOINT_CUBIC[i];
-                for j in 0..D {
-                    v[i * D + j] =
-                        w[0] * older[j] + w[1] * older[D + j] + w[2] * prev[D + j] + w[3] * v0[j];
-                }
-            }
-        } else if warm && self.prev2_valid {
+        if warm && self.prev2_valid {
             let (older, prev) = (&self.prev2_v[..S], &self.prev_v[..S]);
-            for i in 0..2 {
-                let w = &CUBIC[i];
+            let (weights, third, fourth) = if start_v {
+                (&ENDPOINT_CUBIC, &prev[D..], &self.end_v[..D])
+            } else {
+                (&CUBIC, &prev[..D], &prev[D..])
+            };
+            for (i, w) in weights.iter().enumerate() {
                 for j in 0..D {
                     v[i * D + j] =
-                        w[0] * older[j] + w[1] * older[D + j] + w[2] * prev[j] + w[3] * prev[D + j];
+                        w[0] * older[j] + w[1] * older[D + j] + w[2] * third[j] + w[3] * fourth[j];
                 }
             }
         } else if warm {

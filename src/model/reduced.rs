@@ -56,8 +56,8 @@
 //! of the quartic force `½ żᵀ ∂Y/∂z_a ż = Σ_i ż_i B_ia`, each a sum of `P` rows of `P`
 //! scaled by a pair product (2 × 100 multiply-adds at 4 modes, against 256 + 64 + 64 for the
 //! contraction with one vector and its two follow-ups). The `Hz` of `M_θθ` is `Y z`; every
-//! further contraction is a sum of scaled rows, and the `(n+1)²` Cholesky factorisation is
-//! unrolled. With AVX2 present the same source is compiled for 4-wide vectors,
+//! further contraction is a sum of scaled rows, and the `(n+1)²` mass matrix is factored as
+//! `L D Lᵀ` on fixed-size arrays ([`LdltFixed`]). With AVX2 present the same source is compiled for 4-wide vectors,
 //! bit-identical (no fused multiply-add).
 
 use nalgebra::{DMatrix, DVector};
@@ -1024,7 +1024,7 @@ impl ReducedModel {
     /// `torque` (N·m, on θm) and the dissipative `forces`, writes `q̇` and `ṗ`.
     ///
     /// Returns the dissipated power (≥ 0, W) on success, `None` when the state is not finite
-    /// (the mass matrix then fails its Cholesky factorisation).
+    /// (the mass matrix then fails its factorisation).
     #[inline]
     pub(crate) fn derivatives(
         &self,
@@ -1138,7 +1138,7 @@ impl ReducedModel {
     }
 
     /// [`ReducedModel::derivatives`] for a size `N` (`N1 = N + 1`) known at compile time, on
-    /// [`ReducedModel::contract_fixed`] and a fixed-size Cholesky factorisation.
+    /// [`ReducedModel::contract_fixed`] and a fixed-size `L D Lᵀ` factorisation.
     #[inline(always)]
     fn derivatives_fixed<const N: usize, const N1: usize>(
         &self,
