@@ -103,16 +103,17 @@ fn assert_share(what: &str, delivered: usize, trials: usize, latencies: &mut [f6
 }
 
 /// Known failure, kept at its bound rather than loosened: 200/200 on 2026-12-13 (median
-/// 33 ms from publish to joint_states), but 93/100 and 97/100 on 2026-12-18 (median 50 ms, the
-/// misses past the publisher's 0.1 s life) on a machine whose own 1 ms sleepers then stalled
-/// for up to 9 ms; the same with the I/O workers at normal priority (96/100); 100/100 the
-/// same day on an idle machine (median 41 ms, max 98 ms). A capture shows why the margin is
-/// that thin: a new Fast DDS participant's SEDP data reaches the twin only with its second
-/// announcement round, about 100 ms after RustDDS asked for it (docs/UPSTREAM_RUSTDDS.md,
-/// "What it cannot repair"), so a loaded machine pushes arrivals past the publisher's 0.1 s
-/// life. Run it with `cargo test --test ros_one_shot -- --ignored`.
+/// 33 ms from publish to joint_states); 93/100 and 97/100 on 2026-12-18 on a machine whose
+/// own 1 ms sleepers then stalled for up to 9 ms, 100/100 the same day idle; on 2026-12-21
+/// idle, run alone, 100, 100 and 97/100 (max 95-97 ms), and 97/100 with this binary's other
+/// two tests beside it. The cause is the publisher's Fast DDS (docs/UPSTREAM_RUSTDDS.md, "What
+/// it cannot repair", with a capture of 60 trials): it sends a new participant's writer list
+/// 100 ms after RustDDS asks for it (`edp_nack_response_delay`, hard-coded), and in about 1
+/// trial in 8 the publisher's process stalls its discovery for ~0.3 s and then publishes at
+/// once, so its torque arrives 79-91 ms after the publish, against the publisher's 0.1 s of
+/// life. Run it with `cargo test --test ros_one_shot -- --ignored` (it then runs alone).
 #[test]
-#[ignore = "93-100/100 one-shot deliveries on 2026-12-18 (>= 99 required), depending on the load: the SEDP data of a new participant comes ~100 ms late"]
+#[ignore = "97-100/100 idle, 93-97/100 loaded (>= 99 required): the publisher's Fast DDS answers for its new writers only after 100 ms"]
 fn one_shot_torque_reaches_a_running_twin() {
     let Some(rclpy) = ensure_rclpy() else { return };
     let (trials, _) = trial_counts();
