@@ -15,6 +15,7 @@ pub mod campbell;
 pub mod drive;
 pub mod frequencies;
 pub mod hz;
+pub mod logging;
 pub mod modes;
 pub mod run;
 pub mod simulate;
@@ -100,11 +101,7 @@ fn is_usage_error(e: &crate::Error) -> bool {
 pub fn main() -> ExitCode {
     // `RUST_LOG` overrides; by default the twin's own messages (command rejections, real-time
     // scheduling, model rebuilds) and only the middleware's errors.
-    env_logger::Builder::from_env(
-        env_logger::Env::default()
-            .default_filter_or("sff_twin=info,ros2_client=warn,rustdds=error"),
-    )
-    .init();
+    logging::init("sff_twin=info,ros2_client=warn,rustdds=error");
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
