@@ -102,9 +102,9 @@ fn summary(latencies: &mut [f64]) -> String {
     )
 }
 
-/// Prints the share of `trials` that `latencies` (one per delivered trial) make and asserts
-/// that it is at least `required_percent`.
-fn assert_share(what: &str, trials: usize, latencies: &mut [f64], required_percent: f64) {
+/// Prints the share of `trials` that `latencies` (one per delivered trial) make, with the
+/// latencies' spread, and returns it [%].
+fn report_share(what: &str, trials: usize, latencies: &mut [f64]) -> f64 {
     let delivered = latencies.len();
     let percent = 100.0 * delivered as f64 / trials as f64;
     eprintln!(
@@ -112,10 +112,14 @@ fn assert_share(what: &str, trials: usize, latencies: &mut [f64], required_perce
          publish to joint_states {}",
         summary(latencies)
     );
+    percent
+}
+
+/// Asserts that `percent` of `trials` (from [`report_share`]) is at least `required_percent`.
+fn assert_share(what: &str, trials: usize, percent: f64, required_percent: f64) {
     assert!(
         percent >= required_percent,
-        "{what}: {delivered}/{trials} delivered ({percent:.1} %), at least {required_percent} % \
-         required"
+        "{what}: {percent:.1} % of {trials} delivered, at least {required_percent} % required"
     );
 }
 
@@ -173,8 +177,8 @@ fn warm_trials(bench: &Bench, trials: usize) -> Vec<f64> {
 }
 
 /// `trials` times a new twin and a new one-shot process started together; the
-/// publish-to-joint_states latency [s] of each delivered one. Values start at `first`.
-fn cold_trials(bench: &Bench, trials: usize, first: f64) -> Vec<f64> {
+/// publish-to-joint_states latency [s] of each delivered one.
+fn cold_trials(bench: &Bench, trials: usize) -> Vec<f64> {
     // The watcher outlives the twins: it sees each new one's joint_states.
     let mut twin = bench.node(BIN, &["run"]);
     let mut watch = watcher(bench);
@@ -183,7 +187,7 @@ fn cold_trials(bench: &Bench, trials: usize, first: f64) -> Vec<f64> {
 
     let mut latencies = Vec::new();
     for k in 0..trials {
-        let value = format!("{:.3}", first + 0.001 * k as f64);
+        let value = format!("{:.3}", 0.3 + 0.001 * k as f64);
         let mut twin = bench.node(BIN, &["run"]);
         let mut shot = bench.peer(
             "one_shots.py",
@@ -211,23 +215,14 @@ fn one_shot_torques_are_repaired_warm_and_cold() {
     let Some(rclpy) = ensure_rclpy() else { return };
     let bench = Bench::new(rclpy);
     let mut warm = warm_trials(&bench, GUARD_TRIALS);
-    let mut cold = cold_trials(&bench, GUARD_TRIALS, 0.3);
+    let mut cold = cold_trials(&bench, GUARD_TRIALS);
     // Both shares are reported before either is judged.
-    let percent = |l: &[f64]| 100.0 * l.len() as f64 / GUARD_TRIALS as f64;
-    let (warm_percent, cold_percent) = (percent(&warm), percent(&cold));
-    eprintln!("guard: warm {warm_percent:.0} %, cold {cold_percent:.0} %");
-    assert_share(
-        "one-shot torque_cmd, running twin",
-        GUARD_TRIALS,
-        &mut warm,
-        REPAIRED_PERCENT,
-    );
-    assert_share(
-        "one-shot torque_cmd, twin and publisher started together",
-        GUARD_TRIALS,
-        &mut cold,
-        REPAIRED_PERCENT,
-    );
+    let warm_what = "one-shot torque_cmd, running twin";
+    let cold_what = "one-shot torque_cmd, twin and publisher started together";
+    let warm_percent = report_share(warm_what, GUARD_TRIALS, &mut warm);
+    let cold_percent = report_share(cold_what, GUARD_TRIALS, &mut cold);
+    assert_share(warm_what, GUARD_TRIALS, warm_percent, REPAIRED_PERCENT);
+    assert_share(cold_what, GUARD_TRIALS, cold_percent, REPAIRED_PERCENT);
 }
 
 /// Known failure, kept at its bound rather than loosened: 200/200 on 2026-12-13 (median
@@ -247,12 +242,9 @@ fn one_shot_torque_reaches_a_running_twin() {
     let (trials, _) = trial_counts();
     let bench = Bench::new(rclpy);
     let mut latencies = warm_trials(&bench, trials);
-    assert_share(
-        "one-shot torque_cmd, running twin (new participant per trial)",
-        trials,
-        &mut latencies,
-        REQUIRED_PERCENT,
-    );
+    let what = "one-shot torque_cmd, running twin (new participant per trial)";
+    let percent = report_share(what, trials, &mut latencies);
+    assert_share(what, trials, percent, REQUIRED_PERCENT);
 }
 
 /// The same thin margin as the running twin's (its doc above): 100/100 on 2026-12-18 (median
@@ -265,13 +257,10 @@ fn one_shot_torque_reaches_a_fresh_twin() {
     let Some(rclpy) = ensure_rclpy() else { return };
     let (_, trials) = trial_counts();
     let bench = Bench::new(rclpy);
-    let mut latencies = cold_trials(&bench, trials, 0.3);
-    assert_share(
-        "one-shot torque_cmd, twin and publisher started together",
-        trials,
-        &mut latencies,
-        REQUIRED_PERCENT,
-    );
+    let mut latencies = cold_trials(&bench, trials);
+    let what = "one-shot torque_cmd, twin and publisher started together";
+    let percent = report_share(what, trials, &mut latencies);
+    assert_share(what, trials, percent, REQUIRED_PERCENT);
 }
 
 #[test]
