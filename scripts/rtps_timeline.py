@@ -136,6 +136,7 @@ def writer_topic(payload):
 def trials(path):
     twin = None
     first_spdp, torque_writer, events = {}, {}, {}
+    announced = {}  # (participant, destination prefix) -> first torque writer announcement
     stream = []
     for t, payload in packets(path):
         for src, dst, sid, flags, body in submessages(payload):
@@ -148,20 +149,17 @@ def trials(path):
                 wt = writer_topic(data_payload(body, flags))
                 if wt and wt[1] == TOPIC:
                     torque_writer[src] = wt[0]
+                    announced.setdefault((src, dst), t)
     if twin is None:
         raise SystemExit(f"{path}: no RustDDS participant in the capture")
     for p in torque_writer:
-        events[p] = {}
+        events[p] = {"sedp": announced[(p, twin)]} if (p, twin) in announced else {}
     for t, src, dst, sid, flags, body in stream:
         le = flags & 1
         if src in torque_writer and dst == twin:
             ev, w = events[src], torque_writer[src]
             if sid == 0x07 and body[0:4] == SEDP_PUB_READER:
                 ev.setdefault("match", t)
-            elif sid == 0x15 and body[8:12] == SEDP_PUB_WRITER:
-                wt = writer_topic(data_payload(body, flags))
-                if wt and wt[1] == TOPIC:
-                    ev.setdefault("sedp", t)
             elif sid == 0x15 and body[8:12] == w and sn(body, 12, le) == 1:
                 if "nudge" in ev and t > ev["nudge"] and ev.get("publish", t) < ev["nudge"]:
                     ev.setdefault("resend", t)
