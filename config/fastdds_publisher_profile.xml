@@ -8,9 +8,13 @@
   repairs it only at its next periodic HEARTBEAT, 3 s later by default. A publisher that exits
   sooner (`ros2 topic pub ++once` stays 0.1 s) loses the command. With a 20 ms writer
   heartbeat the repair starts within 20 ms of the twin's reader matching the writer, before
-  such a publisher exits. (50 ms was enough on a quiet machine; on a loaded one, where
-  matching itself takes tens of ms, 50 ms let 3 of 30 one-shot commands through unrepaired
-  and 20 ms none.)
+  such a publisher exits. The twin itself asks a newly matched writer for its first sample
+  too, so this profile is a second way to the same repair, not a guarantee: how soon the
+  twin matches the writer is set by the publisher's Fast DDS discovery (it answers a request
+  for its writer list after a fixed 100 ms), which no profile changes.
+  Measured with the twin running: 98 of 100 with this profile and 97 of 100 without it, back
+  to back; 27 of 30 beside other tests.
+  Where a command must never be lost, call the twin's set_torque service instead.
 
   Use, in the shell that starts the publisher (nothing changes in the publisher's code):
     export FASTDDS_DEFAULT_PROFILES_FILE=/path/to/sff_twin/config/fastdds_publisher_profile.xml

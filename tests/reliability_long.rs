@@ -1,4 +1,4 @@
-//! Long runs and the publisher-side Fast DDS profile.
+//! Long runs.
 //!
 //! - `fast` mode at 20× real time, damping on (motor friction bm = 0.1 N·m·s/rad, joint
 //!   damping 0.01 N·m·s/rad, modal damping ratio 0.02), a random torque sequence (uniform in
@@ -15,16 +15,9 @@
 //!   test of its own on the same run.
 //! - `SFF_TWIN_LONG=1` only: 30 min of real time at 1 kHz publish rate: rate held, no resync,
 //!   memory flat.
-//! - `config/fastdds_publisher_profile.xml` (20 ms writer heartbeat): a fresh rclpy process
-//!   that publishes one torque and exits 0.1 s later (`tests/peers/one_shot.py`, as
-//!   `ros2 topic pub --once`), run with `FASTDDS_DEFAULT_PROFILES_FILE` pointing to it,
-//!   reaches the twin in ≥ 99 % of the trials: 30 trials by default (so all of them), 100 with
-//!   `SFF_TWIN_LONG=1`.
 
 mod common;
 mod node_support;
-
-use std::path::Path;
 
 use common::{Bench, ensure_rclpy, secs};
 use node_support::*;
@@ -298,52 +291,4 @@ fn half_an_hour_at_1khz_real_time_holds_rate_and_memory() {
     assert_eq!(b.resyncs, Some(0));
     assert!(windows.iter().all(|w| !w.non_finite));
     assert_memory_flat(&windows, "30 min at 1 kHz");
-}
-
-#[test]
-fn one_shot_publishers_with_the_shipped_profile_reach_the_twin() {
-    let Some(rclpy) = ensure_rclpy() else { return };
-    let python = rclpy.python.clone();
-    let bench = Bench::new(rclpy);
-    let profile =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("config/fastdds_publisher_profile.xml");
-    let profile = profile.to_string_lossy().into_owned();
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/peers/one_shot.py");
-    let script = script.to_string_lossy().into_owned();
-    let trials = if long() { 100 } else { 30 };
-    let _twin = start_twin(&bench, &[]);
-    let mut watch = bench.peer("joint_watch.py", &["--max-seconds", "590"]);
-    watch.expect_event("first", secs(30.0));
-    let mut delivered = 0;
-    let mut lost = Vec::new();
-    for k in 0..trials {
-        // Distinct values, within the torque limit; the deadman (0.5 s) returns each to 0
-        // before the next one, so every arrival is a change.
-        let value = 0.001 * f64::from(k + 1);
-        let v = value.to_string();
-        let mut shot = bench.spawn(
-            "one_shot.py",
-            &python,
-            &["-u", &script, "--value", &v, "--max-seconds", "30"],
-            &[("FASTDDS_DEFAULT_PROFILES_FILE", &profile)],
-        );
-        shot.expect_event("published", secs(30.0));
-        shot.expect_success(secs(10.0));
-        if wait_for_torque(&mut watch, value, secs(1.0)).is_some() {
-            delivered += 1;
-        } else {
-            lost.push(k);
-        }
-        // Back to 0 after the deadman before the next trial.
-        wait_for_torque(&mut watch, 0.0, secs(1.5));
-    }
-    let percent = 100.0 * f64::from(delivered) / f64::from(trials);
-    eprintln!(
-        "one-shot torque_cmd with config/fastdds_publisher_profile.xml: {delivered}/{trials} \
-         delivered ({percent:.1} %); lost trials {lost:?}"
-    );
-    assert!(
-        percent >= 99.0,
-        "{delivered}/{trials} one-shot commands delivered with the profile"
-    );
 }

@@ -12,6 +12,9 @@
 //!   new DDS participant (a new rclpy context, which is what a new process brings on the
 //!   wire);
 //! - cold: per trial a new twin and a new one-shot process, started together;
+//! - with the shipped profile: one running twin, per trial a new one-shot process run with
+//!   `FASTDDS_DEFAULT_PROFILES_FILE=config/fastdds_publisher_profile.xml` (20 ms writer
+//!   heartbeat), as a user who cannot change a publisher would;
 //! - the `set_torque` service from a fresh process applies its torque every time, and its
 //!   `duration` ends it one `duration` of simulation time later.
 //!
@@ -19,14 +22,14 @@
 //! applied motor torque, watched by one long-lived rclpy subscriber. A trial counts only if
 //! its value shows there within [`ARRIVAL_WINDOW_S`] of the publish.
 //!
-//! Two kinds of test use the same trials. The acceptance tests (warm and cold, 100 trials
-//! each, [`REQUIRED_PERCENT`]) measure the share the twin promises and stay ignored: their
+//! Two kinds of test use the same trials. The acceptance tests (100 trials of each kind,
+//! [`REQUIRED_PERCENT`]) measure the share the twin promises and stay ignored: their
 //! misses come from the publisher's Fast DDS and RustDDS's discovery (docs/UPSTREAM_RUSTDDS.md,
-//! "What it cannot repair"), 0-3 per 100 on an idle machine, so in CI they would fail one run
-//! in several for reasons outside the twin. Run them with
-//! `cargo test --test ros_one_shot -- --ignored`; `SFF_TWIN_LONG=1` runs 200 warm trials. The
-//! guard that runs in CI ([`REPAIRED_PERCENT`], 50 trials of each) fails when the node's repair
-//! stops working, which leaves only 1-10 % of one-shots arriving.
+//! "What it cannot repair"), 0-3 per 100 on an idle machine and up to 10 per 100 beside other
+//! tests, so in CI they would fail one run in several for reasons outside the twin. Run them
+//! with `cargo test --test ros_one_shot -- --ignored`; `SFF_TWIN_LONG=1` runs 200 warm trials.
+//! The guard that runs in CI ([`REPAIRED_PERCENT`], 50 trials of each kind) fails when the
+//! node's repair stops working, which leaves only 1-10 % of one-shots arriving.
 
 mod common;
 mod node_support;
@@ -38,6 +41,11 @@ use node_support::wait_for_torque;
 use serde_json::{Value, json};
 
 const BIN: &str = env!("CARGO_BIN_EXE_sff_twin");
+/// The publisher-side Fast DDS profile the repository ships.
+const PROFILE: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/config/fastdds_publisher_profile.xml"
+);
 
 /// How long after the publish the torque must show in joint_states [s]. The publisher is gone
 /// 0.1 s after its publish, so a dropped sample never arrives at all; the window only bounds
@@ -45,9 +53,10 @@ const BIN: &str = env!("CARGO_BIN_EXE_sff_twin");
 const ARRIVAL_WINDOW_S: f64 = 2.0;
 /// Share of trials the acceptance tests require [%].
 const REQUIRED_PERCENT: f64 = 99.0;
-/// Share of trials the CI guard requires [%]: below what the node's repair delivers (93-100 %
-/// measured, loaded or idle) by a margin that 50 trials do not cross by chance, and far above
-/// what arrives without the repair (5 of 100 warm, 3 of 30 cold, docs/UPSTREAM_RUSTDDS.md).
+/// Share of trials the CI guard requires [%]: below what the node's repair delivers (90-100 %
+/// measured, loaded or idle; at 90 % 50 trials fall below 80 % about 1 time in 100, at 95 %
+/// 1 in 30 000), and far above what arrives without the repair (5 of 100 warm, 3 of 30 cold,
+/// docs/UPSTREAM_RUSTDDS.md).
 const REPAIRED_PERCENT: f64 = 80.0;
 /// Trials of each kind in the CI guard.
 const GUARD_TRIALS: usize = 50;
@@ -56,10 +65,10 @@ const APPLIED_WITHIN_S: f64 = 1.0;
 /// Fresh-process `set_torque` calls.
 const SERVICE_TRIALS: usize = 5;
 
-/// Warm and cold trial counts of the acceptance tests: 100 each, or 200 warm under
-/// `SFF_TWIN_LONG=1`. With fewer trials a 99 % bound means no miss at all, which a delivery
-/// rate just above 99 % fails by chance (20 trials: 1 run in 5 at 99 %); 100 trials test the
-/// bound itself.
+/// Trial counts of the acceptance tests, warm and from one-shot processes (a fresh twin, the
+/// shipped profile): 100 each, or 200 warm under `SFF_TWIN_LONG=1`. With fewer trials a 99 %
+/// bound means no miss at all, which a delivery rate just above 99 % fails by chance (20
+/// trials: 1 run in 5 at 99 %); 100 trials test the bound itself.
 fn trial_counts() -> (usize, usize) {
     if std::env::var("SFF_TWIN_LONG").is_ok_and(|v| v == "1") {
         (200, 100)
@@ -176,22 +185,73 @@ fn warm_trials(bench: &Bench, trials: usize) -> Vec<f64> {
     latencies
 }
 
-/// `trials` times a new twin and a new one-shot process started together; the
-/// publish-to-joint_states latency [s] of each delivered one.
-fn cold_trials(bench: &Bench, trials: usize) -> Vec<f64> {
-    // The watcher outlives the twins: it sees each new one's joint_states.
+/// The kinds of one-shot trial.
+#[derive(Clone, Copy, PartialEq)]
+enum Trials {
+    /// One running twin; `one_shots.py` repeats the one-shot publish, each time from a new
+    /// DDS participant.
+    Warm,
+    /// Per trial a new twin and a new one-shot process, started together.
+    FreshTwin,
+    /// One running twin; per trial a new one-shot process with
+    /// `FASTDDS_DEFAULT_PROFILES_FILE` set to `config/fastdds_publisher_profile.xml`.
+    ShippedProfile,
+}
+
+impl Trials {
+    fn label(self) -> &'static str {
+        match self {
+            Trials::Warm => "one-shot torque_cmd, running twin (new participant per trial)",
+            Trials::FreshTwin => "one-shot torque_cmd, twin and publisher started together",
+            Trials::ShippedProfile => {
+                "one-shot torque_cmd processes with config/fastdds_publisher_profile.xml"
+            }
+        }
+    }
+
+    /// Runs `trials` of them; the publish-to-joint_states latency [s] of each delivered one.
+    fn run(self, bench: &Bench, trials: usize) -> Vec<f64> {
+        match self {
+            Trials::Warm => warm_trials(bench, trials),
+            Trials::FreshTwin | Trials::ShippedProfile => process_trials(bench, trials, self),
+        }
+    }
+
+    /// Runs `trials` of them, reports the share delivered and asserts [`REQUIRED_PERCENT`].
+    fn accept(self, trials: usize) {
+        let Some(rclpy) = ensure_rclpy() else { return };
+        let bench = Bench::new(rclpy);
+        let mut latencies = self.run(&bench, trials);
+        let percent = report_share(self.label(), trials, &mut latencies);
+        assert_share(self.label(), trials, percent, REQUIRED_PERCENT);
+    }
+}
+
+/// `trials` one-shot processes of `kind` ([`Trials::FreshTwin`] or [`Trials::ShippedProfile`]),
+/// one after the other; the publish-to-joint_states latency [s] of each delivered one.
+fn process_trials(bench: &Bench, trials: usize, kind: Trials) -> Vec<f64> {
+    // The watcher outlives fresh twins: it sees each new one's joint_states.
     let mut twin = bench.node(BIN, &["run"]);
     let mut watch = watcher(bench);
-    twin.stop();
-    drop(twin);
+    let fresh_twin = kind == Trials::FreshTwin;
+    // Distinct values per kind and trial, within the torque limit.
+    let (first, env) = if fresh_twin {
+        twin.stop();
+        (0.3, vec![])
+    } else {
+        (-0.3, vec![("FASTDDS_DEFAULT_PROFILES_FILE", PROFILE)])
+    };
 
     let mut latencies = Vec::new();
     for k in 0..trials {
-        let value = format!("{:.3}", 0.3 + 0.001 * k as f64);
-        let mut twin = bench.node(BIN, &["run"]);
-        let mut shot = bench.peer(
+        let value = format!("{:.3}", first + 0.001 * k as f64);
+        if fresh_twin {
+            twin = bench.node(BIN, &["run"]);
+        }
+        let mut shot = bench.peer_env(
             "one_shots.py",
             &["--count", "1", "--first", &value, "--max-seconds", "60"],
+            &env,
         );
         let published = shot.expect_event("published", secs(60.0));
         shot.expect_success(secs(10.0));
@@ -203,26 +263,32 @@ fn cold_trials(bench: &Bench, trials: usize) -> Vec<f64> {
             }
         }
         assert!(twin.is_running(), "trial {k}: the twin must still run");
-        twin.stop();
+        if fresh_twin {
+            twin.stop();
+        }
     }
     latencies
 }
 
-/// The CI guard of the module docs: the node's repair of dropped first samples works, warm and
-/// cold. Without it 1-10 % of one-shots arrive; with it 93-100 %.
+/// The CI guard of the module docs: the node's repair of dropped first samples works, warm,
+/// cold and from one-shot processes with the shipped profile. Without it 1-10 % of one-shots
+/// arrive; with it 90-100 %.
 #[test]
-fn one_shot_torques_are_repaired_warm_and_cold() {
+fn one_shot_torques_are_repaired() {
     let Some(rclpy) = ensure_rclpy() else { return };
     let bench = Bench::new(rclpy);
-    let mut warm = warm_trials(&bench, GUARD_TRIALS);
-    let mut cold = cold_trials(&bench, GUARD_TRIALS);
-    // Both shares are reported before either is judged.
-    let warm_what = "one-shot torque_cmd, running twin";
-    let cold_what = "one-shot torque_cmd, twin and publisher started together";
-    let warm_percent = report_share(warm_what, GUARD_TRIALS, &mut warm);
-    let cold_percent = report_share(cold_what, GUARD_TRIALS, &mut cold);
-    assert_share(warm_what, GUARD_TRIALS, warm_percent, REPAIRED_PERCENT);
-    assert_share(cold_what, GUARD_TRIALS, cold_percent, REPAIRED_PERCENT);
+    let kinds = [Trials::Warm, Trials::FreshTwin, Trials::ShippedProfile];
+    // Every share is reported before any is judged.
+    let shares: Vec<f64> = kinds
+        .iter()
+        .map(|kind| {
+            let mut latencies = kind.run(&bench, GUARD_TRIALS);
+            report_share(kind.label(), GUARD_TRIALS, &mut latencies)
+        })
+        .collect();
+    for (kind, percent) in kinds.iter().zip(shares) {
+        assert_share(kind.label(), GUARD_TRIALS, percent, REPAIRED_PERCENT);
+    }
 }
 
 /// Known failure, kept at its bound rather than loosened: 200/200 on 2026-12-13 (median
@@ -238,13 +304,7 @@ fn one_shot_torques_are_repaired_warm_and_cold() {
 #[test]
 #[ignore = "97-100/100 idle, 93-97/100 loaded (>= 99 required): the publisher's Fast DDS answers for its new writers only after 100 ms"]
 fn one_shot_torque_reaches_a_running_twin() {
-    let Some(rclpy) = ensure_rclpy() else { return };
-    let (trials, _) = trial_counts();
-    let bench = Bench::new(rclpy);
-    let mut latencies = warm_trials(&bench, trials);
-    let what = "one-shot torque_cmd, running twin (new participant per trial)";
-    let percent = report_share(what, trials, &mut latencies);
-    assert_share(what, trials, percent, REQUIRED_PERCENT);
+    Trials::Warm.accept(trial_counts().0);
 }
 
 /// The same thin margin as the running twin's (its doc above): 100/100 on 2026-12-18 (median
@@ -254,13 +314,19 @@ fn one_shot_torque_reaches_a_running_twin() {
 #[test]
 #[ignore = "98-100/100 (>= 99 required): the same discovery delays as the running twin's"]
 fn one_shot_torque_reaches_a_fresh_twin() {
-    let Some(rclpy) = ensure_rclpy() else { return };
-    let (_, trials) = trial_counts();
-    let bench = Bench::new(rclpy);
-    let mut latencies = cold_trials(&bench, trials);
-    let what = "one-shot torque_cmd, twin and publisher started together";
-    let percent = report_share(what, trials, &mut latencies);
-    assert_share(what, trials, percent, REQUIRED_PERCENT);
+    Trials::FreshTwin.accept(trial_counts().1);
+}
+
+/// The shipped profile shortens the publisher's writer heartbeat; it does not change the SEDP
+/// answer delay that sets the margin (docs/UPSTREAM_RUSTDDS.md, "What it cannot repair"), so
+/// the margin is the running twin's: 30/30 twice and 95/100 at load 10-14 on 2026-12-18,
+/// 27/30 in a CI run on 2026-12-21 beside two fast-mode runs of the twin; the same day idle
+/// 98/100 (median 52 ms, max 111 ms), and 97/100 right after with the profile left out. Run
+/// it with `cargo test --test ros_one_shot -- --ignored`.
+#[test]
+#[ignore = "90-100 % (>= 99 required): the same discovery delays as the running twin's"]
+fn one_shot_processes_with_the_shipped_profile_reach_the_twin() {
+    Trials::ShippedProfile.accept(trial_counts().1);
 }
 
 #[test]

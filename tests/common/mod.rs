@@ -314,11 +314,16 @@ impl Bench {
 
     /// Starts the Python peer `tests/peers/<script>` with `args`.
     pub(crate) fn peer(&self, script: &str, args: &[&str]) -> Proc {
+        self.peer_env(script, args, &[])
+    }
+
+    /// Starts the Python peer `tests/peers/<script>` with `args` and `extra_env`.
+    pub(crate) fn peer_env(&self, script: &str, args: &[&str], extra_env: &[(&str, &str)]) -> Proc {
         let path = repo_dir().join("tests/peers").join(script);
         let path = path.to_string_lossy().into_owned();
         let mut all = vec!["-u", path.as_str()];
         all.extend_from_slice(args);
-        self.spawn(script, &self.rclpy.python.clone(), &all, &[])
+        self.spawn(script, &self.rclpy.python.clone(), &all, extra_env)
     }
 
     /// Starts the Python peer `tests/peers/<script>` under `SCHED_FIFO` priority 40 when
