@@ -39,6 +39,9 @@ sff_twin:
       real_time_factor: 1.0    # sim seconds per wall second, 0..1000 (0 in fast mode: unthrottled) (live)
       publish_clock: false     # publish /clock even at 1x real time
       cpu_affinity: -1         # CPU shared by the loop and the middleware's event loop, -1: not pinned
+      max_rss_mb: 512.0        # resident memory [MiB] over which the twin exits (status 3), 0 disables
+      middleware_stall_s: 5.0  # middleware silence to the twin's own probe [s] before ERROR, 0 disables
+      middleware_stall_exit: false # exit (status 3) on a middleware stall, else report only
     command:
       timeout_s: 0.5           # deadman timeout [s], >= 0, 0 disables (live)
       torque_limit: 5.0        # torque commands saturate to +-this [N m], > 0 (live)

@@ -331,6 +331,15 @@ pub struct SimSettings {
     /// CPU the real-time loop and the middleware's event-loop thread share (default `-1`: not
     /// pinned).
     pub cpu_affinity: i64,
+    /// Resident memory in MiB over which the twin reports ERROR and exits (default `512`; 0
+    /// disables).
+    pub max_rss_mb: f64,
+    /// Longest time in s the middleware may deliver none of the twin's own liveliness probes
+    /// before `/diagnostics` reports it stalled (default `5.0`; 0 disables).
+    pub middleware_stall_s: f64,
+    /// Exit when the middleware stalls, so that a supervisor restarts the twin (default
+    /// `false`: report only).
+    pub middleware_stall_exit: bool,
 }
 
 /// Command handling.
@@ -404,6 +413,9 @@ impl Default for Config {
                 real_time_factor: 1.0,
                 publish_clock: false,
                 cpu_affinity: -1,
+                max_rss_mb: 512.0,
+                middleware_stall_s: 5.0,
+                middleware_stall_exit: false,
             },
             command: CommandSettings {
                 timeout_s: 0.5,
@@ -679,6 +691,31 @@ pub static PARAMS: &[ParamSpec] = &[
                 other => unreachable!("checked integer parameter got {other:?}"),
             }
         },
+    },
+    f64_param!(
+        "sim.max_rss_mb",
+        "MiB",
+        Rule::Within(0.0, 1048576.0),
+        true,
+        "resident memory over which the twin reports ERROR and exits with status 3 (0 disables)",
+        sim.max_rss_mb
+    ),
+    f64_param!(
+        "sim.middleware_stall_s",
+        "s",
+        Rule::Within(0.0, 3600.0),
+        true,
+        "longest middleware silence to the twin's own liveliness probe before ERROR (0 disables)",
+        sim.middleware_stall_s
+    ),
+    ParamSpec {
+        name: "sim.middleware_stall_exit",
+        unit: "-",
+        rule: Rule::AnyBool,
+        read_only: true,
+        description: "exit with status 3 when the middleware stalls (false: report only)",
+        get: |c| ParamValue::Bool(c.sim.middleware_stall_exit),
+        set: |c, v| c.sim.middleware_stall_exit = boolean(v),
     },
     f64_param!(
         "command.timeout_s",

@@ -11,10 +11,12 @@
 //! - [`drive`]: `sff_twin drive`, a torque profile played into a running twin at a fixed rate;
 //! - [`hz`]: `sff_twin hz`, the twin's stream seen from a real-time Rust subscriber;
 //! - [`record`]: `--record FILE.mcap`, every published topic in the ROS 2 MCAP profile;
+//! - [`guard`]: the node watching its own memory, middleware and real-time threads;
 //! - [`rtps_nudge`]: the ACKNACK that makes a new Fast DDS writer resend its first sample
 //!   (docs/UPSTREAM_RUSTDDS.md).
 
 pub mod drive;
+pub mod guard;
 pub mod hz;
 pub mod msgs;
 pub mod node;

@@ -37,7 +37,6 @@ use crate::ros::msgs::{
     TriggerResponse,
 };
 use crate::ros::params::{self, Effect, LiveConfig};
-use crate::ros::plant;
 use crate::ros::realtime::{
     CommandLimits, Control, Drive, Hold, IO_PRIORITY, Pacing, Plant, Rejected, RtLoop, Sample,
     Sink, Stats, TRANSPORT_PRIORITY, Timing, check_speed, check_torque, monotonic_ns, pin_threads,
@@ -46,6 +45,7 @@ use crate::ros::realtime::{
 use crate::ros::record::{Recorder, Stream, Tap};
 use crate::ros::rtps_nudge;
 use crate::ros::services::{Frequencies, Query, Solver};
+use crate::ros::{guard, plant};
 use crate::{Error, Result};
 
 /// How the node presents itself: name, namespace, domain and the ROS-style overrides.
@@ -707,6 +707,15 @@ async fn serve_node<P: Plant + 'static>(
             ),
         }
     }
+    // After the middleware's threads were made real-time: the probe's own participant stays at
+    // normal priority.
+    let guard_status = Arc::new(guard::Status::default());
+    guard::spawn(&context, guard::Limits::of(&cfg), guard_status.clone()).map_err(|source| {
+        Error::Io {
+            path: PathBuf::from("<guard thread>"),
+            source,
+        }
+    })?;
     let mut node_options = NodeOptions::new().enable_rosout(true);
     for (name, value) in params::declared(&cfg) {
         node_options = node_options.declare_parameter(name, value);
@@ -1235,6 +1244,7 @@ async fn serve_node<P: Plant + 'static>(
     // /diagnostics at 1 Hz of wall time.
     {
         let st = stats.clone();
+        let guard = guard_status.clone();
         let lv = live.clone();
         let hardware_id = format!("{}{}", node.namespace(), opts.node_name);
         let status_name = format!("{}: twin", opts.node_name);
@@ -1251,12 +1261,14 @@ async fn serve_node<P: Plant + 'static>(
                     log::debug!("free heap pages returned in {} µs", took / 1000);
                 }
                 let cfg = lv.snapshot();
-                let msg = diagnostics(&st, &cfg, &mut prev, &status_name, &hardware_id);
+                let msg = diagnostics(&st, &guard, &cfg, &mut prev, &status_name, &hardware_id);
                 if let Some(tap) = &diag_tap {
                     tap.record(Stream::Diagnostics, msg.header.stamp, &msg);
                 }
-                if let Err(e) = pub_diag.publish(msg) {
-                    log::warn!("/diagnostics: not published: {e:?}");
+                let level = msg.status[0].level;
+                match pub_diag.publish(msg) {
+                    Ok(()) => guard.published(level),
+                    Err(e) => log::warn!("/diagnostics: not published: {e:?}"),
                 }
             }
         }));
@@ -1370,6 +1382,7 @@ impl Previous {
 /// One `/diagnostics` message; `prev` holds the counters of the previous one.
 fn diagnostics(
     st: &Stats,
+    guard: &guard::Status,
     cfg: &Config,
     prev: &mut Previous,
     name: &str,
@@ -1428,6 +1441,12 @@ fn diagnostics(
         (DiagnosticStatus::OK, "paused".to_string())
     } else {
         (DiagnosticStatus::OK, "running".to_string())
+    };
+    // The guard's findings (memory, middleware, real-time budget) outrank the twin's own
+    // of the same level: they concern the process, not the model.
+    let (level, message) = match guard.finding() {
+        Some((l, m)) if l >= level => (l, m),
+        _ => (level, message),
     };
     let mode = match st.speed_setpoint() {
         Some(_) => "speed",
@@ -1503,6 +1522,20 @@ fn diagnostics(
             load(&st.rejected_parameters).to_string(),
         ),
         kv("rejected_requests", load(&st.rejected_requests).to_string()),
+        kv(
+            "resident_memory_mb",
+            format!("{:.1}", load(&guard.rss_kib) as f64 / 1024.0),
+        ),
+        kv("max_rss_mb", format!("{}", cfg.sim.max_rss_mb)),
+        kv(
+            "middleware_silence_s",
+            format!("{:.1}", load(&guard.probe_silence_ms) as f64 * 1e-3),
+        ),
+        kv(
+            "middleware_stall_s",
+            format!("{}", cfg.sim.middleware_stall_s),
+        ),
+        kv("rt_threads_demoted", load(&guard.rt_demotions).to_string()),
     ];
     DiagnosticArray {
         header: Header {
@@ -1575,6 +1608,7 @@ mod tests {
         let mut prev = Previous::at(monotonic_ns());
         let d = diagnostics(
             &st,
+            &guard::Status::default(),
             &Config::default(),
             &mut prev,
             "sff_twin: twin",
@@ -1597,12 +1631,47 @@ mod tests {
     }
 
     #[test]
-    fn refused_publishes_warn_only_while_they_happen() {
+    fn a_guard_error_outranks_the_twins_warnings_and_its_figures_are_reported() {
         let st = Stats::default();
+        st.deadman_active.store(true, Ordering::Relaxed);
+        let guard = guard::Status::default();
+        guard.rss_kib.store(600 * 1024, Ordering::Relaxed);
         let cfg = Config::default();
         let mut prev = Previous::at(monotonic_ns());
         let report = |prev: &mut Previous| {
-            diagnostics(&st, &cfg, prev, "sff_twin: twin", "/sff_twin").status[0].clone()
+            diagnostics(&st, &guard, &cfg, prev, "sff_twin: twin", "/sff_twin").status[0].clone()
+        };
+        assert_eq!(report(&mut prev).level, DiagnosticStatus::WARN);
+        guard.set(Some((
+            DiagnosticStatus::ERROR,
+            "resident memory over".into(),
+        )));
+        let s = report(&mut prev);
+        assert_eq!(s.level, DiagnosticStatus::ERROR);
+        assert_eq!(s.message, "resident memory over");
+        let value = |k: &str| {
+            s.values
+                .iter()
+                .find(|kv| kv.key == k)
+                .unwrap()
+                .value
+                .clone()
+        };
+        assert_eq!(value("resident_memory_mb"), "600.0");
+        assert_eq!(value("max_rss_mb"), "512");
+        // Cleared, the twin's own finding is back.
+        guard.set(None);
+        assert_eq!(report(&mut prev).level, DiagnosticStatus::WARN);
+    }
+
+    #[test]
+    fn refused_publishes_warn_only_while_they_happen() {
+        let st = Stats::default();
+        let guard = guard::Status::default();
+        let cfg = Config::default();
+        let mut prev = Previous::at(monotonic_ns());
+        let report = |prev: &mut Previous| {
+            diagnostics(&st, &guard, &cfg, prev, "sff_twin: twin", "/sff_twin").status[0].clone()
         };
         assert_eq!(report(&mut prev).level, DiagnosticStatus::OK);
         st.publish_failures.store(40, Ordering::Relaxed);
