@@ -45,7 +45,7 @@ fn diagnostics_watch(bench: &Bench) -> Proc {
     )
 }
 
-/// The first `/diagnostics` status at ERROR within `within`.
+/// The first `/diagnostics` message at ERROR within `within`.
 fn first_error(watch: &mut Proc, within: Duration) -> Value {
     let deadline = Instant::now() + within;
     loop {
@@ -55,22 +55,15 @@ fn first_error(watch: &mut Proc, within: Duration) -> Value {
             "no ERROR on /diagnostics within {within:?}"
         );
         let m = watch.expect_event("msg", left);
-        let status = &m["data"]["status"][0];
-        if status["level"] == json!([2]) {
-            return status.clone();
+        if m["data"]["status"][0]["level"] == json!([2]) {
+            return m["data"].clone();
         }
     }
 }
 
-fn value<'a>(status: &'a Value, key: &str) -> &'a str {
-    status["values"]
-        .as_array()
-        .expect("values")
-        .iter()
-        .find(|kv| kv["key"] == key)
-        .unwrap_or_else(|| panic!("no key {key} in {status}"))["value"]
-        .as_str()
-        .expect("text")
+/// The message of the first status of a `/diagnostics` message.
+fn message(msg: &Value) -> &str {
+    msg["status"][0]["message"].as_str().expect("message")
 }
 
 fn exit_code(twin: &mut Proc, within: Duration) -> Option<i32> {
@@ -84,14 +77,14 @@ fn resident_memory_over_the_limit_reports_error_and_exits_with_status_3() {
     let mut watch = diagnostics_watch(&bench);
     watch.expect_event("subscribed", secs(30.0));
     let mut twin = start_twin_env(&bench, &[], &[("SFF_TWIN_TEST_BALLAST_MB", "600")]);
-    let status = first_error(&mut watch, secs(30.0));
-    eprintln!("memory guard: {}", status["message"]);
-    let message = status["message"].as_str().expect("message");
+    let msg = first_error(&mut watch, secs(30.0));
+    let text = message(&msg);
+    eprintln!("memory guard: {text}");
     assert!(
-        message.contains("sim.max_rss_mb = 512") && message.contains("status 3"),
-        "{message}"
+        text.contains("sim.max_rss_mb = 512") && text.contains("status 3"),
+        "{text}"
     );
-    let mb: f64 = value(&status, "resident_memory_mb").parse().expect("MiB");
+    let mb: f64 = diag(&msg, "resident_memory_mb").parse().expect("MiB");
     assert!(mb > 512.0, "reported {mb} MiB");
     assert_eq!(exit_code(&mut twin, secs(10.0)), Some(GUARD_EXIT_STATUS));
     let stderr = twin.stderr_text();
@@ -114,14 +107,14 @@ fn a_stalled_middleware_reports_error_and_exits_where_configured() {
         &["-p", "sim.middleware_stall_s:=1.0"],
         &[("SFF_TWIN_TEST_DROP_PROBES", "1")],
     );
-    let status = first_error(&mut watch, secs(30.0));
-    let message = status["message"].as_str().expect("message").to_string();
-    eprintln!("stall guard, report only: {message}");
+    let msg = first_error(&mut watch, secs(30.0));
+    let text = message(&msg);
+    eprintln!("stall guard, report only: {text}");
     assert!(
-        message.contains("event loop is stalled") && !message.contains("exits"),
-        "{message}"
+        text.contains("event loop is stalled") && !text.contains("exits"),
+        "{text}"
     );
-    let silent: f64 = value(&status, "middleware_silence_s").parse().expect("s");
+    let silent: f64 = diag(&msg, "middleware_silence_s").parse().expect("s");
     assert!(silent >= 1.0, "silence {silent} s");
     std::thread::sleep(Duration::from_secs(2));
     assert!(twin.is_running(), "report only: the twin must keep running");
@@ -157,12 +150,12 @@ fn an_untroubled_twin_reports_its_memory_and_a_live_middleware() {
     for _ in 0..4 {
         last = watch.expect_event("msg", secs(30.0));
     }
-    let status = &last["data"]["status"][0];
-    assert_eq!(status["level"], json!([0]), "{status}");
-    let mb: f64 = value(status, "resident_memory_mb").parse().expect("MiB");
-    let silent: f64 = value(status, "middleware_silence_s").parse().expect("s");
+    let msg = &last["data"];
+    assert_eq!(msg["status"][0]["level"], json!([0]), "{msg}");
+    let mb: f64 = diag(msg, "resident_memory_mb").parse().expect("MiB");
+    let silent: f64 = diag(msg, "middleware_silence_s").parse().expect("s");
     eprintln!("untroubled: {mb} MiB resident, middleware silent for {silent} s");
     assert!((5.0..512.0).contains(&mb), "{mb} MiB");
     assert!(silent < 1.0, "the probe must come back: silent {silent} s");
-    assert_eq!(value(status, "rt_threads_demoted"), "0");
+    assert_eq!(diag(msg, "rt_threads_demoted"), "0");
 }

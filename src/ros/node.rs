@@ -1599,6 +1599,16 @@ mod tests {
         assert_eq!(pacing_of(&cfg), Pacing::Fast { factor: 2.0 });
     }
 
+    /// The value of `key` in `s`.
+    fn value_of(s: &DiagnosticStatus, key: &str) -> String {
+        s.values
+            .iter()
+            .find(|kv| kv.key == key)
+            .unwrap_or_else(|| panic!("no key {key}"))
+            .value
+            .clone()
+    }
+
     #[test]
     fn diagnostics_report_the_counters() {
         let st = Stats::default();
@@ -1616,14 +1626,7 @@ mod tests {
         );
         let s = &d.status[0];
         assert_eq!(s.level, DiagnosticStatus::WARN);
-        let get = |k: &str| {
-            s.values
-                .iter()
-                .find(|kv| kv.key == k)
-                .unwrap()
-                .value
-                .clone()
-        };
+        let get = |k: &str| value_of(s, k);
         assert_eq!(get("rejected_commands"), "3");
         assert_eq!(get("rejected_non_finite"), "2");
         assert_eq!(get("rejected_wrong_length"), "1");
@@ -1649,16 +1652,8 @@ mod tests {
         let s = report(&mut prev);
         assert_eq!(s.level, DiagnosticStatus::ERROR);
         assert_eq!(s.message, "resident memory over");
-        let value = |k: &str| {
-            s.values
-                .iter()
-                .find(|kv| kv.key == k)
-                .unwrap()
-                .value
-                .clone()
-        };
-        assert_eq!(value("resident_memory_mb"), "600.0");
-        assert_eq!(value("max_rss_mb"), "512");
+        assert_eq!(value_of(&s, "resident_memory_mb"), "600.0");
+        assert_eq!(value_of(&s, "max_rss_mb"), "512");
         // Cleared, the twin's own finding is back.
         guard.set(None);
         assert_eq!(report(&mut prev).level, DiagnosticStatus::WARN);
