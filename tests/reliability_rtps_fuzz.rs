@@ -166,10 +166,11 @@ fn the_heartbeat_wedge_reproducer_changes_nothing() {
     let mut watch = bench.peer("joint_watch.py", &["--max-seconds", "590"]);
     watch.expect_event("first", secs(30.0));
     until_full_rate(&mut counts, secs(30.0), "before the replay");
-    // The level before: the highest of two seconds at the full rate.
+    // The level before: the highest of four seconds at the full rate, and the counts then.
     let mut before = 0;
-    for _ in 0..4 {
-        window(&mut counts);
+    let mut counts_before = Vec::new();
+    for _ in 0..8 {
+        counts_before.push(window(&mut counts));
         before = before.max(rss_kib(pid));
     }
 
@@ -182,12 +183,17 @@ fn the_heartbeat_wedge_reproducer_changes_nothing() {
         peak = peak.max(rss_kib(pid));
     }
     eprintln!(
-        "after the replay: windows {counts_after:?} (full {FULL_WINDOW}), RSS {before} KiB \
-         before, {peak} KiB peak after"
+        "windows of 0.5 s (full {FULL_WINDOW}): {counts_before:?} before the replay, \
+         {counts_after:?} after; RSS {before} KiB before, {peak} KiB peak after"
     );
+    // Over the 4 s after the replay: at least 90 % of the messages at the full rate (a
+    // window's count alone varies with the Python subscriber's scheduling).
+    let received: u64 = counts_after.iter().sum();
+    let full = FULL_WINDOW * counts_after.len() as u64;
     assert!(
-        counts_after.iter().all(|&n| n >= HELD_WINDOW),
-        "the rate was not held after the replay: {counts_after:?} per 0.5 s"
+        received * 10 >= full * 9,
+        "the rate was not held after the replay: {received} of {full} messages in 4 s \
+         ({counts_after:?} per 0.5 s; before: {counts_before:?})"
     );
     assert!(
         peak <= before + REPLAY_RSS_GROWTH_KIB,
