@@ -109,7 +109,10 @@ fn dds_contract() -> Vec<(bool, String, String)> {
         ("joint_states", "sensor_msgs/msg/JointState"),
         ("tip_deflection", "sff_twin_msgs/msg/TipDeflection"),
         ("tip_position", "geometry_msgs/msg/PointStamped"),
-        ("natural_frequencies", "sff_twin_msgs/msg/NaturalFrequencies"),
+        (
+            "natural_frequencies",
+            "sff_twin_msgs/msg/NaturalFrequencies",
+        ),
         ("diagnostics", "diagnostic_msgs/msg/DiagnosticArray"),
     ] {
         all.push((true, format!("rt/{name}"), dds_type(ty)));
@@ -238,7 +241,12 @@ fn cyclone_peer_receives_joint_states_and_commands_the_torque() {
     held.expect_event("done", secs(10.0));
     held.expect_success(secs(10.0));
     // The deadman (0.5 s without a command) takes it back to 0.
-    wait_for_torque(&mut watch, 0.0, secs(10.0), "deadman after the held command");
+    wait_for_torque(
+        &mut watch,
+        0.0,
+        secs(10.0),
+        "deadman after the held command",
+    );
 
     // One-shots: each from a fresh participant that publishes once and is gone 0.1 s later.
     for (i, value) in [-0.3, 0.25, -0.15].into_iter().enumerate() {
@@ -266,7 +274,9 @@ fn cyclone_peer_receives_joint_states_and_commands_the_torque() {
             &format!("one-shot {i} ({value} N·m)"),
         );
         let latency = mono(&applied) - mono(&published);
-        eprintln!("one-shot {i} from a fresh Cyclone participant: applied {latency:.3} s after the publish");
+        eprintln!(
+            "one-shot {i} from a fresh Cyclone participant: applied {latency:.3} s after the publish"
+        );
         wait_for_torque(&mut watch, 0.0, secs(10.0), "deadman after a one-shot");
     }
     assert!(twin.is_running(), "the twin must still run");
