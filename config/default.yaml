@@ -50,3 +50,6 @@ sff_twin:
       link_frame: link         # frame id of the link (hub) frame
     frequencies:
       republish_step: 0.1      # re-publish natural_frequencies after this hub-speed change [rad/s] (live)
+    record:
+      chunk_s: 1.0             # --record: write a chunk once it spans this long [s], 0.01..60 (a crash loses at most one chunk)
+      sync_s: 1.0              # --record: sync the file to disk at least this often [s], 0.01..600

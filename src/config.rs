@@ -365,6 +365,16 @@ pub struct FrequencySettings {
     pub republish_step: f64,
 }
 
+/// How a `--record` file is written: what a crash or a power cut can cost.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RecordTiming {
+    /// A chunk is closed (written, readable after a crash) once its messages span this much
+    /// message time or it has been open this long, in s (default `1.0`).
+    pub chunk_s: f64,
+    /// The file is synced to the disk at least this often, in s (default `1.0`).
+    pub sync_s: f64,
+}
+
 /// The whole configuration of the twin.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Config {
@@ -384,6 +394,8 @@ pub struct Config {
     pub names: Names,
     /// Frequency topic.
     pub frequencies: FrequencySettings,
+    /// `--record` files.
+    pub record: RecordTiming,
 }
 
 impl Default for Config {
@@ -418,6 +430,10 @@ impl Default for Config {
             },
             frequencies: FrequencySettings {
                 republish_step: 0.1,
+            },
+            record: RecordTiming {
+                chunk_s: 1.0,
+                sync_s: 1.0,
             },
         }
     }
@@ -757,6 +773,22 @@ pub static PARAMS: &[ParamSpec] = &[
         false,
         "re-publish natural_frequencies when the hub speed moved by more than this",
         frequencies.republish_step
+    ),
+    f64_param!(
+        "record.chunk_s",
+        "s",
+        Rule::Within(0.01, 60.0),
+        true,
+        "--record: a chunk is written once it spans this much time; a crash loses at most the chunk in progress",
+        record.chunk_s
+    ),
+    f64_param!(
+        "record.sync_s",
+        "s",
+        Rule::Within(0.01, 600.0),
+        true,
+        "--record: the file is synced to disk at least this often; a power cut loses at most this much more",
+        record.sync_s
     ),
 ];
 
