@@ -43,7 +43,7 @@ use crate::ros::realtime::{
     Sink, Stats, TRANSPORT_PRIORITY, Timing, check_speed, check_torque, monotonic_ns, pin_threads,
     release_free_heap, request_fifo, request_fifo_for_threads, request_normal,
 };
-use crate::ros::record::{Recorder, Stream, Tap};
+use crate::ros::record::{RecordSettings, Recorder, Stream, Tap};
 use crate::ros::rtps_nudge;
 use crate::ros::services::{Frequencies, Query, Solver};
 use crate::{Error, Result};
@@ -63,6 +63,8 @@ pub struct RunOptions {
     pub overrides: Vec<String>,
     /// Record every published topic into this MCAP file ([`crate::ros::record`]).
     pub record: Option<PathBuf>,
+    /// Replace the `record` file if it exists (else starting is refused).
+    pub record_overwrite: bool,
 }
 
 impl RunOptions {
@@ -78,6 +80,7 @@ impl RunOptions {
             params_files: Vec::new(),
             overrides: Vec::new(),
             record: None,
+            record_overwrite: false,
         }
     }
 
@@ -361,12 +364,18 @@ impl RosSink {
     }
 }
 
-/// Starts the recording `opts.record` names, if any.
-fn start_recording(opts: &RunOptions) -> Result<Option<Recorder>> {
+/// Starts the recording `opts.record` names, if any, with the `record.*` timing of `cfg`.
+fn start_recording(opts: &RunOptions, cfg: &Config) -> Result<Option<Recorder>> {
     let Some(path) = &opts.record else {
         return Ok(None);
     };
-    let recorder = Recorder::start(path, &opts.namespace)?;
+    let recorder = Recorder::start(&RecordSettings {
+        path: path.clone(),
+        namespace: opts.namespace.clone(),
+        overwrite: opts.record_overwrite,
+        chunk_s: cfg.record.chunk_s,
+        sync_s: cfg.record.sync_s,
+    })?;
     log::info!("recording every published topic to {}", path.display());
     Ok(Some(recorder))
 }
@@ -376,9 +385,10 @@ fn finish_recording(recorder: Option<Recorder>) -> Result<()> {
     if let Some(r) = recorder {
         let s = r.finish()?;
         log::info!(
-            "recording {} finished: {} messages, {} dropped",
+            "recording {} finished: {} messages, {} bytes, {} dropped",
             s.path.display(),
             s.messages.iter().sum::<u64>(),
+            s.bytes,
             s.dropped
         );
     }
@@ -673,7 +683,7 @@ async fn serve_node<P: Plant + 'static>(
             })?;
     }
 
-    let recorder = start_recording(&opts)?;
+    let recorder = start_recording(&opts, &cfg)?;
     let context =
         Context::with_options(ContextOptions::new().domain_id(opts.domain_id)).map_err(ros_err)?;
     // RustDDS sends every sample from its participant event-loop thread: at normal priority
@@ -1239,6 +1249,7 @@ async fn serve_node<P: Plant + 'static>(
         let hardware_id = format!("{}{}", node.namespace(), opts.node_name);
         let status_name = format!("{}: twin", opts.node_name);
         let diag_tap = recorder.as_ref().map(Recorder::tap);
+        let record_health = recorder.as_ref().map(Recorder::health);
         tasks.push(tokio::spawn(async move {
             let mut tick = tokio::time::interval(Duration::from_secs(1));
             let mut prev = Previous::at(monotonic_ns());
@@ -1251,7 +1262,10 @@ async fn serve_node<P: Plant + 'static>(
                     log::debug!("free heap pages returned in {} µs", took / 1000);
                 }
                 let cfg = lv.snapshot();
-                let msg = diagnostics(&st, &cfg, &mut prev, &status_name, &hardware_id);
+                let mut msg = diagnostics(&st, &cfg, &mut prev, &status_name, &hardware_id);
+                if let Some(h) = &record_health {
+                    h.annotate(&mut msg);
+                }
                 if let Some(tap) = &diag_tap {
                     tap.record(Stream::Diagnostics, msg.header.stamp, &msg);
                 }
