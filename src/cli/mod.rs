@@ -17,6 +17,7 @@ pub mod frequencies;
 pub mod hz;
 pub mod logging;
 pub mod modes;
+pub mod recover;
 pub mod run;
 pub mod simulate;
 
@@ -50,6 +51,9 @@ pub struct Cli {
     /// Record every published topic of the node into this MCAP file (as `run --record`).
     #[arg(long, value_name = "FILE.mcap")]
     record: Option<PathBuf>,
+    /// Replace the `--record` file if it exists (as `run --record-overwrite`).
+    #[arg(long = "record-overwrite", requires = "record")]
+    record_overwrite: bool,
     #[command(subcommand)]
     command: Option<Command>,
 }
@@ -72,6 +76,9 @@ enum Command {
     /// Play a torque profile into a running twin's torque_cmd at a fixed rate, from a
     /// real-time publisher (up to 100 kHz).
     Drive(drive::DriveArgs),
+    /// Complete a recording that was not finished (killed, power cut, full disk): every
+    /// message up to its last complete chunk, then summary, indexes and footer.
+    Recover(recover::RecoverArgs),
 }
 
 /// What a human report adds when a real-time tool's thread ran at normal priority.
@@ -116,13 +123,16 @@ pub fn main() -> ExitCode {
     }
 }
 
-/// The node's options, with the top-level `--record` when `run` names none of its own.
+/// The node's options, with the top-level `--record` (and `--record-overwrite`) when `run`
+/// names no file of its own.
 fn with_record(
     mut args: run::RunArgs,
     record: Option<PathBuf>,
+    overwrite: bool,
 ) -> crate::Result<crate::ros::RunOptions> {
     if args.record.is_none() {
         args.record = record;
+        args.record_overwrite |= overwrite;
     }
     args.to_options()
 }
@@ -139,11 +149,17 @@ fn run(cli: Cli) -> crate::Result<()> {
     match cli.command {
         Some(Command::Frequencies(args)) => frequencies::run(&cfg, &args),
         Some(Command::Simulate(args)) => simulate::run(&cfg, &args),
-        Some(Command::Run(args)) => crate::ros::run(cfg, with_record(args, cli.record)?),
-        None => crate::ros::run(cfg, with_record(run::RunArgs::from_env()?, cli.record)?),
+        Some(Command::Run(args)) => {
+            crate::ros::run(cfg, with_record(args, cli.record, cli.record_overwrite)?)
+        }
+        None => crate::ros::run(
+            cfg,
+            with_record(run::RunArgs::from_env()?, cli.record, cli.record_overwrite)?,
+        ),
         Some(Command::Campbell(args)) => campbell::run(&cfg, &args),
         Some(Command::Modes(args)) => modes::run(&cfg, &args),
         Some(Command::Hz(args)) => hz::run(&args),
         Some(Command::Drive(args)) => drive::run(&args),
+        Some(Command::Recover(args)) => recover::run(&args),
     }
 }

@@ -35,9 +35,13 @@ pub struct RunArgs {
     )]
     pub ros_args: Option<Vec<String>>,
     /// Record every published topic into this MCAP file (ROS 2 profile, readable by
-    /// `ros2 bag` and Foxglove); finished cleanly on SIGINT / SIGTERM.
+    /// `ros2 bag` and Foxglove); finished cleanly on SIGINT / SIGTERM. An existing file is
+    /// refused unless `--record-overwrite` is given.
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
+    /// Replace the `--record` file if it exists.
+    #[arg(long = "record-overwrite", requires = "record")]
+    pub record_overwrite: bool,
 }
 
 /// The ROS argument block as parsed, before it is merged with the plain options.
@@ -185,6 +189,10 @@ impl RunArgs {
         for o in &overrides {
             probe.apply_override(o)?;
         }
+        // An existing recording is refused before anything starts.
+        if let Some(path) = &self.record {
+            crate::ros::record::refuse_existing(path, self.record_overwrite)?;
+        }
         Ok(RunOptions {
             node_name,
             namespace,
@@ -192,6 +200,7 @@ impl RunArgs {
             params_files,
             overrides,
             record: self.record.clone(),
+            record_overwrite: self.record_overwrite,
         })
     }
 }
@@ -278,5 +287,33 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("payload.mass") && e.contains("-1"), "{e}");
+    }
+
+    #[test]
+    fn an_existing_recording_is_refused_unless_overwrite_is_given() {
+        let dir = std::env::temp_dir().join(format!("sff_twin_run_args_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("kept.mcap");
+        std::fs::write(&file, b"an earlier experiment").unwrap();
+        let f = file.to_string_lossy().into_owned();
+        let e = parse(&["--record", &f]).unwrap_err();
+        assert!(matches!(e, Error::Usage(_)), "{e:?}");
+        let e = e.to_string();
+        assert!(
+            e.contains(&f) && e.contains("exists") && e.contains("21 bytes"),
+            "{e}"
+        );
+        assert!(e.contains("--record-overwrite"), "{e}");
+        let o = parse(&["--record", &f, "--record-overwrite"]).unwrap();
+        assert_eq!(o.record.as_deref(), Some(file.as_path()));
+        assert!(o.record_overwrite);
+        // Checking does not touch the file.
+        assert_eq!(std::fs::read(&file).unwrap(), b"an earlier experiment");
+        let fresh = dir.join("new.mcap");
+        let o = parse(&["--record", &fresh.to_string_lossy()]).unwrap();
+        assert!(!o.record_overwrite && !fresh.exists());
+        // `--record-overwrite` alone names no file.
+        assert!(parse(&["--record-overwrite"]).is_err());
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
