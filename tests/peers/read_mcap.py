@@ -5,6 +5,14 @@ Reported: the header profile, whether the file has its summary (written only whe
 recording was finished), and per channel: topic, schema name and encoding, message encoding,
 message count, whether log and publish times equal the header stamps and increase, the first
 and last stamps, and for joint_states every (stamp, effort[0]) pair.
+With ``--mode stream`` the file is read instead as a recording left by a crash is read: by
+the ``mcap`` stream reader (``StreamReader``) from the start, record by record, until the
+footer or until the data ends or breaks off; reported: how it ended (``end``: ``footer`` or
+the reader's exception), the message count per topic with the first and last log times, and
+the total. With ``--mode indexed`` the summary is required and the messages are read through
+it (``make_reader(...).iter_messages()``, in log-time order); reported: the summary's
+statistics (message and chunk counts, per-topic counts) beside the counts read.
+
 No DDS: this only reads a file.
 """
 
@@ -12,7 +20,54 @@ import argparse
 import json
 
 from mcap.reader import make_reader
+from mcap.records import Channel, Footer, Message
+from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
+
+
+def tally(counts, topic, log_time):
+    c = counts.setdefault(topic, {"count": 0, "first_ns": None, "last_ns": None})
+    c["count"] += 1
+    if c["first_ns"] is None or log_time < c["first_ns"]:
+        c["first_ns"] = log_time
+    if c["last_ns"] is None or log_time > c["last_ns"]:
+        c["last_ns"] = log_time
+
+
+def stream(path):
+    topics, counts, end = {}, {}, "data ended without a footer"
+    with open(path, "rb") as f:
+        try:
+            for record in StreamReader(f).records:
+                if isinstance(record, Channel):
+                    topics[record.id] = record.topic
+                elif isinstance(record, Message):
+                    tally(counts, topics.get(record.channel_id, str(record.channel_id)),
+                          record.log_time)
+                elif isinstance(record, Footer):
+                    end = "footer"
+        except Exception as e:  # noqa: BLE001 - how the reader stops is what is reported
+            end = f"{type(e).__name__}: {e}"
+    return {"mode": "stream", "end": end, "channels": counts,
+            "messages": sum(c["count"] for c in counts.values())}
+
+
+def indexed(path):
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        if summary is None or summary.statistics is None:
+            return {"mode": "indexed", "has_summary": False}
+        counts = {}
+        for _schema, channel, message in reader.iter_messages():
+            tally(counts, channel.topic, message.log_time)
+        st = summary.statistics
+        return {"mode": "indexed", "has_summary": True, "channels": counts,
+                "messages": sum(c["count"] for c in counts.values()),
+                "summary_messages": st.message_count, "summary_chunks": st.chunk_count,
+                "chunk_indexes": len(summary.chunk_indexes),
+                "summary_counts": {summary.channels[k].topic: v
+                                   for k, v in st.channel_message_counts.items()}}
 
 
 def stamp_ns(msg):
@@ -28,7 +83,14 @@ def stamp_ns(msg):
 def main():
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("file")
+    p.add_argument("--mode", choices=["decoded", "stream", "indexed"], default="decoded")
     a = p.parse_args()
+    if a.mode == "stream":
+        print(json.dumps(stream(a.file)))
+        return
+    if a.mode == "indexed":
+        print(json.dumps(indexed(a.file)))
+        return
     with open(a.file, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         header = reader.get_header()

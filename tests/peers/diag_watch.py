@@ -1,0 +1,41 @@
+"""Reports every /diagnostics message of every twin on the domain as one JSON line.
+
+Subscribes (reliable, volatile) to ``/diagnostics``, emits ``ready``, then for each message
+an event ``diag`` with the peer's receive time ``t`` (monotonic clock, the same clock as the
+test's), the first status's ``hardware_id``, level and message, its ``sim_time_s`` and its
+``recording`` value (``null`` when the twin records nothing). Several twins in one domain
+publish on the same topic; ``hardware_id`` tells them apart.
+"""
+
+import time
+
+import rclpy
+
+import peerlib
+
+
+def main(node, args):
+    cls = peerlib.interface("diagnostic_msgs/msg/DiagnosticArray")
+
+    def on_msg(msg):
+        t = time.monotonic()
+        if not msg.status:
+            return
+        s = msg.status[0]
+        values = {kv.key: kv.value for kv in s.values}
+        peerlib.emit("diag", t=t, hw=s.hardware_id, level=int.from_bytes(s.level, "little")
+                     if isinstance(s.level, bytes) else int(s.level), message=s.message,
+                     sim=float(values.get("sim_time_s", "nan")),
+                     recording=values.get("recording"),
+                     rate_hz=float(values.get("achieved_publish_rate_hz", "nan")))
+
+    node.create_subscription(cls, "/diagnostics", on_msg, peerlib.qos(depth=100))
+    peerlib.emit("ready")
+    while True:
+        rclpy.spin_once(node, timeout_sec=0.1)
+
+
+if __name__ == "__main__":
+    p = peerlib.parser(__doc__)
+    a = p.parse_args()
+    peerlib.run(main, a, "diag_watch")
