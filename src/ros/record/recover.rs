@@ -297,7 +297,7 @@ pub fn scan(path: &Path, mut each: impl FnMut(Piece) -> Result<()>) -> Result<Sc
         let left = file_bytes - offset;
         if left == 0 {
             end.reason = "the file ends after a complete record, without data end, summary \
-                          or footer (the recording was not finished)"
+                          or footer: the recording was not finished"
                 .into();
             break;
         }
@@ -621,6 +621,12 @@ impl Recovery {
                 "lost: nothing ({}); its summary was rebuilt\n",
                 self.stopped_because
             ));
+        } else if self.discarded_bytes == 0 {
+            s.push_str(&format!(
+                "lost: no byte of the file ({}); what the node had not yet written in a \
+                 complete chunk, at most `record.chunk_s` of messages, never reached it\n",
+                self.stopped_because
+            ));
         } else {
             let inside = if self.lost_messages > 0 {
                 format!(
@@ -738,5 +744,73 @@ mod tests {
         assert_eq!(count_partial_chunk(&b), (2, Some(15)));
         assert_eq!(count_partial_chunk(&b[..whole - 1]), (1, Some(10)));
         assert_eq!(count_partial_chunk(&b[..30]), (0, None));
+    }
+
+    #[test]
+    fn a_chunk_left_with_the_placeholder_length_is_reported_and_earlier_chunks_kept() {
+        // What a seeking writer leaves when killed: closed chunks, then one still open.
+        let dir = std::env::temp_dir().join(format!("sff_twin_recover_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let input = dir.join("seeking.mcap");
+        let file = BufWriter::new(File::create(&input).unwrap());
+        let mut w = mcap::WriteOptions::new()
+            .profile("ros2")
+            .compression(None)
+            .chunk_size(None)
+            .create(file)
+            .unwrap();
+        let schema = w.add_schema("a/msg/B", "ros2msg", b"int32 x\n").unwrap();
+        let channel = w
+            .add_channel(schema, "/b", "cdr", &BTreeMap::new())
+            .unwrap();
+        for k in 0..30_u32 {
+            let t = u64::from(k) * 100_000_000;
+            let header = MessageHeader {
+                channel_id: channel,
+                sequence: k,
+                log_time: t,
+                publish_time: t,
+            };
+            w.write_to_known_channel(&header, &[0, 1, 0, 0, 7, 0, 0, 0])
+                .unwrap();
+            if k == 9 || k == 19 {
+                w.flush().unwrap();
+            }
+        }
+        // Dropping the buffered file writes what it holds; the writer never finishes.
+        drop(w.into_inner());
+        let output = dir.join("seeking.recovered.mcap");
+        let r = recover(&RecoverOptions::new(&input, None)).unwrap();
+        assert_eq!(r.output, output);
+        assert_eq!(r.messages, 20, "{r:?}");
+        assert_eq!(r.chunks, 2);
+        assert_eq!(r.last_ns, Some(1_900_000_000));
+        assert!(
+            r.stopped_because.contains("placeholder length 2^64-1"),
+            "{r:?}"
+        );
+        assert_eq!((r.lost_messages, r.lost_last_ns), (10, Some(2_900_000_000)));
+        assert!(r.discarded_bytes > 10 * 39, "{r:?}");
+        let report = r.report();
+        assert!(
+            report.contains("kept: 20 messages on 1 channels in 2 chunks")
+                && report.contains("10 complete messages inside it, up to 2.900 s, are not kept"),
+            "{report}"
+        );
+        // The recovered file is complete and holds those 20.
+        let again = recover(&RecoverOptions::new(&output, Some(dir.join("again.mcap")))).unwrap();
+        assert!(
+            again.input_was_complete && again.messages == 20,
+            "{again:?}"
+        );
+        // Nothing is replaced without asking.
+        let e = recover(&RecoverOptions::new(&input, None)).unwrap_err();
+        assert!(
+            matches!(e, Error::Usage(_)) && e.to_string().contains("--overwrite"),
+            "{e}"
+        );
+        let e = recover(&RecoverOptions::new(&input, Some(input.clone()))).unwrap_err();
+        assert!(e.to_string().contains("another file than the input"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
