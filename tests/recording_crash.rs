@@ -176,7 +176,7 @@ fn kill_trials(rate_hz: u32, seed: u64) {
             if offset.is_finite() {
                 t.started = t.started.min(offset);
             }
-            if !(monotonic_s() >= t.started + t.kill_after_s) {
+            if monotonic_s() < t.started + t.kill_after_s {
                 continue;
             }
             if !t.twin.is_running() {
