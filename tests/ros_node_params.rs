@@ -56,7 +56,7 @@ fn parameters_are_declared_refused_with_reasons_and_live_where_allowed() {
     ]);
     let ev = session(&bench, &steps, 90.0);
 
-    // Listed: every parameter of config/default.yaml (the table has 32 entries).
+    // Listed: every parameter of config/default.yaml (every entry of the parameter table).
     let names: Vec<&str> = ev.iter().find(|e| e["event"] == "params").unwrap()["names"]
         .as_array()
         .unwrap()
