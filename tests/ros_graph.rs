@@ -1,7 +1,8 @@
 //! A real rclpy (Fast DDS) peer sees the twin in the ROS graph as ROS_INTERFACE.md defines
 //! it: node `sff_twin`, every subscription, publication and service under its name with the
-//! right ROS type, and `--namespace /arm1` moving all the relative names while `/diagnostics`
-//! and `/clock` stay absolute.
+//! right ROS type, each of its topics with exactly one type in the whole graph (`/clock`
+//! included), and `--namespace /arm1` moving all the relative names while `/diagnostics` and
+//! `/clock` stay absolute.
 //!
 //! The graph is what `ros2 topic list -t`, `ros2 service list -t` and every controller rely on
 //! to connect: a misspelt topic, a type registered under the wrong DDS name (rclpy would show
@@ -204,6 +205,26 @@ fn check(graph: &Value, ns: &str, node: &str) {
             problems.push(format!("clock published as {name} {types:?}"));
         }
     }
+    // Each topic the node uses has exactly one type in the whole graph: a second one, even
+    // from the middleware's own subscriptions (the node's `/clock` reader, which the graph
+    // shows whether or not the twin publishes the clock), leaves tools and peers to guess.
+    let topics: BTreeMap<String, Vec<String>> = serde_json::from_value(graph["topics"].clone())
+        .unwrap_or_else(|e| panic!("topics: {e}: {graph}"));
+    for kind in [Kind::Subscription, Kind::Publisher] {
+        for name in list(graph, kind).keys() {
+            match topics.get(name) {
+                Some(types) if types.len() == 1 => {}
+                types => problems.push(format!("topic {name}: types {types:?}, want one")),
+            }
+        }
+    }
+    match topics.get("/clock") {
+        None => problems.push("no /clock topic: the node subscribes to it".into()),
+        Some(types) if types != &["rosgraph_msgs/msg/Clock"] => {
+            problems.push(format!("/clock: types {types:?}, want [rosgraph_msgs/msg/Clock]"));
+        }
+        Some(_) => {}
+    }
     assert!(
         problems.is_empty(),
         "graph of {ns} {node} differs from ROS_INTERFACE.md:\n  {}\nfull graph: {graph}",
@@ -223,7 +244,14 @@ fn default_node_shows_every_topic_and_service() {
 fn namespace_moves_every_relative_name() {
     let Some(rclpy) = ensure_rclpy() else { return };
     let bench = Bench::new(rclpy);
-    let graph = graph_of(&bench, "/arm1", "sff_twin", &["--namespace", "/arm1"]);
+    // With the clock published, so that `/clock` has both the twin's writer and the node's
+    // own reader.
+    let graph = graph_of(
+        &bench,
+        "/arm1",
+        "sff_twin",
+        &["--namespace", "/arm1", "-p", "sim.publish_clock:=true"],
+    );
     check(&graph, "/arm1", "sff_twin");
     // Nothing relative may be left behind at the root.
     for kind in [Kind::Subscription, Kind::Publisher, Kind::Service] {

@@ -1,7 +1,8 @@
 """Reports what the ROS graph shows of one node: its publishers, subscriptions and services.
 
 Waits for the node, then until every name in ``--expect`` is offered by it (or the timeout),
-and emits one ``graph`` event with name -> [types] maps and whether all expected names came.
+and emits one ``graph`` event with name -> [types] maps (the node's, and ``topics``: every topic
+of the domain) and whether all expected names came.
 """
 
 import json
@@ -36,8 +37,10 @@ def main(node, args):
     peerlib.settle(node, args.settle)
     graph = snapshot()
     offered = set().union(*(set(v) for v in graph.values()))
+    topics = {name: list(types) for name, types in node.get_topic_names_and_types()}
     peerlib.emit("graph", complete=not (expect - offered), missing=sorted(expect - offered),
-                 nodes=[list(n) for n in node.get_node_names_and_namespaces()], **graph)
+                 nodes=[list(n) for n in node.get_node_names_and_namespaces()],
+                 topics=topics, **graph)
 
 
 if __name__ == "__main__":
