@@ -2,10 +2,10 @@
 //! at once.
 //!
 //! The client's request writer is new: Fast DDS matches the twin's request reader and sends
-//! the request before RustDDS has a proxy for that writer, so RustDDS drops it, and without the
-//! node's own ACKNACK (`sff_twin::ros::rtps_nudge`) the request is repaired only at Fast DDS's
-//! periodic heartbeat, ≈ 3 s later (docs/UPSTREAM_RUSTDDS.md has the trace and the numbers
-//! without it).
+//! the request before RustDDS has matched that writer. Unpatched, RustDDS dropped it and the
+//! request was repaired only at Fast DDS's periodic heartbeat, ≈ 3 s later; the patched
+//! RustDDS keeps it until the match (`vendor/patches/rustdds/0004`) and its pre-emptive
+//! ACKNACK brings the writer's HEARTBEAT at once (`0003`; docs/UPSTREAM_RUSTDDS.md).
 //!
 //! `first_calls.py` keeps one node for the whole run, makes one warm-up call (the answer may
 //! need computing; later ones come from the cache), then per trial creates a new client,
@@ -13,11 +13,15 @@
 //! trials call once `service_is_ready()` holds (polled every millisecond, as an executor
 //! would); odd trials call right after creating the client, which gives RustDDS the least
 //! time to learn of the new writer. A call counts if its answer is a success and came within
-//! [`ANSWER_WITHIN_S`].
+//! [`ANSWER_WITHIN_S`]. The ignored `first_call_on_a_loaded_machine_is_answered_within_100_ms`
+//! measures the same with both cores kept busy by a load the test starts (200 trials; run it
+//! with `cargo test --test ros_first_call -- --ignored`).
 
 mod common;
+mod node_support;
 
 use common::{Bench, ensure_rclpy, secs};
+use node_support::BusyLoad;
 use serde_json::{Value, json};
 
 const BIN: &str = env!("CARGO_BIN_EXE_sff_twin");
@@ -36,10 +40,26 @@ fn trials() -> usize {
     }
 }
 
+/// Trials on a loaded machine.
+const LOADED_TRIALS: usize = 200;
+
 #[test]
 fn first_call_from_a_new_client_is_answered_within_100_ms() {
+    first_calls(trials(), "");
+}
+
+/// A measurement of the margin, not run in CI: it takes minutes and judges the machine as
+/// much as the twin.
+#[test]
+#[ignore = "a measurement on a loaded machine: 200 trials"]
+fn first_call_on_a_loaded_machine_is_answered_within_100_ms() {
+    let _load = BusyLoad::start();
+    first_calls(LOADED_TRIALS, ", both cores busy");
+}
+
+/// `trials` first calls of new clients; `what` labels the report.
+fn first_calls(trials: usize, what: &str) {
     let Some(rclpy) = ensure_rclpy() else { return };
-    let trials = trials();
     let bench = Bench::new(rclpy);
     let mut twin = bench.node(BIN, &["run"]);
     let request = json!({"hub_speed": 0.0, "boundary": 0}).to_string();
@@ -91,7 +111,7 @@ fn first_call_from_a_new_client_is_answered_within_100_ms() {
     let at = |q: f64| elapsed[((elapsed.len() - 1) as f64 * q).round() as usize] * 1e3;
     let percent = 100.0 * in_time as f64 / trials as f64;
     eprintln!(
-        "first get_natural_frequencies call of a new client in a running process: \
+        "first get_natural_frequencies call of a new client in a running process{what}: \
          {in_time}/{trials} answered within {:.0} ms ({percent:.1} %); median {:.1} ms, \
          p99 {:.1} ms, max {:.1} ms",
         ANSWER_WITHIN_S * 1e3,

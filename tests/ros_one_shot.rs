@@ -3,41 +3,40 @@
 //! `ros2 topic pub --once torque_cmd std_msgs/msg/Float64 …` creates a participant and a
 //! writer, waits for one matched subscription, publishes once and exits 0.1 s later. Its
 //! Fast DDS writer matches the twin's reader first and sends HEARTBEAT and DATA before
-//! RustDDS has a proxy for it, so RustDDS drops both; without the node's own ACKNACK
-//! (`sff_twin::ros::rtps_nudge`) the sample is repaired only at Fast DDS's periodic heartbeat,
-//! 3 s later, after the publisher is gone (docs/UPSTREAM_RUSTDDS.md: 1 of 100 such trials
-//! reached a running twin without it, and 1 of 30 a freshly started one).
+//! RustDDS has matched the writer (Fast DDS answers RustDDS's request for the new writer's
+//! announcement after 100 ms). The patched RustDDS keeps that DATA and takes it when it
+//! matches the writer (`vendor/patches/rustdds/0004`), and its pre-emptive ACKNACK makes the
+//! writer send a HEARTBEAT at once (`0003`) for what it did not keep. Unpatched, 5 of 100 such
+//! trials reached a running twin and 3 of 30 a freshly started one (docs/UPSTREAM_RUSTDDS.md).
 //!
 //! - warm: one running twin; `one_shots.py` repeats the one-shot publish, each trial from a
 //!   new DDS participant (a new rclpy context, which is what a new process brings on the
 //!   wire);
 //! - cold: per trial a new twin and a new one-shot process, started together;
-//! - with the shipped profile: one running twin, per trial a new one-shot process run with
+//! - with the shipped profile: as warm, with `one_shots.py` run with
 //!   `FASTDDS_DEFAULT_PROFILES_FILE=config/fastdds_publisher_profile.xml` (20 ms writer
-//!   heartbeat), as a user who cannot change a publisher would;
+//!   heartbeat), as a user who cannot change a publisher would (Fast DDS applies the default
+//!   profile to every participant the process creates);
 //! - the `set_torque` service from a fresh process applies its torque every time, and its
 //!   `duration` ends it one `duration` of simulation time later.
 //!
 //! Delivery is seen where it matters, in the twin's output: `joint_states.effort[0]` is the
 //! applied motor torque, watched by one long-lived rclpy subscriber. A trial counts only if
-//! its value shows there within [`ARRIVAL_WINDOW_S`] of the publish.
-//!
-//! Two kinds of test use the same trials. The acceptance tests (100 trials of each kind,
-//! [`REQUIRED_PERCENT`]) measure the share the twin promises and stay ignored: their
-//! misses come from the publisher's Fast DDS and RustDDS's discovery (docs/UPSTREAM_RUSTDDS.md,
-//! "What it cannot repair"), 0-3 per 100 on an idle machine and up to 10 per 100 beside other
-//! tests, so in CI they would fail one run in several for reasons outside the twin. Run them
-//! with `cargo test --test ros_one_shot -- --ignored`; `SFF_TWIN_LONG=1` runs 200 warm trials.
-//! The guard that runs in CI ([`REPAIRED_PERCENT`], 50 trials of each kind) fails when the
-//! node's repair stops working, which leaves only 1-10 % of one-shots arriving.
+//! its value shows there within [`ARRIVAL_WINDOW_S`] of the publish; each kind must deliver
+//! [`REQUIRED_PERCENT`] of 100 trials (`SFF_TWIN_LONG=1`: 200 warm). The three kinds run one
+//! after the other: side by side they would measure each other's load. The same share on a
+//! machine whose two cores a test load keeps busy is measured by the ignored
+//! `one_shots_reach_the_twin_on_a_loaded_machine` (200 trials of each kind; run it with
+//! `cargo test --test ros_one_shot -- --ignored`).
 
 mod common;
 mod node_support;
 
+use std::sync::Mutex;
 use std::time::Instant;
 
 use common::{Bench, Proc, ensure_rclpy, secs};
-use node_support::wait_for_torque;
+use node_support::{BusyLoad, wait_for_torque};
 use serde_json::{Value, json};
 
 const BIN: &str = env!("CARGO_BIN_EXE_sff_twin");
@@ -51,19 +50,17 @@ const PROFILE: &str = concat!(
 /// 0.1 s after its publish, so a dropped sample never arrives at all; the window only bounds
 /// the wait, with room for a loaded machine (a delivered sample shows within tens of ms).
 const ARRIVAL_WINDOW_S: f64 = 2.0;
-/// Share of trials the acceptance tests require [%].
+/// Share of trials that must be delivered [%].
 const REQUIRED_PERCENT: f64 = 99.0;
-/// Share of trials the CI guard requires [%]: below what the node's repair delivers (90-100 %
-/// measured, loaded or idle; at 90 % 50 trials fall below 80 % about 1 time in 100, at 95 %
-/// 1 in 30 000), and far above what arrives without the repair (5 of 100 warm, 3 of 30 cold,
-/// docs/UPSTREAM_RUSTDDS.md).
-const REPAIRED_PERCENT: f64 = 80.0;
-/// Trials of each kind in the CI guard.
-const GUARD_TRIALS: usize = 50;
+/// Trials of each kind on a loaded machine.
+const LOADED_TRIALS: usize = 200;
 /// How long after a `set_torque` answer its torque must show in joint_states [s].
 const APPLIED_WITHIN_S: f64 = 1.0;
 /// Fresh-process `set_torque` calls.
 const SERVICE_TRIALS: usize = 5;
+
+/// The one-shot acceptance tests run one at a time (module docs).
+static SERIAL: Mutex<()> = Mutex::new(());
 
 /// Trial counts of the acceptance tests, warm and from one-shot processes (a fresh twin, the
 /// shipped profile): 100 each, or 200 warm under `SFF_TWIN_LONG=1`. With fewer trials a 99 %
@@ -132,25 +129,28 @@ fn assert_share(what: &str, trials: usize, percent: f64, required_percent: f64) 
     );
 }
 
-/// `trials` one-shot publishes to one running twin, each from a new DDS participant; the
+/// `trials` one-shot publishes to one running twin, each from a new DDS participant of one
+/// `one_shots.py` process run with `env`, publishing `first`, `first + 0.001`, …; the
 /// publish-to-joint_states latency [s] of each delivered one.
-fn warm_trials(bench: &Bench, trials: usize) -> Vec<f64> {
+fn warm_trials(bench: &Bench, trials: usize, first: f64, env: &[(&str, &str)]) -> Vec<f64> {
     let mut twin = bench.node(BIN, &["run"]);
     let mut watch = watcher(bench);
 
     let count = trials.to_string();
-    let mut shots = bench.peer(
+    let first = first.to_string();
+    let mut shots = bench.peer_env(
         "one_shots.py",
         &[
             "--count",
             &count,
             "--first",
-            "0.001",
+            &first,
             "--step",
             "0.001",
             "--max-seconds",
             "500",
         ],
+        env,
     );
     let events = shots.collect_until("done", secs(480.0));
     shots.expect_success(secs(10.0));
@@ -193,8 +193,8 @@ enum Trials {
     Warm,
     /// Per trial a new twin and a new one-shot process, started together.
     FreshTwin,
-    /// One running twin; per trial a new one-shot process with
-    /// `FASTDDS_DEFAULT_PROFILES_FILE` set to `config/fastdds_publisher_profile.xml`.
+    /// As [`Trials::Warm`], from a `one_shots.py` with `FASTDDS_DEFAULT_PROFILES_FILE` set
+    /// to `config/fastdds_publisher_profile.xml`.
     ShippedProfile,
 }
 
@@ -204,7 +204,7 @@ impl Trials {
             Trials::Warm => "one-shot torque_cmd, running twin (new participant per trial)",
             Trials::FreshTwin => "one-shot torque_cmd, twin and publisher started together",
             Trials::ShippedProfile => {
-                "one-shot torque_cmd processes with config/fastdds_publisher_profile.xml"
+                "one-shot torque_cmd with config/fastdds_publisher_profile.xml, running twin"
             }
         }
     }
@@ -212,13 +212,21 @@ impl Trials {
     /// Runs `trials` of them; the publish-to-joint_states latency [s] of each delivered one.
     fn run(self, bench: &Bench, trials: usize) -> Vec<f64> {
         match self {
-            Trials::Warm => warm_trials(bench, trials),
-            Trials::FreshTwin | Trials::ShippedProfile => process_trials(bench, trials, self),
+            // Distinct values per kind and trial, within the torque limit.
+            Trials::Warm => warm_trials(bench, trials, 0.001, &[]),
+            Trials::ShippedProfile => warm_trials(
+                bench,
+                trials,
+                -0.3,
+                &[("FASTDDS_DEFAULT_PROFILES_FILE", PROFILE)],
+            ),
+            Trials::FreshTwin => fresh_twin_trials(bench, trials),
         }
     }
 
     /// Runs `trials` of them, reports the share delivered and asserts [`REQUIRED_PERCENT`].
     fn accept(self, trials: usize) {
+        let _serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
         let Some(rclpy) = ensure_rclpy() else { return };
         let bench = Bench::new(rclpy);
         let mut latencies = self.run(&bench, trials);
@@ -227,31 +235,22 @@ impl Trials {
     }
 }
 
-/// `trials` one-shot processes of `kind` ([`Trials::FreshTwin`] or [`Trials::ShippedProfile`]),
-/// one after the other; the publish-to-joint_states latency [s] of each delivered one.
-fn process_trials(bench: &Bench, trials: usize, kind: Trials) -> Vec<f64> {
+/// `trials` times a new twin and a new one-shot process started together, one after the
+/// other; the publish-to-joint_states latency [s] of each delivered one.
+fn fresh_twin_trials(bench: &Bench, trials: usize) -> Vec<f64> {
     // The watcher outlives fresh twins: it sees each new one's joint_states.
     let mut twin = bench.node(BIN, &["run"]);
     let mut watch = watcher(bench);
-    let fresh_twin = kind == Trials::FreshTwin;
-    // Distinct values per kind and trial, within the torque limit.
-    let (first, env) = if fresh_twin {
-        twin.stop();
-        (0.3, vec![])
-    } else {
-        (-0.3, vec![("FASTDDS_DEFAULT_PROFILES_FILE", PROFILE)])
-    };
+    twin.stop();
+    let first = 0.3;
 
     let mut latencies = Vec::new();
     for k in 0..trials {
         let value = format!("{:.3}", first + 0.001 * k as f64);
-        if fresh_twin {
-            twin = bench.node(BIN, &["run"]);
-        }
-        let mut shot = bench.peer_env(
+        twin = bench.node(BIN, &["run"]);
+        let mut shot = bench.peer(
             "one_shots.py",
             &["--count", "1", "--first", &value, "--max-seconds", "60"],
-            &env,
         );
         let published = shot.expect_event("published", secs(60.0));
         shot.expect_success(secs(10.0));
@@ -263,70 +262,54 @@ fn process_trials(bench: &Bench, trials: usize, kind: Trials) -> Vec<f64> {
             }
         }
         assert!(twin.is_running(), "trial {k}: the twin must still run");
-        if fresh_twin {
-            twin.stop();
-        }
+        twin.stop();
     }
     latencies
 }
 
-/// The CI guard of the module docs: the node's repair of dropped first samples works, warm,
-/// cold and from one-shot processes with the shipped profile. Without it 1-10 % of one-shots
-/// arrive; with it 90-100 %.
 #[test]
-fn one_shot_torques_are_repaired() {
-    let Some(rclpy) = ensure_rclpy() else { return };
-    let bench = Bench::new(rclpy);
-    let kinds = [Trials::Warm, Trials::FreshTwin, Trials::ShippedProfile];
-    // Every share is reported before any is judged.
-    let shares: Vec<f64> = kinds
-        .iter()
-        .map(|kind| {
-            let mut latencies = kind.run(&bench, GUARD_TRIALS);
-            report_share(kind.label(), GUARD_TRIALS, &mut latencies)
-        })
-        .collect();
-    for (kind, percent) in kinds.iter().zip(shares) {
-        assert_share(kind.label(), GUARD_TRIALS, percent, REPAIRED_PERCENT);
-    }
-}
-
-/// Known failure, kept at its bound rather than loosened: 200/200 on 2026-12-13 (median
-/// 33 ms from publish to joint_states); 93/100 and 97/100 on 2026-12-18 on a machine whose
-/// own 1 ms sleepers then stalled for up to 9 ms, 100/100 the same day idle; on 2026-12-21
-/// idle, run alone, 100, 100 and 97/100 (max 95-97 ms), and 97/100 with this binary's other
-/// two tests beside it. The cause is the publisher's Fast DDS (docs/UPSTREAM_RUSTDDS.md, "What
-/// it cannot repair", with a capture of 60 trials): it sends a new participant's writer list
-/// 100 ms after RustDDS asks for it (`edp_nack_response_delay`, hard-coded), and in about 1
-/// trial in 8 the publisher's process stalls its discovery for ~0.3 s and then publishes at
-/// once, so its torque arrives 79-91 ms after the publish, against the publisher's 0.1 s of
-/// life. Run it with `cargo test --test ros_one_shot -- --ignored` (it then runs alone).
-#[test]
-#[ignore = "97-100/100 idle, 93-97/100 loaded (>= 99 required): the publisher's Fast DDS answers for its new writers only after 100 ms"]
 fn one_shot_torque_reaches_a_running_twin() {
     Trials::Warm.accept(trial_counts().0);
 }
 
-/// The same thin margin as the running twin's (its doc above): 100/100 on 2026-12-18 (median
-/// 19 ms, max 117 ms) on an idle machine and in two CI runs of 100, 98/100 in a CI run on
-/// 2026-12-21 (median 29 ms, max 265 ms). Run it with `cargo test --test ros_one_shot --
-/// --ignored`.
 #[test]
-#[ignore = "98-100/100 (>= 99 required): the same discovery delays as the running twin's"]
 fn one_shot_torque_reaches_a_fresh_twin() {
     Trials::FreshTwin.accept(trial_counts().1);
 }
 
-/// The shipped profile shortens the publisher's writer heartbeat; it does not change the SEDP
-/// answer delay that sets the margin (docs/UPSTREAM_RUSTDDS.md, "What it cannot repair"), so
-/// the margin is the running twin's: 30/30 twice and 95/100 at load 10-14 on 2026-12-18,
-/// 27/30 in a CI run on 2026-12-21 beside two fast-mode runs of the twin; the same day idle
-/// 98/100 (median 52 ms, max 111 ms), and 97/100 right after with the profile left out. Run
-/// it with `cargo test --test ros_one_shot -- --ignored`.
+/// The shipped profile shortens the publisher's writer heartbeat; delivery must not depend on
+/// it either way.
 #[test]
-#[ignore = "90-100 % (>= 99 required): the same discovery delays as the running twin's"]
 fn one_shot_processes_with_the_shipped_profile_reach_the_twin() {
     Trials::ShippedProfile.accept(trial_counts().1);
+}
+
+/// The warm and cold one-shots while a load started here keeps both cores busy: a
+/// measurement of the margin, not run in CI (it takes several minutes and judges the machine
+/// as much as the twin).
+#[test]
+#[ignore = "a measurement on a loaded machine: 200 trials of each kind, several minutes"]
+fn one_shots_reach_the_twin_on_a_loaded_machine() {
+    let _serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
+    let Some(rclpy) = ensure_rclpy() else { return };
+    let bench = Bench::new(rclpy);
+    let _load = BusyLoad::start();
+    let kinds = [Trials::Warm, Trials::FreshTwin];
+    // Every share is reported before any is judged.
+    let shares: Vec<f64> = kinds
+        .iter()
+        .map(|kind| {
+            let mut latencies = kind.run(&bench, LOADED_TRIALS);
+            report_share(
+                &format!("{}, both cores busy", kind.label()),
+                LOADED_TRIALS,
+                &mut latencies,
+            )
+        })
+        .collect();
+    for (kind, percent) in kinds.iter().zip(shares) {
+        assert_share(kind.label(), LOADED_TRIALS, percent, REQUIRED_PERCENT);
+    }
 }
 
 #[test]

@@ -1,7 +1,9 @@
 //! The twin publishes `joint_states` at the configured rate, without holes: over 10 s at the
-//! default 200 Hz and at 1 kHz (`-p sim.publish_rate_hz:=1000`) the received rate is within
-//! 2 % of the set rate, no two consecutive messages are more than 3 periods apart, and the
-//! header stamps advance by one period of simulation time per message.
+//! default 200 Hz and over 60 s at 1 kHz (`-p sim.publish_rate_hz:=1000`) the received rate is
+//! within 2 % of the set rate, no two consecutive messages are more than 3 periods apart, and
+//! the header stamps advance by one period of simulation time per message. The 1 kHz window
+//! spans many of the middleware's writer cache cleanings, which held samples back for 3-6 ms
+//! every 6 s before `vendor/patches/rustdds/0002` (docs/UPSTREAM_RUSTDDS.md).
 //!
 //! Two subscribers receive the same window: a real rclpy one (`tests/peers/rate.py`, the
 //! users' view: rate and stamps) and the twin's own real-time Rust subscriber (`sff_twin hz`),
@@ -28,8 +30,10 @@ use serde_json::Value;
 
 const BIN: &str = env!("CARGO_BIN_EXE_sff_twin");
 
-/// Recording window [s].
+/// Recording window at 200 Hz [s].
 const WINDOW_S: f64 = 10.0;
+/// Recording window at 1 kHz [s].
+const WINDOW_1_KHZ_S: f64 = 60.0;
 /// Allowed relative deviation of the received rate from the set rate.
 const RATE_TOLERANCE: f64 = 0.02;
 /// Largest allowed gap between two received messages, in publish periods.
@@ -40,16 +44,17 @@ const MAX_GAP_PERIODS: f64 = 3.0;
 static SERIAL: Mutex<()> = Mutex::new(());
 
 /// The rclpy subscriber's stats and the Rust subscriber's report over the same window.
-fn measure(rate_hz: f64, extra: &[&str]) -> Option<(Value, Value)> {
+fn measure(rate_hz: f64, window_s: f64, extra: &[&str]) -> Option<(Value, Value)> {
     let _serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
     let rclpy = ensure_rclpy()?;
     let bench = Bench::new(rclpy);
     let mut args = vec!["run"];
     args.extend_from_slice(extra);
     let mut twin = bench.node(BIN, &args);
-    let window = WINDOW_S.to_string();
+    let window = window_s.to_string();
     let nominal = rate_hz.to_string();
     let long_gap = MAX_GAP_PERIODS.to_string();
+    let max_seconds = (window_s + 50.0).to_string();
     // Deep reader queues: a subscriber that falls behind for a moment must not overwrite
     // samples and report the twin's loop as the culprit.
     let mut peer = bench.peer_realtime(
@@ -66,7 +71,7 @@ fn measure(rate_hz: f64, extra: &[&str]) -> Option<(Value, Value)> {
             "--long-gap-periods",
             &long_gap,
             "--max-seconds",
-            "60",
+            &max_seconds,
         ],
     );
     let mut hz = bench.twin_command(
@@ -86,10 +91,10 @@ fn measure(rate_hz: f64, extra: &[&str]) -> Option<(Value, Value)> {
             "30",
         ],
     );
-    let stats = peer.expect_event("stats", secs(60.0));
+    let stats = peer.expect_event("stats", secs(window_s + 50.0));
     peer.expect_success(secs(10.0));
     let line = hz
-        .next_line(secs(60.0))
+        .next_line(secs(window_s + 50.0))
         .unwrap_or_else(|| hz.fail("no report from sff_twin hz"));
     let report: Value =
         serde_json::from_str(&line).unwrap_or_else(|e| hz.fail(&format!("{e}: {line}")));
@@ -112,13 +117,13 @@ fn number(v: &Value, path: &[&str]) -> f64 {
 /// [`MAX_GAP_PERIODS`] periods beyond `machine_stall_s`, the longest machine stall that
 /// covered a long gap at the Rust subscriber over the same window (zero when it saw none; an
 /// rclpy subscriber has no stall watch of its own, and a stall of the machine delays both).
-fn check_rclpy(stats: &Value, rate_hz: f64, judge_gaps: bool, machine_stall_s: f64) {
+fn check_rclpy(stats: &Value, rate_hz: f64, window_s: f64, judge_gaps: bool, machine_stall_s: f64) {
     let num = |k: &str| number(stats, &[k]);
     let period = 1.0 / rate_hz;
     let rate = num("rate_hz");
     assert!(
-        num("span_s") > 0.95 * WINDOW_S,
-        "rclpy: messages over only {} s of the {WINDOW_S} s window: {stats}",
+        num("span_s") > 0.95 * window_s,
+        "rclpy: messages over only {} s of the {window_s} s window: {stats}",
         num("span_s")
     );
     assert!(
@@ -161,12 +166,12 @@ fn explained_stall(report: &Value) -> f64 {
 }
 
 /// Rate, stamps and gaps as the Rust subscriber received them.
-fn check_rust(report: &Value, rate_hz: f64) {
+fn check_rust(report: &Value, rate_hz: f64, window_s: f64) {
     let num = |path: &[&str]| number(report, path);
     let period = 1.0 / rate_hz;
     let rate = num(&["rate_hz"]);
     assert!(
-        num(&["span_s"]) > 0.95 * WINDOW_S,
+        num(&["span_s"]) > 0.95 * window_s,
         "sff_twin hz: messages over only {} s of the window: {report}",
         num(&["span_s"])
     );
@@ -198,26 +203,28 @@ fn check_rust(report: &Value, rate_hz: f64) {
 
 #[test]
 fn joint_states_at_200_hz() {
-    let Some((stats, report)) = measure(200.0, &[]) else {
+    let Some((stats, report)) = measure(200.0, WINDOW_S, &[]) else {
         return;
     };
-    check_rclpy(&stats, 200.0, true, explained_stall(&report));
-    check_rust(&report, 200.0);
+    check_rclpy(&stats, 200.0, WINDOW_S, true, explained_stall(&report));
+    check_rust(&report, 200.0, WINDOW_S);
 }
 
-/// Known failure, kept visible rather than loosened: at 1 kHz the middleware's writer cache
-/// cleaning (every 6 s, `rustdds` `Writer::handle_cache_cleaning`, with the send buffer's lock
-/// held while it drops the ~6000 samples of each state topic) holds the twin's samples back
-/// 2–5 ms every 6 s, beyond the 3-period bound and with no machine stall beside it
-/// (docs/UPSTREAM_RUSTDDS.md). Run it with `cargo test --test ros_rate -- --ignored`.
 #[test]
-#[ignore = "the middleware's 6 s writer cache cleaning leaves 3-5 ms gaps at 1 kHz"]
 fn joint_states_at_1_khz() {
-    let Some((stats, report)) = measure(1000.0, &["-p", "sim.publish_rate_hz:=1000"]) else {
+    let Some((stats, report)) =
+        measure(1000.0, WINDOW_1_KHZ_S, &["-p", "sim.publish_rate_hz:=1000"])
+    else {
         return;
     };
-    check_rclpy(&stats, 1000.0, false, explained_stall(&report));
-    check_rust(&report, 1000.0);
+    check_rclpy(
+        &stats,
+        1000.0,
+        WINDOW_1_KHZ_S,
+        false,
+        explained_stall(&report),
+    );
+    check_rust(&report, 1000.0, WINDOW_1_KHZ_S);
 }
 
 /// `sff_twin hz` refuses bad options with exit status 2 and one line naming the option, the

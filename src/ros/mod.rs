@@ -10,9 +10,7 @@
 //! - [`msgs`]: the wire types;
 //! - [`drive`]: `sff_twin drive`, a torque profile played into a running twin at a fixed rate;
 //! - [`hz`]: `sff_twin hz`, the twin's stream seen from a real-time Rust subscriber;
-//! - [`record`]: `--record FILE.mcap`, every published topic in the ROS 2 MCAP profile;
-//! - [`rtps_nudge`]: the ACKNACK that makes a new Fast DDS writer resend its first sample
-//!   (docs/UPSTREAM_RUSTDDS.md).
+//! - [`record`]: `--record FILE.mcap`, every published topic in the ROS 2 MCAP profile.
 
 pub mod drive;
 pub mod hz;
@@ -22,7 +20,6 @@ pub mod params;
 pub mod plant;
 pub mod realtime;
 pub mod record;
-pub mod rtps_nudge;
 pub mod services;
 
 pub use node::{RunOptions, run, run_with};

@@ -44,7 +44,6 @@ use crate::ros::realtime::{
     release_free_heap, request_fifo, request_fifo_for_threads, request_normal,
 };
 use crate::ros::record::{Recorder, Stream, Tap};
-use crate::ros::rtps_nudge;
 use crate::ros::services::{Frequencies, Query, Solver};
 use crate::{Error, Result};
 
@@ -883,24 +882,6 @@ async fn serve_node<P: Plant + 'static>(
     let spinner = node.spinner().map_err(ros_err)?;
     // Every task holds DDS entities: they end before the node and the context are dropped.
     let mut tasks: Vec<tokio::task::JoinHandle<()>> = Vec::new();
-    // A new Fast DDS writer's first sample is asked for again as soon as it is matched.
-    let nudger = rtps_nudge::Nudger::new(
-        &context,
-        &node,
-        &[
-            ("torque_cmd", sub_torque.guid()),
-            ("effort_controller/commands", sub_effort.guid()),
-            ("hub_speed_cmd", sub_speed.guid()),
-        ],
-        &[
-            "get_natural_frequencies",
-            "set_torque",
-            "reset",
-            "pause",
-            "step",
-        ],
-    )?;
-    nudger.spawn(TRANSPORT_PRIORITY)?;
     let spin_task = tokio::spawn(async move {
         if let Err(e) = spinner.spin().await {
             log::error!("ROS spinner stopped: {e}");

@@ -184,3 +184,34 @@ pub(crate) fn wait_for_torque(watch: &mut Proc, value: f64, window: Duration) ->
         }
     }
 }
+
+/// One busy process per CPU, at normal priority, for as long as the value lives: a machine
+/// whose cores are all taken, as when other builds run beside the twin.
+pub(crate) struct BusyLoad {
+    children: Vec<std::process::Child>,
+}
+
+impl BusyLoad {
+    pub(crate) fn start() -> Self {
+        let cpus = std::thread::available_parallelism().map_or(2, usize::from);
+        let children = (0..cpus)
+            .map(|_| {
+                std::process::Command::new("sh")
+                    .args(["-c", "while :; do :; done"])
+                    .spawn()
+                    .expect("start a busy loop")
+            })
+            .collect();
+        eprintln!("busy load: {cpus} busy processes");
+        BusyLoad { children }
+    }
+}
+
+impl Drop for BusyLoad {
+    fn drop(&mut self) {
+        for child in &mut self.children {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
