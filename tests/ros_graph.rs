@@ -221,7 +221,9 @@ fn check(graph: &Value, ns: &str, node: &str) {
     match topics.get("/clock") {
         None => problems.push("no /clock topic: the node subscribes to it".into()),
         Some(types) if types != &["rosgraph_msgs/msg/Clock"] => {
-            problems.push(format!("/clock: types {types:?}, want [rosgraph_msgs/msg/Clock]"));
+            problems.push(format!(
+                "/clock: types {types:?}, want [rosgraph_msgs/msg/Clock]"
+            ));
         }
         Some(_) => {}
     }
