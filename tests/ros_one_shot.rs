@@ -35,7 +35,7 @@ mod node_support;
 use std::sync::Mutex;
 use std::time::Instant;
 
-use common::{Bench, Proc, ensure_rclpy, secs};
+use common::{Bench, Proc, Rclpy, ensure_rclpy, secs};
 use node_support::{BusyLoad, wait_for_torque};
 use serde_json::{Value, json};
 
@@ -54,6 +54,8 @@ const ARRIVAL_WINDOW_S: f64 = 2.0;
 const REQUIRED_PERCENT: f64 = 99.0;
 /// Trials of each kind on a loaded machine.
 const LOADED_TRIALS: usize = 200;
+/// Most trials in one bench.
+const BENCH_TRIALS: usize = 50;
 /// How long after a `set_torque` answer its torque must show in joint_states [s].
 const APPLIED_WITHIN_S: f64 = 1.0;
 /// Fresh-process `set_torque` calls.
@@ -209,18 +211,34 @@ impl Trials {
         }
     }
 
-    /// Runs `trials` of them; the publish-to-joint_states latency [s] of each delivered one.
-    fn run(self, bench: &Bench, trials: usize) -> Vec<f64> {
+    /// Runs `trials` of them, each [`BENCH_TRIALS`] in a bench of their own (every process of
+    /// a bench lives at most 10 min); the publish-to-joint_states latency [s] of each
+    /// delivered one.
+    fn run(self, rclpy: &Rclpy, trials: usize) -> Vec<f64> {
+        let mut latencies = Vec::new();
+        let mut done = 0;
+        while done < trials {
+            let n = BENCH_TRIALS.min(trials - done);
+            let bench = Bench::new(rclpy.clone());
+            latencies.extend(self.run_in(&bench, n, done));
+            done += n;
+        }
+        latencies
+    }
+
+    /// Runs `trials` of them in `bench`, the first being trial `offset` of the run.
+    fn run_in(self, bench: &Bench, trials: usize, offset: usize) -> Vec<f64> {
+        let first = 0.001 * offset as f64;
         match self {
             // Distinct values per kind and trial, within the torque limit.
-            Trials::Warm => warm_trials(bench, trials, 0.001, &[]),
+            Trials::Warm => warm_trials(bench, trials, 0.001 + first, &[]),
             Trials::ShippedProfile => warm_trials(
                 bench,
                 trials,
-                -0.3,
+                -0.3 + first,
                 &[("FASTDDS_DEFAULT_PROFILES_FILE", PROFILE)],
             ),
-            Trials::FreshTwin => fresh_twin_trials(bench, trials),
+            Trials::FreshTwin => fresh_twin_trials(bench, trials, 0.3 + first),
         }
     }
 
@@ -228,8 +246,7 @@ impl Trials {
     fn accept(self, trials: usize) {
         let _serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
         let Some(rclpy) = ensure_rclpy() else { return };
-        let bench = Bench::new(rclpy);
-        let mut latencies = self.run(&bench, trials);
+        let mut latencies = self.run(&rclpy, trials);
         let percent = report_share(self.label(), trials, &mut latencies);
         assert_share(self.label(), trials, percent, REQUIRED_PERCENT);
     }
@@ -237,12 +254,11 @@ impl Trials {
 
 /// `trials` times a new twin and a new one-shot process started together, one after the
 /// other; the publish-to-joint_states latency [s] of each delivered one.
-fn fresh_twin_trials(bench: &Bench, trials: usize) -> Vec<f64> {
+fn fresh_twin_trials(bench: &Bench, trials: usize, first: f64) -> Vec<f64> {
     // The watcher outlives fresh twins: it sees each new one's joint_states.
     let mut twin = bench.node(BIN, &["run"]);
     let mut watch = watcher(bench);
     twin.stop();
-    let first = 0.3;
 
     let mut latencies = Vec::new();
     for k in 0..trials {
@@ -292,14 +308,13 @@ fn one_shot_processes_with_the_shipped_profile_reach_the_twin() {
 fn one_shots_reach_the_twin_on_a_loaded_machine() {
     let _serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
     let Some(rclpy) = ensure_rclpy() else { return };
-    let bench = Bench::new(rclpy);
     let _load = BusyLoad::start();
     let kinds = [Trials::Warm, Trials::FreshTwin];
     // Every share is reported before any is judged.
     let shares: Vec<f64> = kinds
         .iter()
         .map(|kind| {
-            let mut latencies = kind.run(&bench, LOADED_TRIALS);
+            let mut latencies = kind.run(&rclpy, LOADED_TRIALS);
             report_share(
                 &format!("{}, both cores busy", kind.label()),
                 LOADED_TRIALS,
