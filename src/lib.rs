@@ -9,6 +9,7 @@
 //!   modal model and its integrator). No I/O.
 //! - [`config`]: the ROS-parameter-file configuration, its validation and `-p` overrides.
 //! - [`ros`]: the ROS 2 node (topics, services, parameters, the real-time loop).
+//! - [`identify`]: fitting the parameters to a recording of a real arm (MODEL.md §7).
 //! - [`plot`]: Campbell diagrams, mode shapes and time histories as SVG or PNG.
 //! - [`cli`]: the command line of the `sff_twin` binary.
 //! - [`error`]: the crate's error type.
@@ -16,6 +17,7 @@
 pub mod cli;
 pub mod config;
 pub mod error;
+pub mod identify;
 pub mod model;
 pub mod plot;
 pub mod profile;

@@ -15,6 +15,7 @@ pub mod campbell;
 pub mod drive;
 pub mod frequencies;
 pub mod hz;
+pub mod identify;
 pub mod logging;
 pub mod modes;
 pub mod run;
@@ -69,6 +70,8 @@ enum Command {
     /// Receive rate, gaps and jitter of a running twin's joint_states, from a real-time Rust
     /// subscriber, with the machine's own stalls beside them.
     Hz(hz::HzArgs),
+    /// Fit physical parameters to a recording of the arm (CSV or MCAP), with standard errors.
+    Identify(identify::IdentifyArgs),
     /// Play a torque profile into a running twin's torque_cmd at a fixed rate, from a
     /// real-time publisher (up to 100 kHz).
     Drive(drive::DriveArgs),
@@ -145,5 +148,6 @@ fn run(cli: Cli) -> crate::Result<()> {
         Some(Command::Modes(args)) => modes::run(&cfg, &args),
         Some(Command::Hz(args)) => hz::run(&args),
         Some(Command::Drive(args)) => drive::run(&args),
+        Some(Command::Identify(args)) => identify::run(&cfg, &args),
     }
 }

@@ -6,6 +6,7 @@
 //! shaded in [`UNSTABLE_COLOUR`].
 
 mod campbell;
+mod fit;
 mod history;
 mod output;
 mod shapes;
@@ -13,6 +14,7 @@ mod shapes;
 use plotters::style::RGBColor;
 
 pub use campbell::{CampbellCurves, CampbellDiagram, MAX_CAMPBELL_POINTS, SpeedRange, campbell};
+pub use fit::{FitFigure, FitSeries, fit_figure};
 pub use history::{HistoryPlot, TimeHistory, time_history};
 pub use output::{ImageFormat, MAX_SIZE_PX, MIN_SIZE_PX, PlotFile, parse_size};
 pub use shapes::{ModeShape, ModeShapes, SHAPE_SAMPLES, mode_shapes};

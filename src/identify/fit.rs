@@ -1,0 +1,543 @@
+//! The weighted least-squares fit of the model to a record (MODEL.md §7).
+//!
+//! Minimises `J(p) = Σ_y Σ_k ((ŷ_k(p) − y_k) / σ_y)²` over the chosen parameters (in scaled
+//! coordinates, inside their `PARAMS` ranges) and the initial hub angle (always; with
+//! [`FitOptions::fit_initial_state`] also the joint twist and both speeds), by
+//! Levenberg–Marquardt with central finite-difference Jacobians (the integrator iterates its
+//! stages to round-off, so the simulation is smooth in the parameters far below the 1e-6
+//! difference step).
+//!
+//! Oscillatory records make `J` multimodal, so the horizon grows: the first fit covers three
+//! periods of the start model's lowest flexible mode after the torque first moves, each next
+//! one 1.6 times as long from the last optimum, the final one the whole record. The noise
+//! `σ_y` of each output is the given one, or the RMS residual of the previous stage (at the
+//! start, of the start values); the final stage is repeated until the estimates settle.
+//!
+//! At the optimum, with the weighted Jacobian `Jr` and `s² = J / (N − n)`, the covariance of
+//! the estimates is `s² (JrᵀJr)⁻¹`.
+
+use nalgebra::{DMatrix, DVector};
+
+use super::IdentifyError;
+use super::lm::{LeastSquares, LmOptions, LmStatus, minimise};
+use super::params::{Parameter, Scaling};
+use super::record::{Output, Record};
+use super::simulate::{InitialState, Prediction, Simulator};
+use crate::model::{ModelError, TwinSettings};
+
+/// Measured values needed per estimated quantity.
+pub const SAMPLES_PER_UNKNOWN: usize = 10;
+/// Largest |correlation| with another parameter before the pair is flagged.
+pub const CORRELATION_FLAG: f64 = 0.95;
+/// Largest standard error, as a fraction of the value, before a parameter is flagged.
+pub const RELATIVE_ERROR_FLAG: f64 = 0.1;
+/// Growth of the horizon from one stage to the next.
+const HORIZON_GROWTH: f64 = 1.6;
+/// Periods of the lowest flexible mode in the first stage.
+const FIRST_PERIODS: f64 = 3.0;
+/// Most repetitions of the final stage while the noise estimates settle.
+const REWEIGHTS: usize = 4;
+/// Relative change of every noise estimate below which they have settled.
+const REWEIGHT_TOL: f64 = 0.02;
+/// Finite-difference step in the scaled coordinates.
+const FD_STEP: f64 = 1e-6;
+
+/// What to fit and how.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct FitOptions {
+    /// Configuration names of the parameters to estimate (see [`super::FITTABLE`]).
+    pub parameters: Vec<String>,
+    /// Known noise `σ` of some outputs (the others are estimated from the residuals).
+    pub noise: Vec<(Output, f64)>,
+    /// Also estimate the joint twist and both speeds at the first sample (else at rest).
+    pub fit_initial_state: bool,
+    /// Iteration limit of the final stage (default 100 when 0).
+    pub max_iterations: usize,
+}
+
+/// One estimated parameter.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Estimate {
+    /// The name (a configuration name, or `initial.*` for the initial state).
+    pub name: String,
+    /// The estimate.
+    pub value: f64,
+    /// Its standard error (`inf` if the data do not determine it).
+    pub std_error: f64,
+    /// The start value.
+    pub initial: f64,
+    /// Why the data cannot tell it apart, if they cannot (empty when they can).
+    pub flags: Vec<String>,
+}
+
+impl Estimate {
+    /// The 95 % interval `value ± 1.96 σ`.
+    pub fn interval95(&self) -> (f64, f64) {
+        (
+            self.value - 1.96 * self.std_error,
+            self.value + 1.96 * self.std_error,
+        )
+    }
+}
+
+/// The outcome of [`fit`].
+#[derive(Debug, Clone)]
+pub struct Fit {
+    /// The physical parameters, in the order asked for.
+    pub parameters: Vec<Estimate>,
+    /// The initial-state estimates (`initial.angle`, and with `fit_initial_state`
+    /// `initial.twist`, `initial.motor_speed`, `initial.hub_speed`).
+    pub initial_state: Vec<Estimate>,
+    /// Correlation matrix of the physical parameters (rows in the order of `parameters`).
+    pub correlation: Vec<Vec<f64>>,
+    /// RMS residual of each measured output (its unit).
+    pub residual_rms: Vec<(Output, f64)>,
+    /// The noise `σ` each output was weighted with, and whether it was estimated.
+    pub noise: Vec<(Output, f64, bool)>,
+    /// Levenberg–Marquardt iterations over all stages.
+    pub iterations: usize,
+    /// Whether the final stage converged.
+    pub converged: bool,
+    /// Why the final stage stopped.
+    pub status: LmStatus,
+    /// The horizons of the stages, s after the first sample.
+    pub horizons: Vec<f64>,
+    /// The settings with the estimates in.
+    pub settings: TwinSettings,
+    /// The fitted initial state.
+    pub initial: InitialState,
+    /// The fitted model's prediction of every measured series (whole record).
+    pub prediction: Prediction,
+    /// `J / (N − n)` at the optimum.
+    pub reduced_chi_square: f64,
+}
+
+/// The least-squares problem of one stage.
+struct Problem<'r> {
+    sim: Simulator<'r>,
+    record: &'r Record,
+    base: TwinSettings,
+    params: Vec<&'static Parameter>,
+    scalings: Vec<Scaling>,
+    fit_init: bool,
+    horizon: f64,
+    sigma: Vec<f64>,
+    pred: Prediction,
+    scratch: DVector<f64>,
+}
+
+impl Problem<'_> {
+    fn unknowns(&self) -> usize {
+        self.params.len() + if self.fit_init { 4 } else { 1 }
+    }
+
+    fn decode(&self, x: &[f64]) -> (TwinSettings, InitialState) {
+        let mut s = self.base;
+        for (i, p) in self.params.iter().enumerate() {
+            p.set(&mut s, self.scalings[i].to_p(x[i]));
+        }
+        let n = self.params.len();
+        let mut init = InitialState {
+            angle: x[n],
+            ..InitialState::default()
+        };
+        if self.fit_init {
+            init.twist = x[n + 1] * 1e-3;
+            init.motor_speed = x[n + 2];
+            init.hub_speed = x[n + 3];
+        }
+        (s, init)
+    }
+
+    fn predict(&mut self, x: &[f64]) -> Result<(), ModelError> {
+        let (s, init) = self.decode(x);
+        self.sim.run(&s, &init, self.horizon, &mut self.pred)
+    }
+
+    fn pack(&self, out: &mut DVector<f64>) {
+        let len: usize = self.pred.values.iter().map(Vec::len).sum();
+        if out.len() != len {
+            *out = DVector::zeros(len);
+        }
+        let mut k = 0;
+        for (i, (_, series)) in self.record.outputs.iter().enumerate() {
+            for (j, v) in self.pred.values[i].iter().enumerate() {
+                out[k] = (v - series.value[j]) / self.sigma[i];
+                k += 1;
+            }
+        }
+    }
+}
+
+impl LeastSquares for Problem<'_> {
+    type Error = ModelError;
+
+    fn residuals(&mut self, x: &[f64], out: &mut DVector<f64>) -> Result<(), ModelError> {
+        self.predict(x)?;
+        self.pack(out);
+        Ok(())
+    }
+
+    fn jacobian(
+        &mut self,
+        x: &[f64],
+        r: &DVector<f64>,
+        jac: &mut DMatrix<f64>,
+    ) -> Result<(), ModelError> {
+        let n = x.len();
+        if jac.shape() != (r.len(), n) {
+            *jac = DMatrix::zeros(r.len(), n);
+        }
+        let angle = self.params.len();
+        let mut xs = x.to_vec();
+        let mut plus = std::mem::take(&mut self.scratch);
+        for j in 0..n {
+            if j == angle {
+                continue;
+            }
+            let lower = if j < angle {
+                let (lo, _, _) = self.params[j].bounds();
+                self.scalings[j].x_bounds(lo, f64::INFINITY).0
+            } else {
+                f64::NEG_INFINITY
+            };
+            let central = x[j] - FD_STEP >= lower;
+            xs[j] = x[j] + FD_STEP;
+            self.predict(&xs)?;
+            self.pack(&mut plus);
+            if central {
+                xs[j] = x[j] - FD_STEP;
+                self.predict(&xs)?;
+                let mut minus = DVector::zeros(0);
+                self.pack(&mut minus);
+                jac.set_column(j, &((&plus - &minus) / (2.0 * FD_STEP)));
+            } else {
+                jac.set_column(j, &((&plus - r) / FD_STEP));
+            }
+            xs[j] = x[j];
+        }
+        self.scratch = plus;
+        // The initial angle, analytically: angles shift by it, the tip position turns by it.
+        self.predict(x)?;
+        let mut k = 0;
+        for (i, (output, _)) in self.record.outputs.iter().enumerate() {
+            for m in 0..self.pred.values[i].len() {
+                let d = match output {
+                    Output::MotorAngle | Output::HubAngle => 1.0,
+                    Output::TipX => -self.pred.other_tip[i][m],
+                    Output::TipY => self.pred.other_tip[i][m],
+                    _ => 0.0,
+                };
+                jac[(k, angle)] = d / self.sigma[i];
+                k += 1;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// RMS of each series' residuals in `pred` over the samples it holds.
+fn residual_rms(record: &Record, pred: &Prediction) -> Vec<f64> {
+    record
+        .outputs
+        .iter()
+        .enumerate()
+        .map(|(i, (_, s))| {
+            let v = &pred.values[i];
+            if v.is_empty() {
+                return 0.0;
+            }
+            let ss: f64 = v.iter().zip(&s.value).map(|(a, b)| (a - b).powi(2)).sum();
+            (ss / v.len() as f64).sqrt()
+        })
+        .collect()
+}
+
+/// A noise estimate kept away from zero: a noise-free series would otherwise get an infinite
+/// weight.
+fn floor_sigma(sigma: f64, series: &[f64]) -> f64 {
+    let scale = series.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    sigma.max(1e-9 * scale).max(1e-15)
+}
+
+/// Fits `options.parameters` of `base` (the start values) to `record`.
+///
+/// # Errors
+/// [`IdentifyError::UnknownParameter`], [`IdentifyError::Duplicate`] and
+/// [`IdentifyError::StartOutOfRange`] for a bad parameter list; [`IdentifyError::Data`] for a
+/// record that fails [`Record::validate`] or has too few samples
+/// ([`SAMPLES_PER_UNKNOWN`] per estimated quantity); [`IdentifyError::Model`] if the start
+/// values cannot be simulated. A fit that does not converge is not an error: see
+/// [`Fit::converged`].
+pub fn fit(record: &Record, base: &TwinSettings, options: &FitOptions) -> Result<Fit, IdentifyError> {
+    record.validate(&|k, t| format!("sample {k} (t = {t} s)"))?;
+    if options.parameters.is_empty() {
+        return Err(IdentifyError::NoParameters);
+    }
+    let mut params: Vec<&'static Parameter> = Vec::new();
+    for name in &options.parameters {
+        let p = Parameter::named(name)?;
+        if params.iter().any(|q| q.name == p.name) {
+            return Err(IdentifyError::Duplicate { name: name.clone() });
+        }
+        params.push(p);
+    }
+    for p in &params {
+        let v = p.get(base);
+        let (lo, hi, open) = p.bounds();
+        let ok = v.is_finite() && v <= hi && if open { v > lo } else { v >= lo };
+        if !ok {
+            return Err(IdentifyError::StartOutOfRange {
+                name: p.name,
+                range: p.range_text(),
+                value: v,
+            });
+        }
+    }
+    let unknowns = params.len() + if options.fit_initial_state { 4 } else { 1 };
+    let needed = SAMPLES_PER_UNKNOWN * unknowns;
+    if record.measurements() < needed {
+        let columns: Vec<&str> = record.outputs.iter().map(|(o, _)| o.column()).collect();
+        return Err(IdentifyError::data(
+            &columns.join(", "),
+            "the record".into(),
+            format!(
+                "too few samples: {} measured values for {} estimated quantities ({} parameters \
+                 and the initial state), at least {needed} needed ({SAMPLES_PER_UNKNOWN} per \
+                 quantity)",
+                record.measurements(),
+                unknowns,
+                params.len()
+            ),
+        ));
+    }
+    for (o, s) in &options.noise {
+        if !(s.is_finite() && *s > 0.0) {
+            return Err(IdentifyError::data(
+                o.column(),
+                "--noise".into(),
+                format!("allowed finite, > 0, got {s}"),
+            ));
+        }
+    }
+    let scalings: Vec<Scaling> = params.iter().map(|p| p.scaling(p.get(base))).collect();
+    let mut x: Vec<f64> = params
+        .iter()
+        .zip(&scalings)
+        .map(|(p, s)| s.to_x(p.get(base)))
+        .collect();
+    x.push(0.0);
+    if options.fit_initial_state {
+        x.extend([0.0; 3]);
+    }
+    let mut lower = Vec::with_capacity(x.len());
+    let mut upper = Vec::with_capacity(x.len());
+    for (p, s) in params.iter().zip(&scalings) {
+        let (lo, hi, _) = p.bounds();
+        let (a, b) = s.x_bounds(lo, hi);
+        lower.push(a);
+        upper.push(b);
+    }
+    for _ in params.len()..x.len() {
+        lower.push(f64::NEG_INFINITY);
+        upper.push(f64::INFINITY);
+    }
+
+    // Horizons: three periods of the lowest flexible mode after the torque first moves, then
+    // growing to the whole record.
+    let mut sim = Simulator::new(record);
+    let t0 = sim.start_time();
+    let total = record.end_time() - t0;
+    let f1 = sim
+        .model(base)?
+        .retained_frequencies_hz()
+        .first()
+        .copied()
+        .unwrap_or(1.0);
+    let first_torque = record
+        .torque
+        .time
+        .iter()
+        .zip(&record.torque.value)
+        .find(|(_, v)| **v != 0.0)
+        .map_or(t0, |(t, _)| *t);
+    let mut horizons = Vec::new();
+    let mut h = (first_torque - t0) + FIRST_PERIODS / f1.max(1e-3);
+    while h < total {
+        horizons.push(h);
+        h = (first_torque - t0) + (h - (first_torque - t0)) * HORIZON_GROWTH;
+    }
+    horizons.push(total);
+
+    let given: Vec<Option<f64>> = record
+        .outputs
+        .iter()
+        .map(|(o, _)| options.noise.iter().find(|(g, _)| g == o).map(|(_, s)| *s))
+        .collect();
+    let mut problem = Problem {
+        sim,
+        record,
+        base: *base,
+        params: params.clone(),
+        scalings: scalings.clone(),
+        fit_init: options.fit_initial_state,
+        horizon: horizons[0],
+        sigma: vec![1.0; record.outputs.len()],
+        pred: Prediction::default(),
+        scratch: DVector::zeros(0),
+    };
+    debug_assert_eq!(problem.unknowns(), unknowns);
+    problem.predict(&x)?;
+    let update_sigma = |problem: &mut Problem<'_>| -> f64 {
+        let rms = residual_rms(record, &problem.pred);
+        let mut change = 0.0f64;
+        for i in 0..rms.len() {
+            if let Some(s) = given[i] {
+                problem.sigma[i] = s;
+            } else {
+                let s = floor_sigma(rms[i], &record.outputs[i].1.value);
+                change = change.max((s / problem.sigma[i] - 1.0).abs());
+                problem.sigma[i] = s;
+            }
+        }
+        change
+    };
+    update_sigma(&mut problem);
+
+    let mut iterations = 0;
+    let last = horizons.len() - 1;
+    let mut outcome = None;
+    for (stage, &horizon) in horizons.iter().enumerate() {
+        problem.horizon = horizon;
+        let final_stage = stage == last;
+        let opts = if final_stage {
+            LmOptions {
+                max_iterations: if options.max_iterations == 0 {
+                    100
+                } else {
+                    options.max_iterations
+                },
+                ..LmOptions::default()
+            }
+        } else {
+            LmOptions {
+                max_iterations: 30,
+                ftol: 1e-6,
+                xtol: 1e-6,
+                gtol: 1e-8,
+            }
+        };
+        let reps = if final_stage { REWEIGHTS } else { 1 };
+        for _ in 0..reps {
+            let out = minimise(&mut problem, &x, &lower, &upper, &opts)?;
+            iterations += out.iterations;
+            x.clone_from(&out.x);
+            problem.predict(&x)?;
+            let change = update_sigma(&mut problem);
+            outcome = Some(out);
+            if change < REWEIGHT_TOL {
+                break;
+            }
+        }
+    }
+    let out = outcome.expect("at least one stage ran");
+    // Residuals and Jacobian with the final weights.
+    let mut r = DVector::zeros(0);
+    problem.residuals(&x, &mut r)?;
+    let mut jac = DMatrix::zeros(r.len(), x.len());
+    problem.jacobian(&x, &r, &mut jac)?;
+    let cost = r.norm_squared();
+    let dof = (r.len() as f64 - x.len() as f64).max(1.0);
+    let s2 = cost / dof;
+    let cov = jac
+        .tr_mul(&jac)
+        .cholesky()
+        .map(|c| c.inverse() * s2)
+        .unwrap_or_else(|| DMatrix::from_element(x.len(), x.len(), f64::INFINITY));
+
+    let n = params.len();
+    let dp: Vec<f64> = (0..x.len())
+        .map(|i| if i < n { scalings[i].dp_dx(x[i]) } else if i == n + 1 { 1e-3 } else { 1.0 })
+        .collect();
+    let se: Vec<f64> = (0..x.len()).map(|i| dp[i].abs() * cov[(i, i)].max(0.0).sqrt()).collect();
+    let corr = |i: usize, j: usize| cov[(i, j)] / (cov[(i, i)] * cov[(j, j)]).sqrt();
+    let (settings, initial) = problem.decode(&x);
+    let mut estimates = Vec::with_capacity(n);
+    for (i, p) in params.iter().enumerate() {
+        let value = p.get(&settings);
+        let mut flags = Vec::new();
+        if !se[i].is_finite() {
+            flags.push("not determined by the data (singular information matrix)".to_string());
+        } else if se[i] > RELATIVE_ERROR_FLAG * value.abs() {
+            flags.push(format!(
+                "standard error {:.0} % of the value",
+                100.0 * se[i] / value.abs().max(f64::MIN_POSITIVE)
+            ));
+        }
+        for (j, q) in params.iter().enumerate() {
+            let c = corr(i, j);
+            if j != i && c.abs() > CORRELATION_FLAG {
+                flags.push(format!("correlation {c:+.3} with {}", q.name));
+            }
+        }
+        if x[i] <= lower[i] || x[i] >= upper[i] {
+            flags.push("at the bound of its range".to_string());
+        }
+        estimates.push(Estimate {
+            name: p.name.to_string(),
+            value,
+            std_error: se[i],
+            initial: p.get(base),
+            flags,
+        });
+    }
+    let mut init_est = vec![Estimate {
+        name: "initial.angle".into(),
+        value: initial.angle,
+        std_error: se[n],
+        initial: 0.0,
+        flags: Vec::new(),
+    }];
+    if options.fit_initial_state {
+        for (k, (name, v)) in [
+            ("initial.twist", initial.twist),
+            ("initial.motor_speed", initial.motor_speed),
+            ("initial.hub_speed", initial.hub_speed),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            init_est.push(Estimate {
+                name: name.into(),
+                value: v,
+                std_error: se[n + 1 + k],
+                initial: 0.0,
+                flags: Vec::new(),
+            });
+        }
+    }
+    let correlation = (0..n)
+        .map(|i| (0..n).map(|j| if i == j { 1.0 } else { corr(i, j) }).collect())
+        .collect();
+    let rms = residual_rms(record, &problem.pred);
+    Ok(Fit {
+        parameters: estimates,
+        initial_state: init_est,
+        correlation,
+        residual_rms: record.outputs.iter().map(|(o, _)| *o).zip(rms).collect(),
+        noise: record
+            .outputs
+            .iter()
+            .enumerate()
+            .map(|(i, (o, _))| (*o, problem.sigma[i], given[i].is_none()))
+            .collect(),
+        iterations,
+        converged: out.status.converged(),
+        status: out.status,
+        horizons,
+        settings,
+        initial,
+        prediction: problem.pred.clone(),
+        reduced_chi_square: s2,
+    })
+}
