@@ -286,7 +286,7 @@ pub fn plot(record: &Record, f: &Fit, path: &std::path::Path) -> Result<()> {
 pub fn identify(cfg: &Config, args: &IdentifyArgs) -> Result<(Record, Fit, f64)> {
     let noise = parse_noise(&args.noise)?;
     if let Some(p) = &args.plot {
-        crate::plot::PlotFile::new(p, "--plot", 100, 100)?;
+        crate::plot::ImageFormat::from_path(p, "--plot")?;
     }
     let record = read_record(cfg, args)?;
     let options = FitOptions {
