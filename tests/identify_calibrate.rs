@@ -31,11 +31,18 @@ fn calibrate_example_fits_the_arm_and_the_fitted_twin_follows_it() {
         arm_args.extend(["-p", o.as_str()]);
     }
     let _arm = start_twin(&bench, &arm_args);
-    let _twin = start_twin(&bench, &["--namespace", "/twin", "-p", "command.timeout_s:=0.0"]);
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("calibrate_{}", std::process::id()));
+    let _twin = start_twin(
+        &bench,
+        &["--namespace", "/twin", "-p", "command.timeout_s:=0.0"],
+    );
+    let dir =
+        Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("calibrate_{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/calibrate.py");
-    let (script, dir) = (script.to_string_lossy().into_owned(), dir.to_string_lossy().into_owned());
+    let (script, dir) = (
+        script.to_string_lossy().into_owned(),
+        dir.to_string_lossy().into_owned(),
+    );
     let mut p = bench.spawn(
         "calibrate.py",
         &python,
@@ -60,14 +67,32 @@ fn calibrate_example_fits_the_arm_and_the_fitted_twin_follows_it() {
     assert_eq!(v["converged"], true, "{v}");
     for (name, want) in ARM {
         let got = v["parameters"][name].as_f64().unwrap();
-        assert!((got / want - 1.0).abs() < 1e-3, "{name}: fitted {got}, arm {want}");
+        assert!(
+            (got / want - 1.0).abs() < 1e-3,
+            "{name}: fitted {got}, arm {want}"
+        );
     }
     let num = |k: &str| v[k].as_f64().unwrap_or_else(|| panic!("{k} in {v}"));
-    let (before, after) = (num("rms_hub_angle_before_rad"), num("rms_hub_angle_after_rad"));
-    let (tip_before, tip_after) = (num("rms_tip_deflection_before_m"), num("rms_tip_deflection_after_m"));
-    assert!(before > 1e-3, "the uncalibrated twin should differ from the arm: {before}");
-    assert!(after < 0.01 * before, "hub angle: {after} after, {before} before");
-    assert!(tip_after < 0.01 * tip_before, "tip: {tip_after} after, {tip_before} before");
+    let (before, after) = (
+        num("rms_hub_angle_before_rad"),
+        num("rms_hub_angle_after_rad"),
+    );
+    let (tip_before, tip_after) = (
+        num("rms_tip_deflection_before_m"),
+        num("rms_tip_deflection_after_m"),
+    );
+    assert!(
+        before > 1e-3,
+        "the uncalibrated twin should differ from the arm: {before}"
+    );
+    assert!(
+        after < 0.01 * before,
+        "hub angle: {after} after, {before} before"
+    );
+    assert!(
+        tip_after < 0.01 * tip_before,
+        "tip: {tip_after} after, {tip_before} before"
+    );
     assert!(Path::new(v["bag"].as_str().unwrap()).exists());
     assert!(v["validation_samples"].as_u64().unwrap() >= 400);
 }

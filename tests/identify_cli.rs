@@ -79,9 +79,15 @@ fn check_fit(report: &Value) {
         ("payload.mass", t.payload_mass),
     ] {
         let p = &report["parameters"][name];
-        let (v, se) = (p["value"].as_f64().unwrap(), p["std_error"].as_f64().unwrap());
+        let (v, se) = (
+            p["value"].as_f64().unwrap(),
+            p["std_error"].as_f64().unwrap(),
+        );
         assert!(se > 0.0 && se < 0.01 * want, "{name}: standard error {se}");
-        assert!((v - want).abs() <= 3.0 * se, "{name}: {v} ± {se}, truth {want}");
+        assert!(
+            (v - want).abs() <= 3.0 * se,
+            "{name}: {v} ± {se}, truth {want}"
+        );
         assert!(p["initial"].as_f64().unwrap() > 0.0);
     }
     let corr = report["correlation"].as_array().unwrap();
@@ -116,7 +122,11 @@ fn csv_fit_reports_json_writes_a_loadable_parameter_file_and_a_plot() {
         "--plot",
         svg.to_str().unwrap(),
     ]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let report: Value = serde_json::from_slice(&out.stdout).unwrap();
     check_fit(&report);
     let rms = &report["residual_rms"];
@@ -127,16 +137,40 @@ fn csv_fit_reports_json_writes_a_loadable_parameter_file_and_a_plot() {
     // The parameter file loads as a configuration and carries the fitted values.
     let cfg = Config::load(Some(&yaml), &[]).unwrap();
     assert_eq!(cfg.model.elements, 6);
-    let k = report["parameters"]["joint.stiffness"]["value"].as_f64().unwrap();
-    assert!((cfg.arm.joint_stiffness - k).abs() <= 1e-9 * k, "{}", cfg.arm.joint_stiffness);
+    let k = report["parameters"]["joint.stiffness"]["value"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        (cfg.arm.joint_stiffness - k).abs() <= 1e-9 * k,
+        "{}",
+        cfg.arm.joint_stiffness
+    );
     let text = std::fs::read_to_string(&svg).unwrap();
     let doc = roxmltree::Document::parse(&text).unwrap();
-    assert!(doc.descendants().filter(|n| n.has_tag_name("polyline")).count() >= 9);
+    assert!(
+        doc.descendants()
+            .filter(|n| n.has_tag_name("polyline"))
+            .count()
+            >= 9
+    );
     // The human table names each parameter, its interval and the change from the start.
-    let table = identify(&["--data", csv.to_str().unwrap(), "--fit", FIT, "-p", "model.elements:=6"]);
+    let table = identify(&[
+        "--data",
+        csv.to_str().unwrap(),
+        "--fit",
+        FIT,
+        "-p",
+        "model.elements:=6",
+    ]);
     assert!(table.status.success());
     let text = String::from_utf8(table.stdout).unwrap();
-    for needle in ["joint.stiffness", "95 % interval", "payload.mass", "initial.angle", "converged"] {
+    for needle in [
+        "joint.stiffness",
+        "95 % interval",
+        "payload.mass",
+        "initial.angle",
+        "converged",
+    ] {
         assert!(text.contains(needle), "{needle} in\n{text}");
     }
     assert!(text.contains(" %"), "{text}");
@@ -184,11 +218,23 @@ fn mcap_recording_of_joint_states_and_tip_deflection_fits_alike() {
         );
     }
     recorder.finish().unwrap();
-    let args = ["--data", path.to_str().unwrap(), "--fit", FIT, "-p", "model.elements:=6", "--json"];
+    let args = [
+        "--data",
+        path.to_str().unwrap(),
+        "--fit",
+        FIT,
+        "-p",
+        "model.elements:=6",
+        "--json",
+    ];
     let mut with_ns = args.to_vec();
     with_ns.extend(["--namespace", "/arm1"]);
     let out = identify(&with_ns);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let report: Value = serde_json::from_slice(&out.stdout).unwrap();
     check_fit(&report);
     for col in ["motor_speed_rad_s", "hub_speed_rad_s", "tip_deflection_m"] {
@@ -198,7 +244,10 @@ fn mcap_recording_of_joint_states_and_tip_deflection_fits_alike() {
     let out = identify(&args);
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("/joint_states") && err.contains("/arm1/joint_states"), "{err}");
+    assert!(
+        err.contains("/joint_states") && err.contains("/arm1/joint_states"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -249,9 +298,17 @@ fn bad_data_is_refused_with_its_column_and_row_and_nothing_written() {
                 .join("\n"),
             &["torque_Nm", "missing column", "row 1"],
         ),
-        ("NaN", edit(40, 3, "NaN"), &["hub_angle_rad", "row 40", "NaN"]),
+        (
+            "NaN",
+            edit(40, 3, "NaN"),
+            &["hub_angle_rad", "row 40", "NaN"],
+        ),
         ("inf", edit(41, 1, "inf"), &["torque_Nm", "row 41", "inf"]),
-        ("time not increasing", edit(50, 0, "0.1"), &["t_s", "row 50", "increase"]),
+        (
+            "time not increasing",
+            edit(50, 0, "0.1"),
+            &["t_s", "row 50", "increase"],
+        ),
         (
             "too few samples",
             std::iter::once(lines[0].clone())
@@ -260,7 +317,11 @@ fn bad_data_is_refused_with_its_column_and_row_and_nothing_written() {
                 .join("\n"),
             &["too few samples", "40 needed"],
         ),
-        ("torque never moves the arm", zero_torque, &["torque_Nm", "never moves the arm"]),
+        (
+            "torque never moves the arm",
+            zero_torque,
+            &["torque_Nm", "never moves the arm"],
+        ),
     ];
     for (what, text, needles) in cases {
         let csv = scratch("bad.csv");
@@ -279,14 +340,24 @@ fn bad_data_is_refused_with_its_column_and_row_and_nothing_written() {
         for n in needles {
             assert!(err.contains(n), "{what}: `{n}` not in {err}");
         }
-        assert!(out.stdout.is_empty(), "{what}: printed {}", String::from_utf8_lossy(&out.stdout));
+        assert!(
+            out.stdout.is_empty(),
+            "{what}: printed {}",
+            String::from_utf8_lossy(&out.stdout)
+        );
         assert!(!yaml.exists(), "{what}: wrote {}", yaml.display());
     }
     // Bad arguments are usage errors too, naming the flag.
     for (args, needle) in [
         (vec!["--fit", "joint.stifness"], "joint.stiffness"),
-        (vec!["--fit", "joint.stiffness", "--noise", "hub_angle_rad=-1"], "--noise"),
-        (vec!["--fit", "link.damping_ratio,link.damping_ratio"], "twice"),
+        (
+            vec!["--fit", "joint.stiffness", "--noise", "hub_angle_rad=-1"],
+            "--noise",
+        ),
+        (
+            vec!["--fit", "link.damping_ratio,link.damping_ratio"],
+            "twice",
+        ),
     ] {
         let mut all = vec!["--data", good.to_str().unwrap()];
         all.extend(args);
@@ -300,7 +371,10 @@ fn bad_data_is_refused_with_its_column_and_row_and_nothing_written() {
 #[test]
 fn a_fit_that_does_not_converge_says_why_exits_1_and_writes_nothing() {
     let csv = scratch("nc.csv");
-    write_csv(&csv, &record(&[(Output::MotorAngle, NOISE), (Output::HubAngle, NOISE)]));
+    write_csv(
+        &csv,
+        &record(&[(Output::MotorAngle, NOISE), (Output::HubAngle, NOISE)]),
+    );
     let yaml = scratch("nc.yaml");
     let out = identify(&[
         "--data",
@@ -317,7 +391,10 @@ fn a_fit_that_does_not_converge_says_why_exits_1_and_writes_nothing() {
     ]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
-    assert!(err.contains("did not converge") && err.contains("iteration limit"), "{err}");
+    assert!(
+        err.contains("did not converge") && err.contains("iteration limit"),
+        "{err}"
+    );
     let report: Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(report["converged"], false);
     assert!(!yaml.exists());

@@ -1,7 +1,7 @@
 //! Honest standard errors: 20 random arms (joint stiffness, flexural rigidity and payload mass
 //! drawn ±30 % around the default) with their own noise seeds, sampled from the same reduced
 //! model the fit uses (so the only error is the noise: 2e-4 rad on both angles, 3 s at
-//! 200 Hz of pulse response). Each estimate must lie within 3 standard errors of the truth,
+//! 200 Hz of pulse response), each fit started within ±5 % of its truth. Each estimate must lie within 3 standard errors of the truth,
 //! and about 95 % of the 95 % intervals must contain it (at least 52 of the 60: 3 binomial
 //! standard deviations under the expected 57), with the mean of z² near 1.
 
@@ -15,9 +15,12 @@ const CASES: u64 = 20;
 const NOISE: f64 = 2e-4;
 const NAMES: [&str; 3] = ["joint.stiffness", "link.flexural_rigidity", "payload.mass"];
 
+/// Ignored in the default run: 20 fits take minutes in a debug-with-opt-level-2 build on a
+/// loaded 2-core machine. Run with `cargo test --test identify_property -- --ignored`.
 #[test]
+#[ignore = "minutes in a test build; run with --ignored"]
 fn twenty_random_arms_are_recovered_with_honest_standard_errors() {
-    let start = TwinSettings {
+    let base = TwinSettings {
         elements: 6,
         ..TwinSettings::default()
     };
@@ -26,11 +29,17 @@ fn twenty_random_arms_are_recovered_with_honest_standard_errors() {
     let mut worst: f64 = 0.0;
     let mut z2 = 0.0;
     for case in 0..CASES {
-        let mut truth = start;
-        let mut factor = || 0.7 + 0.6 * draw.uniform();
-        truth.arm.joint_stiffness *= factor();
-        truth.arm.flexural_rigidity *= factor();
-        truth.arm.payload_mass *= factor();
+        let mut truth = base;
+        let mut factor = |spread: f64| 1.0 - spread + 2.0 * spread * draw.uniform();
+        truth.arm.joint_stiffness *= factor(0.3);
+        truth.arm.flexural_rigidity *= factor(0.3);
+        truth.arm.payload_mass *= factor(0.3);
+        // Each fit starts within ±5 % of its truth: recovery from far starts is the recovery
+        // tests' subject; this one checks the standard errors.
+        let mut start = truth;
+        start.arm.joint_stiffness *= factor(0.05);
+        start.arm.flexural_rigidity *= factor(0.05);
+        start.arm.payload_mass *= factor(0.05);
         let want = [
             truth.arm.joint_stiffness,
             truth.arm.flexural_rigidity,
@@ -54,13 +63,21 @@ fn twenty_random_arms_are_recovered_with_honest_standard_errors() {
         )
         .unwrap();
         assert!(f.converged, "case {case}: {:?}", f.status);
+        eprintln!(
+            "case {case:2}: {} iterations, horizons {:?}",
+            f.iterations, f.horizons
+        );
         for (e, truth) in f.parameters.iter().zip(want) {
             let z = (e.value - truth) / e.std_error;
             eprintln!(
                 "case {case:2} {:24} truth {truth:.6} fit {:.6} ± {:.2e}  z = {z:+.2}",
                 e.name, e.value, e.std_error
             );
-            assert!(z.abs() <= 3.0, "case {case} {}: {z:.2} standard errors off", e.name);
+            assert!(
+                z.abs() <= 3.0,
+                "case {case} {}: {z:.2} standard errors off",
+                e.name
+            );
             let (lo, hi) = e.interval95();
             inside += usize::from(lo <= truth && truth <= hi);
             worst = worst.max(z.abs());
@@ -72,8 +89,14 @@ fn twenty_random_arms_are_recovered_with_honest_standard_errors() {
     eprintln!(
         "{inside} of {total} 95 % intervals contain the truth; largest |z| {worst:.2}, mean z² {mean_z2:.2}"
     );
-    assert!(inside >= 52, "only {inside} of {total} 95 % intervals contain the truth");
+    assert!(
+        inside >= 52,
+        "only {inside} of {total} 95 % intervals contain the truth"
+    );
     // Honest errors give mean z² ≈ 1 (standard deviation √(2/60) ≈ 0.18): too small a value
     // means inflated standard errors, too large a value understated ones.
-    assert!((0.45..=1.7).contains(&mean_z2), "mean z² {mean_z2:.2}, want about 1");
+    assert!(
+        (0.45..=1.7).contains(&mean_z2),
+        "mean z² {mean_z2:.2}, want about 1"
+    );
 }

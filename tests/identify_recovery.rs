@@ -79,11 +79,21 @@ fn three() -> Vec<String> {
 fn recovers_k_ei_and_payload_from_angles_alone() {
     let rec = full_fem_record(
         Damping::default(),
-        &[(Output::MotorAngle, ANGLE_NOISE), (Output::HubAngle, ANGLE_NOISE)],
+        &[
+            (Output::MotorAngle, ANGLE_NOISE),
+            (Output::HubAngle, ANGLE_NOISE),
+        ],
         1,
     );
-    let f = fit(&rec, &start(), &FitOptions { parameters: three(), ..FitOptions::default() })
-        .unwrap();
+    let f = fit(
+        &rec,
+        &start(),
+        &FitOptions {
+            parameters: three(),
+            ..FitOptions::default()
+        },
+    )
+    .unwrap();
     report(&f);
     assert!(f.converged, "{:?}", f.status);
     let t = truth();
@@ -92,7 +102,10 @@ fn recovers_k_ei_and_payload_from_angles_alone() {
     check(&f, "payload.mass", t.payload_mass, 0.01);
     // The residuals are the noise: the estimated σ of each angle is near 2e-4 rad.
     for (o, rms) in &f.residual_rms {
-        assert!((rms / ANGLE_NOISE - 1.0).abs() < 0.15, "{o:?}: residual RMS {rms}");
+        assert!(
+            (rms / ANGLE_NOISE - 1.0).abs() < 0.15,
+            "{o:?}: residual RMS {rms}"
+        );
     }
 }
 
@@ -107,8 +120,15 @@ fn recovers_k_ei_and_payload_from_angles_and_tip_deflection() {
         ],
         2,
     );
-    let f = fit(&rec, &start(), &FitOptions { parameters: three(), ..FitOptions::default() })
-        .unwrap();
+    let f = fit(
+        &rec,
+        &start(),
+        &FitOptions {
+            parameters: three(),
+            ..FitOptions::default()
+        },
+    )
+    .unwrap();
     report(&f);
     assert!(f.converged, "{:?}", f.status);
     let t = truth();
@@ -134,8 +154,15 @@ fn recovers_the_link_damping_ratio_on_damped_data() {
     );
     let mut names = three();
     names.push("link.damping_ratio".into());
-    let f = fit(&rec, &start(), &FitOptions { parameters: names, ..FitOptions::default() })
-        .unwrap();
+    let f = fit(
+        &rec,
+        &start(),
+        &FitOptions {
+            parameters: names,
+            ..FitOptions::default()
+        },
+    )
+    .unwrap();
     report(&f);
     assert!(f.converged, "{:?}", f.status);
     let t = truth();

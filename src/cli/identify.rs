@@ -25,7 +25,12 @@ pub struct IdentifyArgs {
     /// The parameters to fit, by configuration name, comma-separated (e.g.
     /// `joint.stiffness,link.flexural_rigidity`); the others keep their configured values,
     /// and the fit starts from the configured values.
-    #[arg(long, value_name = "NAME[,NAME…]", value_delimiter = ',', required = true)]
+    #[arg(
+        long,
+        value_name = "NAME[,NAME…]",
+        value_delimiter = ',',
+        required = true
+    )]
     pub fit: Vec<String>,
     /// Known noise of a measured output, `COLUMN=SIGMA` in its unit (repeatable); the others
     /// are estimated from the residuals.
@@ -111,31 +116,37 @@ fn estimate_json(e: &crate::identify::Estimate) -> serde_json::Value {
 pub fn json_report(f: &Fit, wall_time_s: f64) -> JsonReport {
     let map = |items: Vec<(String, serde_json::Value)>| items.into_iter().collect();
     JsonReport {
-        parameters: map(f.parameters.iter().map(|e| (e.name.clone(), estimate_json(e))).collect()),
+        parameters: map(f
+            .parameters
+            .iter()
+            .map(|e| (e.name.clone(), estimate_json(e)))
+            .collect()),
         correlation: f.correlation.clone(),
-        residual_rms: map(
-            f.residual_rms
-                .iter()
-                .map(|(o, v)| (o.column().to_string(), (*v).into()))
-                .collect(),
-        ),
-        noise: map(
-            f.noise
-                .iter()
-                .map(|(o, s, est)| {
-                    (
-                        o.column().to_string(),
-                        serde_json::json!({"sigma": s, "estimated": est}),
-                    )
-                })
-                .collect(),
-        ),
-        initial_state: map(
-            f.initial_state
-                .iter()
-                .map(|e| (e.name.trim_start_matches("initial.").to_string(), estimate_json(e)))
-                .collect(),
-        ),
+        residual_rms: map(f
+            .residual_rms
+            .iter()
+            .map(|(o, v)| (o.column().to_string(), (*v).into()))
+            .collect()),
+        noise: map(f
+            .noise
+            .iter()
+            .map(|(o, s, est)| {
+                (
+                    o.column().to_string(),
+                    serde_json::json!({"sigma": s, "estimated": est}),
+                )
+            })
+            .collect()),
+        initial_state: map(f
+            .initial_state
+            .iter()
+            .map(|e| {
+                (
+                    e.name.trim_start_matches("initial.").to_string(),
+                    estimate_json(e),
+                )
+            })
+            .collect()),
         iterations: f.iterations,
         converged: f.converged,
         status: f.status.describe().to_string(),
@@ -159,9 +170,10 @@ fn parse_noise(items: &[String]) -> Result<Vec<(Output, f64)>> {
                     Output::ALL.map(Output::column).join(", ")
                 ))
             })?;
-            let sigma: f64 = sigma.trim().parse().map_err(|_| {
-                Error::Usage(format!("--noise {col}: not a number: `{sigma}`"))
-            })?;
+            let sigma: f64 = sigma
+                .trim()
+                .parse()
+                .map_err(|_| Error::Usage(format!("--noise {col}: not a number: `{sigma}`")))?;
             if !(sigma.is_finite() && sigma > 0.0) {
                 return Err(Error::Usage(format!(
                     "--noise {col}: allowed finite, > 0, got {sigma}"
@@ -229,7 +241,10 @@ pub fn table(f: &Fit) -> String {
     }
     for e in &f.parameters {
         for flag in &e.flags {
-            s.push_str(&format!("warning: {} cannot be told apart: {flag}\n", e.name));
+            s.push_str(&format!(
+                "warning: {} cannot be told apart: {flag}\n",
+                e.name
+            ));
         }
     }
     for ((o, rms), (_, sigma, estimated)) in f.residual_rms.iter().zip(&f.noise) {
@@ -249,7 +264,11 @@ pub fn table(f: &Fit) -> String {
             .collect::<Vec<_>>()
             .join(", "),
         f.iterations,
-        if f.converged { "converged" } else { "NOT converged" }
+        if f.converged {
+            "converged"
+        } else {
+            "NOT converged"
+        }
     ));
     s
 }
@@ -259,7 +278,12 @@ pub fn table(f: &Fit) -> String {
 /// # Errors
 /// As [`crate::plot::fit_figure`].
 pub fn plot(record: &Record, f: &Fit, path: &std::path::Path) -> Result<()> {
-    let out = crate::plot::PlotFile::new(path, "--plot", 1024, 300 + 260 * record.outputs.len() as u32)?;
+    let out = crate::plot::PlotFile::new(
+        path,
+        "--plot",
+        1024,
+        300 + 260 * record.outputs.len() as u32,
+    )?;
     let series = record
         .outputs
         .iter()
@@ -273,7 +297,11 @@ pub fn plot(record: &Record, f: &Fit, path: &std::path::Path) -> Result<()> {
         .collect();
     let caption = format!(
         "Identification: {}",
-        f.parameters.iter().map(|e| format!("{} = {:.5e}", e.name, e.value)).collect::<Vec<_>>().join(", ")
+        f.parameters
+            .iter()
+            .map(|e| format!("{} = {:.5e}", e.name, e.value))
+            .collect::<Vec<_>>()
+            .join(", ")
     );
     crate::plot::fit_figure(&FitFigure { caption, series }, &out)
 }
@@ -320,7 +348,9 @@ pub fn run(cfg: &Config, args: &IdentifyArgs) -> Result<()> {
                 crate::identify::lm::LmStatus::MaxIterations => {
                     "the fit (iteration limit reached; raise --max-iterations or start nearer)"
                 }
-                _ => "the fit (no step lowered the cost; the data may not determine the parameters)",
+                _ => {
+                    "the fit (no step lowered the cost; the data may not determine the parameters)"
+                }
             },
         }));
     }

@@ -22,9 +22,16 @@ use super::record::{Output, Record, Series};
 /// [`IdentifyError::Data`] naming the column and row: a missing column, a cell that is not a
 /// number, NaN or inf, time not strictly increasing, a torque that is zero throughout.
 pub fn read_csv_text(text: &str, source: &str) -> Result<Record, IdentifyError> {
-    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty());
     let Some((_, header)) = lines.next() else {
-        return Err(IdentifyError::data("t_s", format!("{source}, row 1"), "missing column: the file is empty".into()));
+        return Err(IdentifyError::data(
+            "t_s",
+            format!("{source}, row 1"),
+            "missing column: the file is empty".into(),
+        ));
     };
     let names: Vec<&str> = header.split(',').map(str::trim).collect();
     let find = |name: &str| names.iter().position(|n| *n == name);
@@ -42,9 +49,7 @@ pub fn read_csv_text(text: &str, source: &str) -> Result<Record, IdentifyError> 
         .filter_map(|o| find(o.column()).map(|c| (o, c)))
         .collect();
     if out_cols.is_empty() {
-        return Err(missing(
-            &Output::ALL.map(Output::column).join(" | "),
-        ));
+        return Err(missing(&Output::ALL.map(Output::column).join(" | ")));
     }
     let mut rows: Vec<usize> = Vec::new();
     let mut time = Vec::new();
@@ -57,7 +62,11 @@ pub fn read_csv_text(text: &str, source: &str) -> Result<Record, IdentifyError> 
             let name = names[col];
             let text = cells.get(col).copied().unwrap_or("");
             text.parse::<f64>().map_err(|_| {
-                IdentifyError::data(name, format!("{source}, row {row}"), format!("not a number: `{text}`"))
+                IdentifyError::data(
+                    name,
+                    format!("{source}, row {row}"),
+                    format!("not a number: `{text}`"),
+                )
             })
         };
         time.push(cell(t_col)?);
@@ -127,10 +136,17 @@ fn absolute(namespace: &str, topic: &str) -> String {
 }
 
 /// Decodes one CDR message (4-byte encapsulation header, then little- or big-endian CDR).
-fn decode<T: serde::de::DeserializeOwned>(data: &[u8], topic: &str, t: f64) -> Result<T, IdentifyError> {
+fn decode<T: serde::de::DeserializeOwned>(
+    data: &[u8],
+    topic: &str,
+    t: f64,
+) -> Result<T, IdentifyError> {
     let bad = |what: String| IdentifyError::data(topic, format!("t = {t} s"), what);
     if data.len() < 4 {
-        return Err(bad(format!("message of {} bytes is shorter than its CDR header", data.len())));
+        return Err(bad(format!(
+            "message of {} bytes is shorter than its CDR header",
+            data.len()
+        )));
     }
     let body = &data[4..];
     let result = match data[1] {
@@ -158,7 +174,10 @@ pub fn read_mcap(path: &Path, options: &McapOptions) -> crate::Result<Record> {
     let source = path.display().to_string();
     let js_topic = absolute(&options.namespace, "joint_states");
     let tip_topic = absolute(&options.namespace, "tip_deflection");
-    let tau_topic = options.torque_topic.as_deref().map(|t| absolute(&options.namespace, t));
+    let tau_topic = options
+        .torque_topic
+        .as_deref()
+        .map(|t| absolute(&options.namespace, t));
     let stream = mcap::MessageStream::new(&bytes)
         .map_err(|e| crate::Error::Usage(format!("{source}: not a readable MCAP file: {e}")))?;
     let mut motor = (Series::default(), Series::default());
@@ -235,14 +254,22 @@ pub fn read_mcap(path: &Path, options: &McapOptions) -> crate::Result<Record> {
         return Err(IdentifyError::data(
             &js_topic,
             source.clone(),
-            format!("missing topic (the recording has: {}); --namespace selects the arm", listed()),
+            format!(
+                "missing topic (the recording has: {}); --namespace selects the arm",
+                listed()
+            ),
         )
         .into());
     }
     if let Some(t) = &tau_topic
         && torque.is_empty()
     {
-        return Err(IdentifyError::data(t, source, format!("missing topic (the recording has: {})", listed())).into());
+        return Err(IdentifyError::data(
+            t,
+            source,
+            format!("missing topic (the recording has: {})", listed()),
+        )
+        .into());
     }
     let mut outputs = vec![(Output::MotorAngle, motor.0), (Output::HubAngle, hub.0)];
     if !motor.1.is_empty() {
@@ -255,7 +282,9 @@ pub fn read_mcap(path: &Path, options: &McapOptions) -> crate::Result<Record> {
     let record = Record { torque, outputs };
     // Name the topic rather than the CSV column in errors.
     let column_topic = |column: &str| match column {
-        "torque_Nm" => tau_topic.clone().unwrap_or_else(|| format!("{js_topic} effort[0]")),
+        "torque_Nm" => tau_topic
+            .clone()
+            .unwrap_or_else(|| format!("{js_topic} effort[0]")),
         "tip_deflection_m" => tip_topic.clone(),
         "t_s" => format!("{js_topic} (stamps)"),
         _ => js_topic.clone(),
@@ -263,7 +292,11 @@ pub fn read_mcap(path: &Path, options: &McapOptions) -> crate::Result<Record> {
     record
         .validate(&|_, t| format!("t = {t} s"))
         .map_err(|e| match e {
-            IdentifyError::Data { column, at, message } => IdentifyError::Data {
+            IdentifyError::Data {
+                column,
+                at,
+                message,
+            } => IdentifyError::Data {
                 column: format!("{} ({column})", column_topic(&column)),
                 at,
                 message,
@@ -277,7 +310,8 @@ pub fn read_mcap(path: &Path, options: &McapOptions) -> crate::Result<Record> {
 mod tests {
     use super::*;
 
-    const GOOD: &str = "t_s,torque_Nm,hub_angle_rad,energy_J\n0,0.5,0,0\n0.005,0.5,1e-4,0\n0.01,0,3e-4,0\n";
+    const GOOD: &str =
+        "t_s,torque_Nm,hub_angle_rad,energy_J\n0,0.5,0,0\n0.005,0.5,1e-4,0\n0.01,0,3e-4,0\n";
 
     #[test]
     fn reads_the_columns_it_knows_and_ignores_the_rest() {
@@ -292,11 +326,31 @@ mod tests {
     fn errors_name_the_column_and_the_row() {
         let cases = [
             ("t_s,hub_angle_rad\n0,0\n", "torque_Nm", "row 1"),
-            ("t_s,torque_Nm,hub_angle_rad\n0,1,0\n0.1,1,NaN\n", "hub_angle_rad", "row 3"),
-            ("t_s,torque_Nm,hub_angle_rad\n0,1,0\n0.1,inf,0\n", "torque_Nm", "row 3"),
-            ("t_s,torque_Nm,hub_angle_rad\n0,1,0\n0.1,1,0\n0.1,1,0\n", "t_s", "row 4"),
-            ("t_s,torque_Nm,hub_angle_rad\n0,1,0\n0.1,x,0\n", "torque_Nm", "row 3"),
-            ("t_s,torque_Nm,hub_angle_rad\n0,0,0\n0.1,0,0\n", "torque_Nm", "row 2"),
+            (
+                "t_s,torque_Nm,hub_angle_rad\n0,1,0\n0.1,1,NaN\n",
+                "hub_angle_rad",
+                "row 3",
+            ),
+            (
+                "t_s,torque_Nm,hub_angle_rad\n0,1,0\n0.1,inf,0\n",
+                "torque_Nm",
+                "row 3",
+            ),
+            (
+                "t_s,torque_Nm,hub_angle_rad\n0,1,0\n0.1,1,0\n0.1,1,0\n",
+                "t_s",
+                "row 4",
+            ),
+            (
+                "t_s,torque_Nm,hub_angle_rad\n0,1,0\n0.1,x,0\n",
+                "torque_Nm",
+                "row 3",
+            ),
+            (
+                "t_s,torque_Nm,hub_angle_rad\n0,0,0\n0.1,0,0\n",
+                "torque_Nm",
+                "row 2",
+            ),
         ];
         for (text, column, row) in cases {
             let e = read_csv_text(text, "f.csv").unwrap_err().to_string();

@@ -269,7 +269,11 @@ fn floor_sigma(sigma: f64, series: &[f64]) -> f64 {
 /// ([`SAMPLES_PER_UNKNOWN`] per estimated quantity); [`IdentifyError::Model`] if the start
 /// values cannot be simulated. A fit that does not converge is not an error: see
 /// [`Fit::converged`].
-pub fn fit(record: &Record, base: &TwinSettings, options: &FitOptions) -> Result<Fit, IdentifyError> {
+pub fn fit(
+    record: &Record,
+    base: &TwinSettings,
+    options: &FitOptions,
+) -> Result<Fit, IdentifyError> {
     record.validate(&|k, t| format!("sample {k} (t = {t} s)"))?;
     if options.parameters.is_empty() {
         return Err(IdentifyError::NoParameters);
@@ -457,9 +461,19 @@ pub fn fit(record: &Record, base: &TwinSettings, options: &FitOptions) -> Result
 
     let n = params.len();
     let dp: Vec<f64> = (0..x.len())
-        .map(|i| if i < n { scalings[i].dp_dx(x[i]) } else if i == n + 1 { 1e-3 } else { 1.0 })
+        .map(|i| {
+            if i < n {
+                scalings[i].dp_dx(x[i])
+            } else if i == n + 1 {
+                1e-3
+            } else {
+                1.0
+            }
+        })
         .collect();
-    let se: Vec<f64> = (0..x.len()).map(|i| dp[i].abs() * cov[(i, i)].max(0.0).sqrt()).collect();
+    let se: Vec<f64> = (0..x.len())
+        .map(|i| dp[i].abs() * cov[(i, i)].max(0.0).sqrt())
+        .collect();
     let corr = |i: usize, j: usize| cov[(i, j)] / (cov[(i, i)] * cov[(j, j)]).sqrt();
     let (settings, initial) = problem.decode(&x);
     let mut estimates = Vec::with_capacity(n);
@@ -517,7 +531,11 @@ pub fn fit(record: &Record, base: &TwinSettings, options: &FitOptions) -> Result
         }
     }
     let correlation = (0..n)
-        .map(|i| (0..n).map(|j| if i == j { 1.0 } else { corr(i, j) }).collect())
+        .map(|i| {
+            (0..n)
+                .map(|j| if i == j { 1.0 } else { corr(i, j) })
+                .collect()
+        })
         .collect();
     let rms = residual_rms(record, &problem.pred);
     Ok(Fit {

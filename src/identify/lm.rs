@@ -293,8 +293,14 @@ mod tests {
         let y = t.iter().map(|t| 2.5 * (-1.3 * t).exp()).collect();
         let mut p = Exponential { t, y };
         let inf = f64::INFINITY;
-        let out = minimise(&mut p, &[1.0, 0.1], &[-inf; 2], &[inf; 2], &LmOptions::default())
-            .unwrap();
+        let out = minimise(
+            &mut p,
+            &[1.0, 0.1],
+            &[-inf; 2],
+            &[inf; 2],
+            &LmOptions::default(),
+        )
+        .unwrap();
         assert!(out.status.converged(), "{:?}", out.status);
         assert!((out.x[0] - 2.5).abs() < 1e-8, "{:?}", out.x);
         assert!((out.x[1] - 1.3).abs() < 1e-8, "{:?}", out.x);
@@ -310,7 +316,12 @@ mod tests {
             *out = DVector::from_vec(vec![10.0 * (x[1] - x[0] * x[0]), 1.0 - x[0]]);
             Ok(())
         }
-        fn jacobian(&mut self, x: &[f64], _: &DVector<f64>, j: &mut DMatrix<f64>) -> Result<(), ()> {
+        fn jacobian(
+            &mut self,
+            x: &[f64],
+            _: &DVector<f64>,
+            j: &mut DMatrix<f64>,
+        ) -> Result<(), ()> {
             *j = DMatrix::from_row_slice(2, 2, &[-20.0 * x[0], 10.0, -1.0, 0.0]);
             Ok(())
         }
@@ -319,13 +330,29 @@ mod tests {
     #[test]
     fn solves_rosenbrock_and_respects_a_bound() {
         let inf = f64::INFINITY;
-        let free = minimise(&mut Rosenbrock, &[-1.2, 1.0], &[-inf; 2], &[inf; 2], &LmOptions::default())
-            .unwrap();
+        let free = minimise(
+            &mut Rosenbrock,
+            &[-1.2, 1.0],
+            &[-inf; 2],
+            &[inf; 2],
+            &LmOptions::default(),
+        )
+        .unwrap();
         assert!(free.status.converged());
-        assert!((free.x[0] - 1.0).abs() < 1e-7 && (free.x[1] - 1.0).abs() < 1e-7, "{:?}", free.x);
+        assert!(
+            (free.x[0] - 1.0).abs() < 1e-7 && (free.x[1] - 1.0).abs() < 1e-7,
+            "{:?}",
+            free.x
+        );
         // With x₁ ≤ 0.5 the constrained minimum lies on the bound at x₁ = 0.5, x₂ = 0.25.
-        let bound = minimise(&mut Rosenbrock, &[-1.2, 1.0], &[-inf; 2], &[0.5, inf], &LmOptions::default())
-            .unwrap();
+        let bound = minimise(
+            &mut Rosenbrock,
+            &[-1.2, 1.0],
+            &[-inf; 2],
+            &[0.5, inf],
+            &LmOptions::default(),
+        )
+        .unwrap();
         assert!(bound.status.converged(), "{:?}", bound.status);
         assert_eq!(bound.x[0], 0.5);
         assert!((bound.x[1] - 0.25).abs() < 1e-7, "{:?}", bound.x);
@@ -343,7 +370,12 @@ mod tests {
             *out = DVector::from_vec(vec![x[0] - 2.0, 0.1 * (x[0] - 2.0).powi(2)]);
             Ok(())
         }
-        fn jacobian(&mut self, x: &[f64], _: &DVector<f64>, j: &mut DMatrix<f64>) -> Result<(), &'static str> {
+        fn jacobian(
+            &mut self,
+            x: &[f64],
+            _: &DVector<f64>,
+            j: &mut DMatrix<f64>,
+        ) -> Result<(), &'static str> {
             *j = DMatrix::from_column_slice(2, 1, &[1.0, 0.2 * (x[0] - 2.0)]);
             Ok(())
         }
@@ -351,8 +383,14 @@ mod tests {
 
     #[test]
     fn failed_trials_shrink_the_step() {
-        let out = minimise(&mut FailsBeyond, &[-50.0], &[-1e3], &[1e3], &LmOptions::default())
-            .unwrap();
+        let out = minimise(
+            &mut FailsBeyond,
+            &[-50.0],
+            &[-1e3],
+            &[1e3],
+            &LmOptions::default(),
+        )
+        .unwrap();
         assert!(out.status.converged());
         assert!((out.x[0] - 2.0).abs() < 1e-8, "{:?}", out.x);
     }

@@ -22,7 +22,9 @@ pub struct Parameter {
 
 impl std::fmt::Debug for Parameter {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Parameter").field("name", &self.name).finish_non_exhaustive()
+        f.debug_struct("Parameter")
+            .field("name", &self.name)
+            .finish_non_exhaustive()
     }
 }
 
@@ -71,12 +73,17 @@ impl Parameter {
     /// # Errors
     /// [`IdentifyError::UnknownParameter`] listing the fittable names.
     pub fn named(name: &str) -> Result<&'static Parameter, IdentifyError> {
-        FITTABLE.iter().find(|p| p.name == name).ok_or_else(|| {
-            IdentifyError::UnknownParameter {
+        FITTABLE
+            .iter()
+            .find(|p| p.name == name)
+            .ok_or_else(|| IdentifyError::UnknownParameter {
                 given: name.to_string(),
-                allowed: FITTABLE.iter().map(|p| p.name).collect::<Vec<_>>().join(", "),
-            }
-        })
+                allowed: FITTABLE
+                    .iter()
+                    .map(|p| p.name)
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            })
     }
 
     /// Its value in `settings`.
@@ -120,7 +127,11 @@ impl Parameter {
             Scaling::Log
         } else {
             Scaling::Linear {
-                scale: if start != 0.0 { start.abs() } else { self.typical },
+                scale: if start != 0.0 {
+                    start.abs()
+                } else {
+                    self.typical
+                },
             }
         }
     }
@@ -154,10 +165,7 @@ impl Scaling {
     /// The bounds on `x` for the range `[lo, hi]` of `p`.
     pub(crate) fn x_bounds(self, lo: f64, hi: f64) -> (f64, f64) {
         match self {
-            Scaling::Log => (
-                if lo > 0.0 { lo.ln() } else { f64::NEG_INFINITY },
-                hi.ln(),
-            ),
+            Scaling::Log => (if lo > 0.0 { lo.ln() } else { f64::NEG_INFINITY }, hi.ln()),
             Scaling::Linear { scale } => (lo / scale, hi / scale),
         }
     }
@@ -185,7 +193,12 @@ mod tests {
                 .unwrap();
             assert_eq!(settings, cfg2.twin_settings(), "{}", p.name);
         }
-        assert!(Parameter::named("joint.stifness").unwrap_err().to_string().contains("joint.stiffness"));
+        assert!(
+            Parameter::named("joint.stifness")
+                .unwrap_err()
+                .to_string()
+                .contains("joint.stiffness")
+        );
     }
 
     #[test]

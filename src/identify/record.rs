@@ -119,14 +119,26 @@ pub(crate) fn check_series(
     series: &Series,
     locate: Locate<'_>,
 ) -> Result<(), IdentifyError> {
-    assert_eq!(series.time.len(), series.value.len(), "{column}: times and values differ in length");
+    assert_eq!(
+        series.time.len(),
+        series.value.len(),
+        "{column}: times and values differ in length"
+    );
     for k in 0..series.len() {
         let (t, v) = (series.time[k], series.value[k]);
         if !t.is_finite() {
-            return Err(IdentifyError::data("t_s", locate(k, t), format!("allowed finite, got {t}")));
+            return Err(IdentifyError::data(
+                "t_s",
+                locate(k, t),
+                format!("allowed finite, got {t}"),
+            ));
         }
         if !v.is_finite() {
-            return Err(IdentifyError::data(column, locate(k, t), format!("allowed finite, got {v}")));
+            return Err(IdentifyError::data(
+                column,
+                locate(k, t),
+                format!("allowed finite, got {v}"),
+            ));
         }
         if k > 0 && t <= series.time[k - 1] {
             return Err(IdentifyError::data(
@@ -151,7 +163,11 @@ impl Record {
     /// column), the sample through `locate`, and what is wrong.
     pub fn validate(&self, locate: Locate<'_>) -> Result<(), IdentifyError> {
         if self.torque.is_empty() {
-            return Err(IdentifyError::data("torque_Nm", "the record".into(), "no samples".into()));
+            return Err(IdentifyError::data(
+                "torque_Nm",
+                "the record".into(),
+                "no samples".into(),
+            ));
         }
         check_series("torque_Nm", &self.torque, locate)?;
         if self.outputs.is_empty() {
@@ -206,6 +222,9 @@ impl Record {
 
     /// The series of `output`, if measured.
     pub fn output(&self, output: Output) -> Option<&Series> {
-        self.outputs.iter().find(|(o, _)| *o == output).map(|(_, s)| s)
+        self.outputs
+            .iter()
+            .find(|(o, _)| *o == output)
+            .map(|(_, s)| s)
     }
 }

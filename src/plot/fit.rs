@@ -33,8 +33,14 @@ pub struct FitFigure<'a> {
 fn range(values: &[f64]) -> std::ops::Range<f64> {
     let (lo, hi) = values
         .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &v| (l.min(v), h.max(v)));
-    let pad = if hi > lo { 0.05 * (hi - lo) } else { (0.05 * hi.abs()).max(1e-9) };
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &v| {
+            (l.min(v), h.max(v))
+        });
+    let pad = if hi > lo {
+        0.05 * (hi - lo)
+    } else {
+        (0.05 * hi.abs()).max(1e-9)
+    };
     (lo - pad)..(hi + pad)
 }
 
@@ -47,13 +53,21 @@ impl Figure for FitFigure<'_> {
         title(
             top,
             &self.caption,
-            &["grey: measured; colour: fitted model; under each, the residual fitted − measured".to_string()],
+            &[
+                "grey: measured; colour: fitted model; under each, the residual fitted − measured"
+                    .to_string(),
+            ],
             BLACK,
         )?;
         let panels = body.split_evenly((2 * self.series.len(), 1));
         for (i, s) in self.series.iter().enumerate() {
             let (t0, t1) = (s.time_s[0], s.time_s[s.time_s.len() - 1]);
-            let residual: Vec<f64> = s.fitted.iter().zip(s.measured).map(|(f, m)| f - m).collect();
+            let residual: Vec<f64> = s
+                .fitted
+                .iter()
+                .zip(s.measured)
+                .map(|(f, m)| f - m)
+                .collect();
             let mut both = s.measured.to_vec();
             both.extend_from_slice(s.fitted);
             let last = i + 1 == self.series.len();
@@ -67,7 +81,11 @@ impl Figure for FitFigure<'_> {
                     .y_label_area_size(96)
                     .build_cartesian_2d(t0..t1, range(values))?;
                 let mut mesh = chart.configure_mesh();
-                let label = if k == 0 { s.label.to_string() } else { "residual".to_string() };
+                let label = if k == 0 {
+                    s.label.to_string()
+                } else {
+                    "residual".to_string()
+                };
                 mesh.y_desc(label)
                     .label_style((FONT, 13))
                     .axis_desc_style((FONT, 14))

@@ -79,7 +79,10 @@ pub(crate) fn sample(
         let o = twin.outputs().clone();
         for (i, (out, sigma)) in noise.iter().enumerate() {
             record.outputs[i].1.time.push(t);
-            record.outputs[i].1.value.push(out.of(&o) + sigma * gauss.normal());
+            record.outputs[i]
+                .1
+                .value
+                .push(out.of(&o) + sigma * gauss.normal());
         }
         if k + 1 < samples {
             for _ in 0..steps_per_sample {
