@@ -155,8 +155,8 @@ pub(crate) fn check_series(
 }
 
 impl Record {
-    /// Checks every series (see [`check_series`]) and that the torque moves the arm: some
-    /// torque sample before the last measurement is not zero.
+    /// Checks every series (times strictly increasing, times and values finite) and that the
+    /// torque moves the arm: some torque sample before the last measurement is not zero.
     ///
     /// # Errors
     /// [`IdentifyError::Data`] naming the column (the series' name: `torque_Nm` or an output
