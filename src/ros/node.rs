@@ -1253,8 +1253,7 @@ async fn serve_node<P: Plant + 'static>(
                     log::debug!("free heap pages returned in {} µs", took / 1000);
                 }
                 let cfg = lv.snapshot();
-                let mut msg =
-                    diagnostics(&st, &guard, &cfg, &mut prev, &status_name, &hardware_id);
+                let mut msg = diagnostics(&st, &guard, &cfg, &mut prev, &status_name, &hardware_id);
                 if let Some(h) = &record_health {
                     h.annotate(&mut msg);
                 }
