@@ -15,7 +15,7 @@ use sff_twin::config::Config;
 use sff_twin::identify::{Output, Record};
 use sff_twin::model::{Twin, TwinSettings};
 use sff_twin::ros::msgs::{Header, JointState, Time, TipDeflection};
-use sff_twin::ros::record::{Recorder, Stream};
+use sff_twin::ros::record::{RecordSettings, Recorder, Stream};
 
 const TWIN: &str = env!("CARGO_BIN_EXE_sff_twin");
 const NOISE: f64 = 2e-4;
@@ -186,7 +186,12 @@ fn mcap_recording_of_joint_states_and_tip_deflection_fits_alike() {
         (Output::TipDeflection, 1e-4),
     ]);
     let path = scratch("arm.mcap");
-    let recorder = Recorder::start(&path, "/arm1").unwrap();
+    let recorder = Recorder::start(&RecordSettings {
+        namespace: "/arm1".into(),
+        overwrite: true,
+        ..RecordSettings::new(&path)
+    })
+    .unwrap();
     let tap = recorder.tap();
     for k in 0..rec.torque.len() {
         let t = rec.torque.time[k];
