@@ -9,9 +9,9 @@
 //!   (launch's `respawn`, systemd's `Restart=`) starts a fresh twin instead of the machine
 //!   running out of memory.
 //! - **Middleware liveliness.** A probe thread sends a sample every period, from a small DDS
-//!   participant of the guard's own, on a topic of its own (`sff_twin_liveliness`, not a ROS
-//!   topic: no `rt/` prefix, so ROS tools do not list it); the twin's participant receives it
-//!   and echoes it back. (RustDDS does not deliver between a writer and a reader of the same
+//!   participant of the guard's own, on a topic of this process's own
+//!   (`sff_twin_liveliness_<token>`, not a ROS topic: no `rt/` prefix, so ROS tools do not list
+//!   it); the twin's participant receives it and echoes it back. (RustDDS does not deliver between a writer and a reader of the same
 //!   participant, hence the second one.) Each round trip needs the twin's event loop, which
 //!   receives and sends every sample of the twin; when none completes for longer than
 //!   `sim.middleware_stall_s`, `/diagnostics` goes to ERROR, and with
@@ -149,11 +149,15 @@ impl ProbeLink {
             .durability(policy::Durability::Volatile)
             .history(policy::History::KeepLast { depth: 8 })
             .build();
+        let token = std::process::id() as u64 ^ ((super::realtime::monotonic_ns() as u64) << 20);
+        // A topic of this process's own: the probes of other twins in the domain are never
+        // matched, so their traffic grows with the number of twins, not with its square.
+        let name = format!("sff_twin_liveliness_{token:016x}");
         let endpoints =
             |dp: &rustdds::DomainParticipant| -> Result<(ProbeWriter, ProbeReader), String> {
                 let topic = dp
                     .create_topic(
-                        "sff_twin_liveliness".into(),
+                        name.clone(),
                         "sff_twin::Probe".into(),
                         &qos,
                         TopicKind::NoKey,
@@ -171,7 +175,6 @@ impl ProbeLink {
             };
         let participant = rustdds::DomainParticipant::new(context.domain_id())
             .map_err(|e| format!("probe participant: {e:?}"))?;
-        let token = std::process::id() as u64 ^ ((super::realtime::monotonic_ns() as u64) << 20);
         Ok(Self {
             token,
             seq: 0,
