@@ -314,7 +314,15 @@ fn a_torque_flood_holds_rates_and_memory_and_the_last_command_wins() {
     // The last command wins: 0.123 N·m applied, and nothing after it (asserted below, after
     // the figures are reported).
     let last = wait_for_torque(&mut watch, 0.123, secs(5.0));
-    std::thread::sleep(Duration::from_secs(1));
+    // What the flood left: memory the middleware freed goes back to the system only at the
+    // node's next heap trim (every 10 s, `HEAP_TRIM_PERIOD_S` in src/ros/node.rs), so the
+    // figure is taken a full trim period after the flood; during it RSS rises and falls with
+    // the command reader's buffers (up to +6 MiB at 20 kHz, measured 2026-12-21).
+    let settled = Instant::now();
+    while settled.elapsed() < secs(11.0) {
+        std::thread::sleep(Duration::from_millis(500));
+        samples.push((t0.elapsed().as_secs_f64(), rss_kib(pid)));
+    }
     let rss_after = rss_kib(pid);
     samples.push((t0.elapsed().as_secs_f64(), rss_after));
     let mut later = Vec::new();
