@@ -41,7 +41,6 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::Config;
 use crate::ros::msgs::DiagnosticStatus;
-use crate::ros::realtime::{TRANSPORT_PRIORITY, request_fifo};
 
 /// How often the guard checks.
 pub const PERIOD: Duration = Duration::from_millis(100);
@@ -286,9 +285,9 @@ impl Guard {
     }
 
     fn run(mut self) {
-        // Above nothing that the twin needs on time, but real-time, so that a middleware
-        // thread spinning under SCHED_FIFO cannot keep the guard from running.
-        let _ = request_fifo(TRANSPORT_PRIORITY);
+        // At normal priority: its reads of /proc must never delay the loop or the
+        // middleware. A real-time thread spinning on one CPU leaves it the other (and the
+        // kernel's RLIMIT_RTTIME holds where it cannot run at all).
         loop {
             std::thread::sleep(PERIOD);
             self.test_ballast();
