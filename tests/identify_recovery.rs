@@ -75,18 +75,11 @@ fn three() -> Vec<String> {
         .to_vec()
 }
 
-#[test]
-fn recovers_k_ei_and_payload_from_angles_alone() {
-    let rec = full_fem_record(
-        Damping::default(),
-        &[
-            (Output::MotorAngle, ANGLE_NOISE),
-            (Output::HubAngle, ANGLE_NOISE),
-        ],
-        1,
-    );
+/// Fits k, EI and the payload mass to `rec` from the start values, and checks that the fit
+/// converged with each within 1 % of the truth (and 3 standard errors).
+fn fit_three_within_1_percent(rec: &Record) -> Fit {
     let f = fit(
-        &rec,
+        rec,
         &start(),
         &FitOptions {
             parameters: three(),
@@ -100,6 +93,20 @@ fn recovers_k_ei_and_payload_from_angles_alone() {
     check(&f, "joint.stiffness", t.joint_stiffness, 0.01);
     check(&f, "link.flexural_rigidity", t.flexural_rigidity, 0.01);
     check(&f, "payload.mass", t.payload_mass, 0.01);
+    f
+}
+
+#[test]
+fn recovers_k_ei_and_payload_from_angles_alone() {
+    let rec = full_fem_record(
+        Damping::default(),
+        &[
+            (Output::MotorAngle, ANGLE_NOISE),
+            (Output::HubAngle, ANGLE_NOISE),
+        ],
+        1,
+    );
+    let f = fit_three_within_1_percent(&rec);
     // The residuals are the noise: the estimated σ of each angle is near 2e-4 rad.
     for (o, rms) in &f.residual_rms {
         assert!(
@@ -120,21 +127,7 @@ fn recovers_k_ei_and_payload_from_angles_and_tip_deflection() {
         ],
         2,
     );
-    let f = fit(
-        &rec,
-        &start(),
-        &FitOptions {
-            parameters: three(),
-            ..FitOptions::default()
-        },
-    )
-    .unwrap();
-    report(&f);
-    assert!(f.converged, "{:?}", f.status);
-    let t = truth();
-    check(&f, "joint.stiffness", t.joint_stiffness, 0.01);
-    check(&f, "link.flexural_rigidity", t.flexural_rigidity, 0.01);
-    check(&f, "payload.mass", t.payload_mass, 0.01);
+    fit_three_within_1_percent(&rec);
 }
 
 #[test]
