@@ -1028,18 +1028,24 @@ mod tests {
         std::fs::remove_file(&path).unwrap();
     }
 
-    #[test]
-    fn chunks_span_less_than_chunk_s_of_message_time() {
-        let path = scratch("span.mcap");
+    /// A recording `name` with 0.5 s chunks of 3 s of message time at 100 Hz, queued within
+    /// milliseconds of wall time.
+    fn three_s_at_100_hz(name: &str) -> PathBuf {
+        let path = scratch(name);
         let mut settings = RecordSettings::new(&path);
         settings.chunk_s = 0.5;
         let rec = Recorder::start(&settings).unwrap();
         let tap = rec.tap();
-        // 3 s of message time at 100 Hz, queued within milliseconds of wall time.
         for k in 0..300 {
             clock(&tap, k * 10_000_000);
         }
         rec.finish().unwrap();
+        path
+    }
+
+    #[test]
+    fn chunks_span_less_than_chunk_s_of_message_time() {
+        let path = three_s_at_100_hz("span.mcap");
         let (chunks, _) = chunks_of(&path);
         assert_eq!(chunks[1..], vec![(50, 490_000_000); 6][..], "{chunks:?}");
         std::fs::remove_file(&path).unwrap();
@@ -1137,15 +1143,7 @@ mod tests {
 
     #[test]
     fn a_cut_file_recovers_every_complete_chunk_before_the_cut() {
-        let path = scratch("cut.mcap");
-        let mut settings = RecordSettings::new(&path);
-        settings.chunk_s = 0.5;
-        let rec = Recorder::start(&settings).unwrap();
-        let tap = rec.tap();
-        for k in 0..300 {
-            clock(&tap, k * 10_000_000);
-        }
-        rec.finish().unwrap();
+        let path = three_s_at_100_hz("cut.mcap");
         let whole = std::fs::read(&path).unwrap();
         let cut = scratch("cut_part.mcap");
         let out = scratch("cut_out.mcap");
