@@ -1237,7 +1237,13 @@ async fn serve_node<P: Plant + 'static>(
         let st = stats.clone();
         let guard = guard_status.clone();
         let lv = live.clone();
-        let hardware_id = format!("{}{}", node.namespace(), opts.node_name);
+        // The node's fully qualified name: "/sff_twin" in the root namespace, "/t0/sff_twin"
+        // in "/t0".
+        let hardware_id = format!(
+            "{}/{}",
+            node.namespace().trim_end_matches('/'),
+            opts.node_name
+        );
         let status_name = format!("{}: twin", opts.node_name);
         let diag_tap = recorder.as_ref().map(Recorder::tap);
         let record_health = recorder.as_ref().map(Recorder::health);
