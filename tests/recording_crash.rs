@@ -1,8 +1,8 @@
 //! What a `--record` file survives, with the `mcap` Python readers (the ones `ros2 bag`'s and
 //! Foxglove's tools build on) as the judge:
 //!
-//! - SIGKILL, at 200 Hz and at 1 kHz: ten twins per rate record side by side and each is
-//!   killed at its own seeded random time between 2 s and 30 s. The file each leaves must
+//! - SIGKILL, at 200 Hz and at 1 kHz (one rate after the other): ten twins per rate record
+//!   side by side and each is killed at its own seeded random time between 2 s and 30 s. The file each leaves must
 //!   yield, to the stream reader, messages up to at most `record.chunk_s` + 0.2 s before the
 //!   kill; `sff_twin recover` must make of it a complete file with exactly the messages the
 //!   stream reader saw, whose summary the indexed reader accepts.
@@ -110,19 +110,27 @@ impl Seeded {
     }
 }
 
-/// The `diag` events `watch` has written so far.
-fn drain_diag(watch: &mut Proc, into: &mut Vec<Value>) {
+/// The `diag` events `watch` has written so far, and the last `graph` event in `graph`.
+fn drain_diag(watch: &mut Proc, into: &mut Vec<Value>, graph: &mut Value) {
     while let Some(line) = watch.next_line(Duration::from_millis(1)) {
-        if let Ok(v) = serde_json::from_str::<Value>(&line)
-            && v["event"] == "diag"
-        {
-            into.push(v);
+        if let Ok(v) = serde_json::from_str::<Value>(&line) {
+            if v["event"] == "diag" {
+                into.push(v);
+            } else if v["event"] == "graph" {
+                *graph = v;
+            }
         }
     }
 }
 
+/// The two kill runs take turns: each already puts ten twins with SCHED_FIFO loops on the
+/// two cores, and what it measures is the recording, not discovery under twenty.
+static KILL_RUNS: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 struct Trial {
     ns: String,
+    /// The twin's fully qualified node name, its `/diagnostics` hardware id.
+    node: String,
     file: PathBuf,
     kill_after_s: f64,
     twin: Proc,
@@ -136,6 +144,7 @@ struct Trial {
 /// judged and recovered.
 fn kill_trials(rate_hz: u32, seed: u64) {
     let Some(rclpy) = ensure_rclpy() else { return };
+    let _turn = KILL_RUNS.lock().unwrap_or_else(|e| e.into_inner());
     let dir = scratch_dir(&format!("kill_{rate_hz}"));
     let bench = Bench::new(rclpy.clone());
     // Under SCHED_FIFO (as root), so that it notes each arrival when it happens.
@@ -151,6 +160,7 @@ fn kill_trials(rate_hz: u32, seed: u64) {
             let twin = start_twin(&bench, &["--namespace", &ns, "--record", &f, "-p", &rate]);
             let pid = twin_pid(&twin);
             Trial {
+                node: format!("{ns}/sff_twin"),
                 ns,
                 file,
                 kill_after_s: rng.uniform(2.0, 30.0),
@@ -164,13 +174,14 @@ fn kill_trials(rate_hz: u32, seed: u64) {
     // The recording's clock starts with the twin's loop: each kill time counts from the wall
     // time at which that twin's simulation time was 0, known from its first reports.
     let mut diags = Vec::new();
+    let mut graph = Value::Null;
     let deadline = monotonic_s() + 90.0;
     while trials.iter().any(|t| t.killed.is_none()) {
-        drain_diag(&mut watch, &mut diags);
+        drain_diag(&mut watch, &mut diags, &mut graph);
         for t in trials.iter_mut().filter(|t| t.killed.is_none()) {
             let offset = diags
                 .iter()
-                .filter(|d| d["hw"].as_str().is_some_and(|h| h.starts_with(&t.ns)))
+                .filter(|d| d["hw"] == t.node)
                 .map(|d| num(&d["t"]) - num(&d["sim"]))
                 .fold(f64::INFINITY, f64::min);
             if offset.is_finite() {
@@ -189,11 +200,21 @@ fn kill_trials(rate_hz: u32, seed: u64) {
             }
             t.killed = Some(monotonic_s());
         }
-        assert!(monotonic_s() < deadline, "the kills took over 90 s");
+        if monotonic_s() >= deadline {
+            let unheard: Vec<&str> = trials
+                .iter()
+                .filter(|t| !t.started.is_finite())
+                .map(|t| t.ns.as_str())
+                .collect();
+            panic!(
+                "the kills took over 90 s; never heard from {unheard:?}; the watcher's last \
+                 view of the /diagnostics publishers: {graph}"
+            );
+        }
         std::thread::sleep(Duration::from_millis(2));
     }
     std::thread::sleep(secs(0.5));
-    drain_diag(&mut watch, &mut diags);
+    drain_diag(&mut watch, &mut diags, &mut graph);
     drop(watch);
 
     eprintln!(
@@ -210,9 +231,7 @@ fn kill_trials(rate_hz: u32, seed: u64) {
         // is the best (it can only overstate the simulation time at the kill).
         let reports: Vec<&Value> = diags
             .iter()
-            .filter(|d| {
-                d["hw"].as_str().is_some_and(|h| h.starts_with(&t.ns)) && num(&d["t"]) < killed
-            })
+            .filter(|d| d["hw"] == t.node && num(&d["t"]) < killed)
             .collect();
         assert!(
             !reports.is_empty(),

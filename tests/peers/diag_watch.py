@@ -5,6 +5,10 @@ an event ``diag`` with the peer's receive time ``t`` (monotonic clock, the same 
 test's), the first status's ``hardware_id``, level and message, its ``sim_time_s`` and its
 ``recording`` value (``null`` when the twin records nothing). Several twins in one domain
 publish on the same topic; ``hardware_id`` tells them apart.
+
+Every ``--graph-every`` seconds it also emits ``graph``: the nodes (namespace and name) whose
+``/diagnostics`` publishers this peer has discovered, so that a twin never heard from can be
+told apart as undiscovered or discovered and silent.
 """
 
 import time
@@ -31,11 +35,19 @@ def main(node, args):
 
     node.create_subscription(cls, "/diagnostics", on_msg, peerlib.qos(depth=100))
     peerlib.emit("ready")
+    next_graph = time.monotonic() + args.graph_every
     while True:
         rclpy.spin_once(node, timeout_sec=0.1)
+        if time.monotonic() >= next_graph:
+            next_graph += args.graph_every
+            infos = node.get_publishers_info_by_topic("/diagnostics")
+            peerlib.emit("graph", t=time.monotonic(), publishers=sorted(
+                f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos))
 
 
 if __name__ == "__main__":
     p = peerlib.parser(__doc__)
+    p.add_argument("--graph-every", type=float, default=5.0,
+                   help="period of the graph events [s]")
     a = p.parse_args()
     peerlib.run(main, a, "diag_watch")
