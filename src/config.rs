@@ -451,8 +451,8 @@ impl Default for Config {
     }
 }
 
-/// Most flexible modes the reduced model and the frequency answers may ask for.
-pub const MAX_MODES: i64 = 20;
+/// [`model::MAX_MODES`](crate::model::MAX_MODES) as a parameter-rule bound.
+const MAX_MODES: i64 = crate::model::MAX_MODES as i64;
 
 fn double(v: ParamValue) -> f64 {
     match v {
@@ -598,7 +598,7 @@ pub static PARAMS: &[ParamSpec] = &[
     ParamSpec {
         name: "model.elements",
         unit: "-",
-        rule: Rule::IntWithin(1, 400),
+        rule: Rule::IntWithin(1, crate::model::MAX_ELEMENTS as i64),
         read_only: true,
         description: "FEM link elements (frequencies and the reduced model's basis)",
         get: |c| ParamValue::Integer(c.model.elements as i64),

@@ -213,3 +213,48 @@ fn unknown_keys_in_a_file_are_errors() {
     assert!(e.contains("link.lenght"), "{e}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// The model's limits are one set: `frequencies`, `simulate` and `identify` give the same
+/// verdict on the same `model.elements` and `model.modes`, at and past both ends (the limits
+/// are `MAX_ELEMENTS` and `MAX_MODES` of `sff_twin::model`).
+#[test]
+fn every_command_gives_the_same_verdict_on_the_model_limits() {
+    use sff_twin::model::{MAX_ELEMENTS, MAX_MODES};
+    let commands: [&[&str]; 3] = [
+        &["frequencies", "--method", "fem"],
+        &["simulate", "--duration", "0.01"],
+        &[
+            "identify",
+            "--data",
+            "/nonexistent.csv",
+            "--fit",
+            "joint.stiffness",
+        ],
+    ];
+    for (param, bad) in [
+        ("model.elements", 0),
+        ("model.elements", MAX_ELEMENTS + 1),
+        ("model.modes", 0),
+        ("model.modes", MAX_MODES + 1),
+    ] {
+        let set = format!("{param}:={bad}");
+        let verdicts: Vec<String> = commands
+            .iter()
+            .map(|c| refused(&[c, &["-p", set.as_str()][..]].concat()))
+            .collect();
+        for v in &verdicts {
+            assert!(v.contains(param) && v.contains(&bad.to_string()), "{v}");
+            assert_eq!(v, &verdicts[0], "{set}: {verdicts:?}");
+        }
+    }
+    // Past the reduced model's old, lower bound of 200 elements: accepted by every command
+    // that builds a model.
+    for c in &commands[..2] {
+        let out = sff_twin(&[c, &["-p", "model.elements:=201"][..]].concat());
+        assert!(
+            out.status.success(),
+            "{c:?} with 201 elements: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+}

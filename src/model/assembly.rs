@@ -21,10 +21,8 @@ use std::sync::OnceLock;
 use faer::{Mat, MatRef};
 
 use crate::model::beam::{ElementVector, HermiteElement, ShapeValues, gauss_legendre_unit};
+use crate::model::params::check_elements;
 use crate::model::{ArmParams, Centrifugal, ModelError};
-
-/// Largest element count [`FemModel::new`] accepts.
-pub const MAX_ELEMENTS: usize = 400;
 
 /// The assembled FEM description of the link of one arm, root clamped.
 ///
@@ -86,16 +84,10 @@ impl FemModel {
     ///
     /// # Errors
     /// [`ModelError::InvalidParameter`] from [`ArmParams::validate`], or named
-    /// `model.elements` when `elements` is not in `1..=400` ([`MAX_ELEMENTS`]).
+    /// `model.elements` when `elements` is not in `1..=`[`MAX_ELEMENTS`](crate::model::MAX_ELEMENTS).
     pub fn new(arm: &ArmParams, elements: usize) -> Result<Self, ModelError> {
         arm.validate()?;
-        if !(1..=MAX_ELEMENTS).contains(&elements) {
-            return Err(ModelError::InvalidParameter {
-                name: "model.elements",
-                range: "integer in 1..=400",
-                value: elements as f64,
-            });
-        }
+        check_elements(elements)?;
         let n = 2 * elements;
         let h = arm.link_length / elements as f64;
         let element = HermiteElement::new(h);
@@ -383,7 +375,7 @@ mod tests {
 
     #[test]
     fn element_count_is_validated() {
-        for bad in [0, MAX_ELEMENTS + 1] {
+        for bad in [0, crate::model::MAX_ELEMENTS + 1] {
             let err = FemModel::new(&arm(), bad).unwrap_err().to_string();
             assert!(
                 err.contains("model.elements") && err.contains("1..=400"),

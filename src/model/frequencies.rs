@@ -2,17 +2,15 @@
 //! node's `get_natural_frequencies` service both answer through [`natural_frequencies`], so
 //! they give the same numbers for the same request.
 
+use crate::model::params::check_hub_speed;
 use crate::model::{
     ArmParams, Boundary, Centrifugal, FemModel, Method, ModelError, Spectrum, exact_spectrum,
 };
 
-/// Largest hub speed a frequency request may name, in rad/s (about 95 000 rpm).
-pub const MAX_HUB_SPEED_RAD_S: f64 = 1.0e4;
-
 /// A natural-frequency question.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FrequencyRequest {
-    /// Hub speed Ω in rad/s (finite, |Ω| ≤ [`MAX_HUB_SPEED_RAD_S`]).
+    /// Hub speed Ω in rad/s (finite, |Ω| ≤ [`MAX_HUB_SPEED_RAD_S`](crate::model::MAX_HUB_SPEED_RAD_S)).
     pub hub_speed_rad_s: f64,
     /// Drive-side boundary condition.
     pub boundary: Boundary,
@@ -60,13 +58,7 @@ pub fn natural_frequencies(
     request: &FrequencyRequest,
 ) -> Result<Spectrum, ModelError> {
     let speed = request.hub_speed_rad_s;
-    if !(speed.is_finite() && speed.abs() <= MAX_HUB_SPEED_RAD_S) {
-        return Err(ModelError::InvalidParameter {
-            name: "hub_speed",
-            range: "finite, -10000.0 to 10000.0 rad/s",
-            value: speed,
-        });
-    }
+    check_hub_speed(speed)?;
     arm.validate()?;
     match request.resolved_method()? {
         Method::Exact => exact_spectrum(arm, request.boundary, request.centrifugal, request.modes),

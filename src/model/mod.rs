@@ -21,10 +21,13 @@ pub use assembly::{FemModel, QuadraturePoint};
 pub use beam::{HermiteElement, ShapeValues};
 pub use error::ModelError;
 pub use exact::{ExactMode, MAX_EXACT_MODES, exact_modes, exact_spectrum};
-pub use frequencies::{FrequencyRequest, MAX_HUB_SPEED_RAD_S, natural_frequencies};
+pub use frequencies::{FrequencyRequest, natural_frequencies};
 pub use integrator::{Integrator, MAX_H_OMEGA, StepReport};
 pub use modal::{ModalSolution, PencilSolution, SystemMatrices, solve_symmetric_definite};
-pub use params::{ArmParams, Boundary, Centrifugal, Damping, ServoGains};
+pub use params::{
+    ArmParams, Boundary, Centrifugal, Damping, MAX_ELEMENTS, MAX_HUB_SPEED_RAD_S, MAX_MODES,
+    ServoGains,
+};
 pub use reduced::{DampingForces, EvalWorkspace, ModalTensors, ReducedModel, TipState};
 pub use servo::SpeedServo;
 pub use spectrum::{Method, Spectrum};

@@ -65,11 +65,8 @@ use faer::linalg::{matmul, triangular_solve};
 use faer::{Accum, Mat, MatRef, Par};
 
 use crate::model::assembly::BAND;
+use crate::model::params::check_hub_speed;
 use crate::model::{Boundary, Centrifugal, FemModel, Method, ModelError, Spectrum};
-
-/// Largest hub speed magnitude `|Ω|` in rad/s accepted by [`FemModel::spectrum`] and
-/// [`FemModel::modes`] (about 95 000 rpm, far beyond any physical arm).
-pub const MAX_HUB_SPEED_RAD_S: f64 = 1.0e4;
 
 /// The eigen-pairs of a symmetric-definite pencil `(K, M)`, from [`solve_symmetric_definite`].
 #[derive(Debug, Clone)]
@@ -429,19 +426,6 @@ impl ModalSolution {
     }
 }
 
-/// Checks `Ω` is finite and `|Ω| ≤` [`MAX_HUB_SPEED_RAD_S`].
-fn check_hub_speed(hub_speed_rad_s: f64) -> Result<(), ModelError> {
-    if hub_speed_rad_s.is_finite() && hub_speed_rad_s.abs() <= MAX_HUB_SPEED_RAD_S {
-        Ok(())
-    } else {
-        Err(ModelError::InvalidParameter {
-            name: "hub_speed",
-            range: "finite, |value| <= 1e4 rad/s",
-            value: hub_speed_rad_s,
-        })
-    }
-}
-
 impl FemModel {
     /// Number of flexible modes the model has for `boundary`: `2N + 1` with the motor (free
     /// or locked) and hub both present, `2N` for the rigid joint and the locked hub.
@@ -523,7 +507,7 @@ impl FemModel {
     ///
     /// # Errors
     /// [`ModelError::InvalidParameter`] named `hub_speed` for a non-finite speed or
-    /// `|Ω| > 1e4` rad/s ([`MAX_HUB_SPEED_RAD_S`]); the errors of
+    /// `|Ω| > 1e4` rad/s ([`MAX_HUB_SPEED_RAD_S`](crate::model::MAX_HUB_SPEED_RAD_S)); the errors of
     /// [`solve_symmetric_definite`] (not expected for a validated arm).
     pub fn modes(
         &self,
@@ -1364,7 +1348,7 @@ mod tests {
                 .modes(bad, Boundary::FreeMotor, Centrifugal::Stiffening)
                 .unwrap_err()
                 .to_string();
-            assert!(err.contains("hub_speed") && err.contains("1e4"), "{err}");
+            assert!(err.contains("hub_speed") && err.contains("10000"), "{err}");
         }
         assert!(
             model
@@ -1437,7 +1421,7 @@ mod tests {
             let model = FemModel::new(&arm, n).unwrap();
             for b in Boundary::ALL {
                 for c in [Centrifugal::Stiffening, Centrifugal::StiffeningSoftening] {
-                    for omega in [0.0, 20.0, -300.0, MAX_HUB_SPEED_RAD_S] {
+                    for omega in [0.0, 20.0, -300.0, crate::model::MAX_HUB_SPEED_RAD_S] {
                         let m = 6.min(model.flexible_mode_count(b));
                         let got = ArrowPencil::new(&model, omega, b, c).lowest(m);
                         assert_eq!(got.map(|v| v.len()), Some(m), "{n} {b} {c:?} Ω={omega}");

@@ -2,6 +2,43 @@
 
 use crate::model::ModelError;
 
+/// Most FEM link elements (`model.elements`) that any part of the model accepts: the FEM
+/// frequencies, the reduced model's basis and the full-FEM reference model.
+pub const MAX_ELEMENTS: usize = 400;
+
+/// Most flexible modes (`model.modes`) the reduced model keeps and a frequency answer lists.
+pub const MAX_MODES: usize = 20;
+
+/// Largest hub speed magnitude `|Ω|` at which frequencies and modes are computed \[rad/s\]
+/// (about 95 000 rpm, far beyond any physical arm).
+pub const MAX_HUB_SPEED_RAD_S: f64 = 1.0e4;
+
+/// Checks `model.elements` against `1..=`[`MAX_ELEMENTS`].
+pub(crate) fn check_elements(elements: usize) -> Result<(), ModelError> {
+    if (1..=MAX_ELEMENTS).contains(&elements) {
+        Ok(())
+    } else {
+        Err(ModelError::InvalidParameter {
+            name: "model.elements",
+            range: "integer in 1..=400",
+            value: elements as f64,
+        })
+    }
+}
+
+/// Checks a hub speed `Ω` is finite with `|Ω| ≤` [`MAX_HUB_SPEED_RAD_S`].
+pub(crate) fn check_hub_speed(hub_speed_rad_s: f64) -> Result<(), ModelError> {
+    if hub_speed_rad_s.is_finite() && hub_speed_rad_s.abs() <= MAX_HUB_SPEED_RAD_S {
+        Ok(())
+    } else {
+        Err(ModelError::InvalidParameter {
+            name: "hub_speed",
+            range: "finite, -10000 to 10000 rad/s",
+            value: hub_speed_rad_s,
+        })
+    }
+}
+
 /// Physical description of the single flexible-link, flexible-joint arm (SI units).
 ///
 /// Symbols follow MODEL.md §1. Build one with [`ArmParams::default`] (the project's default
@@ -256,6 +293,25 @@ impl Centrifugal {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The ranges the errors quote are the limits themselves, at both ends.
+    #[test]
+    fn limit_errors_quote_the_limits() {
+        for bad in [0, MAX_ELEMENTS + 1] {
+            let err = check_elements(bad).unwrap_err().to_string();
+            assert!(err.contains(&format!("1..={MAX_ELEMENTS}")), "{err}");
+        }
+        assert!(check_elements(1).is_ok() && check_elements(MAX_ELEMENTS).is_ok());
+        for bad in [f64::NAN, f64::INFINITY, MAX_HUB_SPEED_RAD_S * (1.0 + 1e-12)] {
+            for sign in [1.0, -1.0] {
+                let err = check_hub_speed(sign * bad).unwrap_err().to_string();
+                let limit = format!("{MAX_HUB_SPEED_RAD_S}");
+                assert!(err.contains(&format!("-{limit} to {limit}")), "{err}");
+            }
+        }
+        assert!(check_hub_speed(MAX_HUB_SPEED_RAD_S).is_ok());
+        assert!(check_hub_speed(-MAX_HUB_SPEED_RAD_S).is_ok());
+    }
 
     #[test]
     fn default_is_valid_and_nan_is_not() {

@@ -62,10 +62,8 @@
 
 use nalgebra::{DMatrix, DVector};
 
+use crate::model::params::check_elements;
 use crate::model::{ArmParams, Boundary, Centrifugal, Damping, FemModel, ModelError};
-
-/// Largest number of link elements accepted.
-pub(crate) const MAX_ELEMENTS: usize = 200;
 
 /// 6-point Gauss–Legendre nodes on [−1, 1].
 const GAUSS6_X: [f64; 6] = [
@@ -567,7 +565,8 @@ impl ReducedModel {
     ///
     /// # Errors
     /// [`ModelError::InvalidParameter`] for invalid arm parameters, `model.elements` outside
-    /// `1..=200` or `model.modes` outside `1..=2·elements`; [`ModelError::NotPositiveDefinite`]
+    /// `1..=`[`MAX_ELEMENTS`](crate::model::MAX_ELEMENTS) or `model.modes` outside
+    /// `1..=2·elements`; [`ModelError::NotPositiveDefinite`]
     /// if the FEM mass matrix is singular.
     pub fn new(arm: &ArmParams, modes: usize, elements: usize) -> Result<Self, ModelError> {
         arm.validate()?;
@@ -1594,17 +1593,6 @@ impl ReducedModel {
     pub(crate) fn field_at(&self, z: &[f64], s: f64) -> f64 {
         self.shape_at(z, s).0
     }
-}
-
-fn check_elements(elements: usize) -> Result<(), ModelError> {
-    if elements == 0 || elements > MAX_ELEMENTS {
-        return Err(ModelError::InvalidParameter {
-            name: "model.elements",
-            range: "1 ..= 200",
-            value: elements as f64,
-        });
-    }
-    Ok(())
 }
 
 #[cfg(test)]

@@ -6,7 +6,8 @@ use std::collections::HashMap;
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
 
-use crate::config::{Config, MAX_MODES};
+use crate::config::Config;
+use crate::model::MAX_MODES;
 use crate::model::{ArmParams, Boundary, Centrifugal, ModelError, Spectrum};
 use crate::ros::msgs::{GetNaturalFrequenciesRequest as Req, GetNaturalFrequenciesResponse};
 use crate::ros::realtime::Stats;
@@ -117,7 +118,7 @@ pub fn decode(cfg: &Config, req: &Req, stats: &Stats) -> Result<Query, String> {
     };
     let modes = match req.num_modes {
         0 => cfg.model.modes,
-        n if i64::from(n) <= MAX_MODES => n as usize,
+        n if n as usize <= MAX_MODES => n as usize,
         n => return Err(format!("num_modes: allowed 0 to {MAX_MODES}, got {n}")),
     };
     let hub_speed = if req.use_current_speed {
