@@ -212,6 +212,25 @@ impl Rule {
     }
 }
 
+/// What a change of a parameter means for a running twin: which part is rebuilt or told.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Live {
+    /// Fixed once the node runs (structural or hardware values): refused while running.
+    ReadOnly,
+    /// Payload mass or inertia: the model is rebuilt off the loop thread, then swapped in.
+    Payload,
+    /// Link, joint or motor dissipation: handed to the loop.
+    Damping,
+    /// Speed-servo gains or limit: handed to the loop.
+    Servo,
+    /// Command timeout or torque limit: handed to the loop.
+    Limits,
+    /// Real-time factor: handed to the loop's pacing.
+    Pacing,
+    /// Read where it is used (e.g. the frequency re-publication step); nothing to hand on.
+    ReadWhereUsed,
+}
+
 /// One configurable value: its ROS parameter name, type, range and where it lives in [`Config`].
 #[derive(Clone, Copy)]
 pub struct ParamSpec {
@@ -221,8 +240,8 @@ pub struct ParamSpec {
     pub unit: &'static str,
     /// The allowed values (and so the type).
     pub rule: Rule,
-    /// `true`: fixed once the node runs (structural or hardware values).
-    pub read_only: bool,
+    /// What a change means for a running twin, or that it is fixed once the node runs.
+    pub live: Live,
     /// One-line description.
     pub description: &'static str,
     get: fn(&Config) -> ParamValue,
@@ -234,12 +253,17 @@ impl fmt::Debug for ParamSpec {
         f.debug_struct("ParamSpec")
             .field("name", &self.name)
             .field("rule", &self.rule)
-            .field("read_only", &self.read_only)
+            .field("live", &self.live)
             .finish_non_exhaustive()
     }
 }
 
 impl ParamSpec {
+    /// Whether the parameter is fixed once the node runs.
+    pub fn read_only(&self) -> bool {
+        self.live == Live::ReadOnly
+    }
+
     /// The value of this parameter in `cfg`.
     pub fn get(&self, cfg: &Config) -> ParamValue {
         (self.get)(cfg)
@@ -484,12 +508,12 @@ fn string(v: ParamValue) -> String {
 
 /// Declares one double parameter stored at `$($field).+` of [`Config`].
 macro_rules! f64_param {
-    ($name:literal, $unit:literal, $rule:expr, $ro:literal, $doc:literal, $($field:ident).+) => {
+    ($name:literal, $unit:literal, $rule:expr, $live:ident, $doc:literal, $($field:ident).+) => {
         ParamSpec {
             name: $name,
             unit: $unit,
             rule: $rule,
-            read_only: $ro,
+            live: Live::$live,
             description: $doc,
             get: |c| ParamValue::Double(c.$($field).+),
             set: |c, v| c.$($field).+ = double(v),
@@ -503,7 +527,7 @@ pub static PARAMS: &[ParamSpec] = &[
         "link.length",
         "m",
         Rule::Positive,
-        true,
+        ReadOnly,
         "link length L",
         arm.link_length
     ),
@@ -511,7 +535,7 @@ pub static PARAMS: &[ParamSpec] = &[
         "link.flexural_rigidity",
         "N·m²",
         Rule::Positive,
-        true,
+        ReadOnly,
         "bending stiffness EI",
         arm.flexural_rigidity
     ),
@@ -519,7 +543,7 @@ pub static PARAMS: &[ParamSpec] = &[
         "link.mass_per_length",
         "kg/m",
         Rule::Positive,
-        true,
+        ReadOnly,
         "mass per unit length ρ",
         arm.mass_per_length
     ),
@@ -527,7 +551,7 @@ pub static PARAMS: &[ParamSpec] = &[
         "link.damping_ratio",
         "-",
         Rule::NonNegative,
-        false,
+        Damping,
         "modal damping ratio ζ of every flexible mode",
         damping.link_damping_ratio
     ),
@@ -535,7 +559,7 @@ pub static PARAMS: &[ParamSpec] = &[
         "hub.radius",
         "m",
         Rule::NonNegative,
-        true,
+        ReadOnly,
         "hub radius R (link root offset from the axis)",
         arm.hub_radius
     ),
@@ -543,7 +567,7 @@ pub static PARAMS: &[ParamSpec] = &[
         "hub.inertia",
         "kg·m²",
         Rule::NonNegative,
-        true,
+        ReadOnly,
         "hub inertia Jh",
         arm.hub_inertia
     ),
@@ -551,7 +575,7 @@ pub static PARAMS: &[ParamSpec] = &[
         "motor.inertia",
         "kg·m²",
         Rule::Positive,
-        true,
+        ReadOnly,
         "motor rotor inertia Jm",
         arm.motor_inertia
     ),
@@ -559,7 +583,7 @@ pub static PARAMS: &[ParamSpec] = &[
         "motor.friction",
         "N·m·s/rad",
         Rule::NonNegative,
-        false,
+        Damping,
         "motor viscous friction bm",
         damping.motor_friction
     ),
@@ -567,7 +591,7 @@ pub static PARAMS: &[ParamSpec] = &[
         "joint.stiffness",
         "N·m/rad",
         Rule::Positive,
-        true,
+        ReadOnly,
         "joint torsional stiffness k",
         arm.joint_stiffness
     ),
@@ -575,7 +599,7 @@ pub static PARAMS: &[ParamSpec] = &[
         "joint.damping",
         "N·m·s/rad",
         Rule::NonNegative,
-        false,
+        Damping,
         "joint damping c, parallel to k",
         damping.joint_damping
     ),
@@ -583,7 +607,7 @@ pub static PARAMS: &[ParamSpec] = &[
         "payload.mass",
         "kg",
         Rule::NonNegative,
-        false,
+        Payload,
         "payload mass mp at the tip (live: pick and place)",
         arm.payload_mass
     ),
@@ -591,7 +615,7 @@ pub static PARAMS: &[ParamSpec] = &[
         "payload.inertia",
         "kg·m²",
         Rule::NonNegative,
-        false,
+        Payload,
         "payload inertia Jp about the tip (live)",
         arm.payload_inertia
     ),
@@ -599,7 +623,7 @@ pub static PARAMS: &[ParamSpec] = &[
         name: "model.elements",
         unit: "-",
         rule: Rule::IntWithin(1, crate::model::MAX_ELEMENTS as i64),
-        read_only: true,
+        live: Live::ReadOnly,
         description: "FEM link elements (frequencies and the reduced model's basis)",
         get: |c| ParamValue::Integer(c.model.elements as i64),
         set: |c, v| c.model.elements = integer(v),
@@ -608,7 +632,7 @@ pub static PARAMS: &[ParamSpec] = &[
         name: "model.modes",
         unit: "-",
         rule: Rule::IntWithin(1, MAX_MODES),
-        read_only: true,
+        live: Live::ReadOnly,
         description: "flexible modes kept by the reduced model and reported by default",
         get: |c| ParamValue::Integer(c.model.modes as i64),
         set: |c, v| c.model.modes = integer(v),
@@ -617,7 +641,7 @@ pub static PARAMS: &[ParamSpec] = &[
         name: "model.softening",
         unit: "-",
         rule: Rule::AnyBool,
-        read_only: false,
+        live: Live::ReadWhereUsed,
         description: "include in-plane centrifugal softening in frequency answers",
         get: |c| ParamValue::Bool(c.model.softening),
         set: |c, v| c.model.softening = boolean(v),
@@ -626,7 +650,7 @@ pub static PARAMS: &[ParamSpec] = &[
         "servo.kp",
         "N·m·s/rad",
         Rule::NonNegative,
-        false,
+        Servo,
         "speed servo proportional gain",
         servo.kp
     ),
@@ -634,7 +658,7 @@ pub static PARAMS: &[ParamSpec] = &[
         "servo.ki",
         "N·m/rad",
         Rule::NonNegative,
-        false,
+        Servo,
         "speed servo integral gain",
         servo.ki
     ),
@@ -642,7 +666,7 @@ pub static PARAMS: &[ParamSpec] = &[
         "servo.torque_limit",
         "N·m",
         Rule::Positive,
-        false,
+        Servo,
         "speed servo torque saturation",
         servo.torque_limit
     ),
@@ -650,7 +674,7 @@ pub static PARAMS: &[ParamSpec] = &[
         "sim.physics_rate_hz",
         "Hz",
         Rule::Within(100.0, 20000.0),
-        true,
+        ReadOnly,
         "physics step rate",
         sim.physics_rate_hz
     ),
@@ -658,7 +682,7 @@ pub static PARAMS: &[ParamSpec] = &[
         "sim.publish_rate_hz",
         "Hz",
         Rule::Within(1.0, 1000.0),
-        true,
+        ReadOnly,
         "state publication rate (at most the physics rate)",
         sim.publish_rate_hz
     ),
@@ -666,7 +690,7 @@ pub static PARAMS: &[ParamSpec] = &[
         name: "sim.clock_mode",
         unit: "-",
         rule: Rule::OneOf(&["realtime", "fast"]),
-        read_only: true,
+        live: Live::ReadOnly,
         description: "realtime: paced by the wall clock; fast: as fast as sim.real_time_factor allows, with /clock",
         get: |c| ParamValue::String(c.sim.clock_mode.name().into()),
         set: |c, v| {
@@ -681,7 +705,7 @@ pub static PARAMS: &[ParamSpec] = &[
         "sim.real_time_factor",
         "-",
         Rule::Within(0.0, 1000.0),
-        false,
+        Pacing,
         "simulation seconds per wall second (0 in fast mode: unthrottled)",
         sim.real_time_factor
     ),
@@ -689,7 +713,7 @@ pub static PARAMS: &[ParamSpec] = &[
         name: "sim.publish_clock",
         unit: "-",
         rule: Rule::AnyBool,
-        read_only: true,
+        live: Live::ReadOnly,
         description: "publish /clock even when running at 1x real time",
         get: |c| ParamValue::Bool(c.sim.publish_clock),
         set: |c, v| c.sim.publish_clock = boolean(v),
@@ -698,7 +722,7 @@ pub static PARAMS: &[ParamSpec] = &[
         name: "sim.cpu_affinity",
         unit: "-",
         rule: Rule::IntWithin(-1, 1023),
-        read_only: true,
+        live: Live::ReadOnly,
         description: "CPU shared by the real-time loop and the middleware's event-loop thread (-1: not pinned)",
         get: |c| ParamValue::Integer(c.sim.cpu_affinity),
         set: |c, v| {
@@ -712,7 +736,7 @@ pub static PARAMS: &[ParamSpec] = &[
         "sim.max_rss_mb",
         "MiB",
         Rule::Within(0.0, 1048576.0),
-        true,
+        ReadOnly,
         "resident memory over which the twin reports ERROR and exits with status 3 (0 disables)",
         sim.max_rss_mb
     ),
@@ -720,7 +744,7 @@ pub static PARAMS: &[ParamSpec] = &[
         "sim.middleware_stall_s",
         "s",
         Rule::Within(0.0, 3600.0),
-        true,
+        ReadOnly,
         "longest middleware silence to the twin's own liveliness probe before ERROR (0 disables)",
         sim.middleware_stall_s
     ),
@@ -728,7 +752,7 @@ pub static PARAMS: &[ParamSpec] = &[
         name: "sim.middleware_stall_exit",
         unit: "-",
         rule: Rule::AnyBool,
-        read_only: true,
+        live: Live::ReadOnly,
         description: "exit with status 3 when the middleware stalls (false: report only)",
         get: |c| ParamValue::Bool(c.sim.middleware_stall_exit),
         set: |c, v| c.sim.middleware_stall_exit = boolean(v),
@@ -737,7 +761,7 @@ pub static PARAMS: &[ParamSpec] = &[
         "command.timeout_s",
         "s",
         Rule::NonNegative,
-        false,
+        Limits,
         "deadman: torque back to 0 after this long without a command (0 disables)",
         command.timeout_s
     ),
@@ -745,7 +769,7 @@ pub static PARAMS: &[ParamSpec] = &[
         "command.torque_limit",
         "N·m",
         Rule::Positive,
-        false,
+        Limits,
         "torque commands are saturated to ±this",
         command.torque_limit
     ),
@@ -753,7 +777,7 @@ pub static PARAMS: &[ParamSpec] = &[
         name: "command.reliability",
         unit: "-",
         rule: Rule::OneOf(&["reliable", "best_effort"]),
-        read_only: true,
+        live: Live::ReadOnly,
         description: "QoS reliability of the command subscriptions",
         get: |c| {
             ParamValue::String(
@@ -771,7 +795,7 @@ pub static PARAMS: &[ParamSpec] = &[
         name: "names.motor_joint",
         unit: "-",
         rule: Rule::Name,
-        read_only: true,
+        live: Live::ReadOnly,
         description: "JointState name of the motor",
         get: |c| ParamValue::String(c.names.motor_joint.clone()),
         set: |c, v| c.names.motor_joint = string(v),
@@ -780,7 +804,7 @@ pub static PARAMS: &[ParamSpec] = &[
         name: "names.hub_joint",
         unit: "-",
         rule: Rule::Name,
-        read_only: true,
+        live: Live::ReadOnly,
         description: "JointState name of the hub",
         get: |c| ParamValue::String(c.names.hub_joint.clone()),
         set: |c, v| c.names.hub_joint = string(v),
@@ -789,7 +813,7 @@ pub static PARAMS: &[ParamSpec] = &[
         name: "names.base_frame",
         unit: "-",
         rule: Rule::Name,
-        read_only: true,
+        live: Live::ReadOnly,
         description: "frame id of the base (inertial) frame",
         get: |c| ParamValue::String(c.names.base_frame.clone()),
         set: |c, v| c.names.base_frame = string(v),
@@ -798,7 +822,7 @@ pub static PARAMS: &[ParamSpec] = &[
         name: "names.link_frame",
         unit: "-",
         rule: Rule::Name,
-        read_only: true,
+        live: Live::ReadOnly,
         description: "frame id of the link (hub, tangential) frame",
         get: |c| ParamValue::String(c.names.link_frame.clone()),
         set: |c, v| c.names.link_frame = string(v),
@@ -807,7 +831,7 @@ pub static PARAMS: &[ParamSpec] = &[
         "frequencies.republish_step",
         "rad/s",
         Rule::Positive,
-        false,
+        ReadWhereUsed,
         "re-publish natural_frequencies when the hub speed moved by more than this",
         frequencies.republish_step
     ),
@@ -815,7 +839,7 @@ pub static PARAMS: &[ParamSpec] = &[
         "record.chunk_s",
         "s",
         Rule::Within(0.01, 60.0),
-        true,
+        ReadOnly,
         "--record: a chunk is written once it spans this much time; a crash loses at most the chunk in progress",
         record.chunk_s
     ),
@@ -823,7 +847,7 @@ pub static PARAMS: &[ParamSpec] = &[
         "record.sync_s",
         "s",
         Rule::Within(0.01, 600.0),
-        true,
+        ReadOnly,
         "--record: the file is synced to disk at least this often; a power cut loses at most this much more",
         record.sync_s
     ),
@@ -955,7 +979,7 @@ impl Config {
     /// [`ConfigError::ReadOnly`] and the errors of [`Config::set_value`] and
     /// [`Config::validate`]. On error `self` is unchanged.
     pub fn set_live(&mut self, name: &str, value: ParamValue) -> Result<(), ConfigError> {
-        if spec(name)?.read_only {
+        if spec(name)?.read_only() {
             return Err(ConfigError::ReadOnly {
                 name: name.to_string(),
             });
@@ -1043,7 +1067,7 @@ pub fn markdown_table() -> String {
             p.get(&defaults),
             p.unit,
             p.rule.describe(),
-            p.read_only,
+            p.read_only(),
             p.description
         ));
     }

@@ -25,7 +25,7 @@ use ros2_client::{
     qos::{Durability, History, Reliability, WhenFull},
 };
 
-use crate::config::{ClockMode, Config};
+use crate::config::{ClockMode, Config, Live};
 use crate::model::{
     Boundary, Centrifugal, FrequencyRequest, ModelError, Spectrum, natural_frequencies,
 };
@@ -36,7 +36,7 @@ use crate::ros::msgs::{
     SetTorqueResponse, StepRequest, StepResponse, Time, TipDeflection, TriggerRequest,
     TriggerResponse,
 };
-use crate::ros::params::{self, Effect, LiveConfig};
+use crate::ros::params::{self, LiveConfig};
 use crate::ros::realtime::{
     CommandLimits, Control, Drive, Hold, IO_PRIORITY, Pacing, Plant, Rejected, RtLoop, Sample,
     Sink, Stats, TRANSPORT_PRIORITY, Timing, check_speed, check_torque, monotonic_ns, pin_threads,
@@ -188,24 +188,20 @@ pub fn limits_of(cfg: &Config) -> CommandLimits {
 }
 
 /// Pushes an accepted parameter change to where it takes effect.
-fn dispatch<M>(
-    effect: Effect,
-    cfg: &Config,
-    ctl: &SyncSender<Control<M>>,
-    rebuild: &Sender<Config>,
-) {
+fn dispatch<M>(effect: Live, cfg: &Config, ctl: &SyncSender<Control<M>>, rebuild: &Sender<Config>) {
     let control = match effect {
-        Effect::Payload => {
+        Live::Payload => {
             if rebuild.send(cfg.clone()).is_err() {
                 log::error!("model rebuild worker is gone; the payload change is not applied");
             }
             return;
         }
-        Effect::Damping => Control::Damping(cfg.damping),
-        Effect::Servo => Control::Servo(cfg.servo),
-        Effect::Limits => Control::Limits(limits_of(cfg)),
-        Effect::Pacing => Control::Pacing(pacing_of(cfg)),
-        Effect::None => return,
+        Live::Damping => Control::Damping(cfg.damping),
+        Live::Servo => Control::Servo(cfg.servo),
+        Live::Limits => Control::Limits(limits_of(cfg)),
+        Live::Pacing => Control::Pacing(pacing_of(cfg)),
+        // Refused while running, or read where it is used.
+        Live::ReadOnly | Live::ReadWhereUsed => return,
     };
     send_control(ctl, control);
 }

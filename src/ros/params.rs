@@ -2,42 +2,13 @@
 //! on the node; sets from the parameter services go through [`Config::set_live`] (so they are
 //! refused exactly as the CLI refuses them, with the parameter name, the allowed range and the
 //! value, and read-only ones with a reason), and an accepted change is handed on as an
-//! [`Effect`] for the running twin.
+//! [`Live`] effect (each parameter's own, in `PARAMS`) for the running twin.
 
 use std::sync::{Arc, Mutex, MutexGuard};
 
 use ros2_client::ParameterValue;
 
-use crate::config::{Config, PARAMS, ParamValue, spec};
-
-/// What an accepted parameter change means for the running twin.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Effect {
-    /// Payload mass or inertia: rebuild the model off the loop thread, then swap it in.
-    Payload,
-    /// Link, joint or motor dissipation.
-    Damping,
-    /// Speed-servo gains or limit.
-    Servo,
-    /// Command timeout or torque limit.
-    Limits,
-    /// Real-time factor.
-    Pacing,
-    /// Read where it is used (e.g. the frequency re-publication step); nothing to push.
-    None,
-}
-
-/// The effect of parameter `name` (only meaningful for the live ones).
-pub fn effect_of(name: &str) -> Effect {
-    match name {
-        "payload.mass" | "payload.inertia" => Effect::Payload,
-        "link.damping_ratio" | "motor.friction" | "joint.damping" => Effect::Damping,
-        n if n.starts_with("servo.") => Effect::Servo,
-        "command.timeout_s" | "command.torque_limit" => Effect::Limits,
-        "sim.real_time_factor" => Effect::Pacing,
-        _ => Effect::None,
-    }
-}
+use crate::config::{Config, Live, PARAMS, ParamValue, spec};
 
 /// A configuration value as a ROS parameter value.
 pub fn to_ros(value: ParamValue) -> ParameterValue {
@@ -76,7 +47,7 @@ pub fn declared(cfg: &Config) -> Vec<(&'static str, ParameterValue)> {
 }
 
 /// Called with each accepted change and the configuration after it.
-pub type EffectSink = dyn Fn(Effect, &Config) + Send + Sync;
+pub type EffectSink = dyn Fn(Live, &Config) + Send + Sync;
 
 /// The running configuration, shared by the parameter callbacks and the node's tasks.
 pub struct LiveConfig {
@@ -138,7 +109,7 @@ impl LiveConfig {
         self.proposal(name, value).map(|_| ())
     }
 
-    /// The parameter set action: commits the change and hands on its [`Effect`].
+    /// The parameter set action: commits the change and hands on its [`Live`] effect.
     ///
     /// # Errors
     /// As [`LiveConfig::validate`].
@@ -146,9 +117,10 @@ impl LiveConfig {
         let Some(next) = self.proposal(name, value)? else {
             return Ok(());
         };
+        let live = spec(name).map_err(|e| e.to_string())?.live;
         *self.lock() = next.clone();
         log::info!("parameter {name} set to {value:?}");
-        (self.on_change)(effect_of(name), &next);
+        (self.on_change)(live, &next);
         Ok(())
     }
 }
@@ -157,7 +129,7 @@ impl LiveConfig {
 mod tests {
     use super::*;
 
-    fn live() -> (Arc<LiveConfig>, Arc<Mutex<Vec<Effect>>>) {
+    fn live() -> (Arc<LiveConfig>, Arc<Mutex<Vec<Live>>>) {
         let seen = Arc::new(Mutex::new(Vec::new()));
         let s2 = seen.clone();
         let cfg = LiveConfig::new(
@@ -189,7 +161,7 @@ mod tests {
         // Re-setting the current value is accepted and changes nothing.
         cfg.apply("command.torque_limit", &ParameterValue::Double(2.0))
             .unwrap();
-        assert_eq!(*seen.lock().unwrap(), vec![Effect::Payload, Effect::Limits]);
+        assert_eq!(*seen.lock().unwrap(), vec![Live::Payload, Live::Limits]);
     }
 
     #[test]
@@ -231,11 +203,13 @@ mod tests {
 
     #[test]
     fn effects_by_name() {
-        assert_eq!(effect_of("payload.inertia"), Effect::Payload);
-        assert_eq!(effect_of("joint.damping"), Effect::Damping);
-        assert_eq!(effect_of("servo.kp"), Effect::Servo);
-        assert_eq!(effect_of("command.timeout_s"), Effect::Limits);
-        assert_eq!(effect_of("sim.real_time_factor"), Effect::Pacing);
-        assert_eq!(effect_of("frequencies.republish_step"), Effect::None);
+        let live = |name| spec(name).unwrap().live;
+        assert_eq!(live("payload.inertia"), Live::Payload);
+        assert_eq!(live("joint.damping"), Live::Damping);
+        assert_eq!(live("servo.kp"), Live::Servo);
+        assert_eq!(live("command.timeout_s"), Live::Limits);
+        assert_eq!(live("sim.real_time_factor"), Live::Pacing);
+        assert_eq!(live("frequencies.republish_step"), Live::ReadWhereUsed);
+        assert_eq!(live("link.length"), Live::ReadOnly);
     }
 }
