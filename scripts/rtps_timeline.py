@@ -12,10 +12,13 @@ ms from that participant's first SPDP announcement:
   publish  the first DATA of the torque writer to the twin (dropped by RustDDS when it comes
            before the SEDP data)
   sedp     the SEDP publication DATA that announces the torque writer to the twin
-  nudge    the twin's first ACKNACK asking the torque writer for sample 1
+  preack   the twin's first ACKNACK to the torque writer: it has matched the writer (with
+           rustdds patch 0003, the pre-emptive one: base 0, empty set)
+  ask      the twin's first ACKNACK asking the torque writer for sample 1
   resend   the torque writer's first DATA after that request
-  arrival  the publish when the twin had already matched (and nudged) the writer, else the
-           resend
+  arrival  the publish when the twin had already matched the writer; else the resend when
+           the twin asked for one; else the match (preack), at which the twin delivers the
+           sample it kept from before the match (rustdds patch 0004)
   latency  arrival - publish
 
 and a summary: how many participants discovered the twin later than 200 ms, how long after
@@ -161,7 +164,7 @@ def trials(path):
             if sid == 0x07 and body[0:4] == SEDP_PUB_READER:
                 ev.setdefault("match", t)
             elif sid == 0x15 and body[8:12] == w and sn(body, 12, le) == 1:
-                if "nudge" in ev and t > ev["nudge"] and ev.get("publish", t) < ev["nudge"]:
+                if "ask" in ev and t > ev["ask"] and ev.get("publish", t) < ev["ask"]:
                     ev.setdefault("resend", t)
                 ev.setdefault("publish", t)
         elif src == twin and dst in torque_writer and sid == 0x06:
@@ -169,8 +172,10 @@ def trials(path):
             asked = acknack_set(body, le)
             if body[4:8] == SEDP_PUB_WRITER and asked:
                 ev.setdefault("request", t)
-            elif body[4:8] == w and 1 in asked:
-                ev.setdefault("nudge", t)
+            elif body[4:8] == w:
+                ev.setdefault("preack", t)
+                if 1 in asked:
+                    ev.setdefault("ask", t)
     rows = []
     for p, ev in sorted(events.items(), key=lambda kv: first_spdp.get(kv[0], 0)):
         t0 = first_spdp.get(p)
@@ -178,10 +183,15 @@ def trials(path):
             continue
         row = {k: (v - t0) * 1e3 for k, v in ev.items()}
         if "publish" in row:
-            # Taken directly when the twin had matched the writer (and nudged it) before the
-            # publish; otherwise dropped, and it arrives with the resend the nudge asked for.
-            direct = "nudge" in row and row["publish"] > row["nudge"]
-            row["arrival"] = row["publish"] if direct else row.get("resend")
+            # Taken directly when the twin had matched the writer before the publish;
+            # otherwise it arrives with the resend the twin asked for, or, kept from before
+            # the match, at the match.
+            if "preack" in row and row["publish"] > row["preack"]:
+                row["arrival"] = row["publish"]
+            elif "ask" in row:
+                row["arrival"] = row.get("resend")
+            else:
+                row["arrival"] = row.get("preack")
         if row.get("arrival") is not None:
             row["latency"] = row["arrival"] - row["publish"]
         rows.append((p.hex(), row))
@@ -200,7 +210,8 @@ def main():
     if len(sys.argv) < 2:
         raise SystemExit(__doc__)
     rows = trials(sys.argv[1])
-    keys = ["match", "request", "publish", "sedp", "nudge", "resend", "arrival", "latency"]
+    keys = ["match", "request", "publish", "sedp", "preack", "ask", "resend", "arrival",
+            "latency"]
     if "--trials" in sys.argv[2:]:
         print("participant               " + " ".join(f"{k:>8}" for k in keys))
         for p, row in rows:
@@ -211,10 +222,11 @@ def main():
     print(f"trials: {len(rows)}; discovery of the twin later than 200 ms: {len(stalled)}")
     print("all in ms, min / median / max")
     print("  match:                    " + spread([r["match"] for _, r in rows if "match" in r]))
-    print("  nudge - request:          " + spread(
-        [r["nudge"] - r["request"] for _, r in rows if "nudge" in r and "request" in r]))
-    print("  resend - nudge:           " + spread(
-        [r["resend"] - r["nudge"] for _, r in rows if "resend" in r and "nudge" in r]))
+    print("  preack - request:         " + spread(
+        [r["preack"] - r["request"] for _, r in rows if "preack" in r and "request" in r]))
+    print("  resend - ask:             " + spread(
+        [r["resend"] - r["ask"] for _, r in rows if "resend" in r and "ask" in r]))
+    print(f"  resends asked for:        {sum(1 for _, r in rows if 'ask' in r)}")
     print("  latency, all:             " + spread(
         [r["latency"] for _, r in rows if "latency" in r]))
     print("  latency, prompt discovery: " + spread(
