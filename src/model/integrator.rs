@@ -84,7 +84,9 @@
 use nalgebra::DMatrix;
 
 use crate::model::ModelError;
-use crate::model::reduced::{DampingForces, EvalWorkspace, LdltFixed, ReducedModel};
+use crate::model::reduced::{
+    DampingForces, EvalWorkspace, LdltFixed, ReducedModel, first_bad_pivot,
+};
 
 /// `√3/6`.
 const SQRT3_6: f64 = 0.288_675_134_594_812_9;
@@ -300,9 +302,9 @@ impl Integrator {
         let minv = m0
             .clone()
             .cholesky()
-            .ok_or(ModelError::NotPositiveDefinite {
+            .ok_or_else(|| ModelError::NotPositiveDefinite {
                 what: "mass matrix at rest",
-                pivot: 0,
+                pivot: first_bad_pivot(&m0),
             })?
             .inverse();
         self.newton_v.clear();
@@ -318,7 +320,7 @@ impl Integrator {
                 let mut it = vec![0.0; s * s];
                 velocity_iteration_matrix(d, h, &p, &c, &g, &mut it);
                 let mut inv = vec![0.0; s * s];
-                if !invert_in_place(&mut it, &mut inv, s) {
+                if invert_in_place(&mut it, &mut inv, s).is_err() {
                     return Err(ModelError::NoConvergence {
                         what: "Gauss-Legendre iteration matrix",
                     });
@@ -418,7 +420,7 @@ impl Integrator {
                 }
             }
         }
-        self.live_valid = invert_sized(&mut self.scratch, &mut self.jac_inv, m);
+        self.live_valid = invert_sized(&mut self.scratch, &mut self.jac_inv, m).is_ok();
         if self.live_valid {
             for r in 0..m {
                 for c in 0..m {
@@ -622,7 +624,7 @@ impl Integrator {
                 }
             }
         } else {
-            let fac = LdltFixed::<N1>::new(model.arm_mass_fixed::<N, N1>(&q0))?;
+            let fac = LdltFixed::<N1>::new(model.arm_mass_fixed::<N, N1>(&q0)).ok()?;
             let mut v0 = p0;
             v0[0] *= inv_jm;
             fac.solve(&mut v0[1..]);
@@ -682,7 +684,7 @@ impl Integrator {
                 );
                 diss[i] = d;
                 if iterations == 1 {
-                    facs[i] = LdltFixed::<N1>::new(m)?;
+                    facs[i] = LdltFixed::<N1>::new(m).ok()?;
                 }
             }
             // Rᵢ = M(Qᵢ)Vᵢ − p₀ − h Σⱼ aᵢⱼ g(Qⱼ, Vⱼ), and the momentum increments h Σⱼ aᵢⱼ gⱼ.
@@ -847,7 +849,7 @@ impl Integrator {
             g_q.as_flattened(),
             flat,
         );
-        if invert_fixed::<S>(flat, inv) && inv.iter().all(|x| x.is_finite()) {
+        if invert_fixed::<S>(flat, inv).is_ok() && inv.iter().all(|x| x.is_finite()) {
             for r in 0..S {
                 for c in 0..S {
                     self.live_v[c * S + r] = inv[r * S + c];
@@ -964,7 +966,7 @@ impl Integrator {
 
 /// [`invert_in_place`], on the fixed-size path for the compiled sizes (AVX2 build when the
 /// CPU has it: same source, bit-identical results).
-fn invert_sized(a: &mut [f64], out: &mut [f64], n: usize) -> bool {
+fn invert_sized(a: &mut [f64], out: &mut [f64], n: usize) -> Result<(), usize> {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports AVX2 (checked just above).
@@ -976,13 +978,13 @@ fn invert_sized(a: &mut [f64], out: &mut [f64], n: usize) -> bool {
 /// [`invert_match`] compiled for AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn invert_avx2(a: &mut [f64], out: &mut [f64], n: usize) -> bool {
+fn invert_avx2(a: &mut [f64], out: &mut [f64], n: usize) -> Result<(), usize> {
     invert_match(a, out, n)
 }
 
 /// Dispatch of [`invert_fixed`] on the iteration-matrix sizes `4·dofs` of the compiled sizes.
 #[inline(always)]
-fn invert_match(a: &mut [f64], out: &mut [f64], n: usize) -> bool {
+fn invert_match(a: &mut [f64], out: &mut [f64], n: usize) -> Result<(), usize> {
     match n {
         16 => invert_fixed::<16>(a, out),
         24 => invert_fixed::<24>(a, out),
@@ -995,7 +997,7 @@ fn invert_match(a: &mut [f64], out: &mut [f64], n: usize) -> bool {
 /// [`invert_in_place`] for a size `M` known at compile time: whole rows of fixed length, the
 /// pivot row copied out so that every row update is a plain vector operation.
 #[inline(always)]
-fn invert_fixed<const M: usize>(a: &mut [f64], out: &mut [f64]) -> bool {
+fn invert_fixed<const M: usize>(a: &mut [f64], out: &mut [f64]) -> Result<(), usize> {
     let (a, _) = a.as_chunks_mut::<M>();
     let (o, _) = out.as_chunks_mut::<M>();
     let (a, o) = (&mut a[..M], &mut o[..M]);
@@ -1012,7 +1014,7 @@ fn invert_fixed<const M: usize>(a: &mut [f64], out: &mut [f64]) -> bool {
         }
         let p = a[piv][c];
         if p == 0.0 || !p.is_finite() {
-            return false;
+            return Err(c);
         }
         if piv != c {
             a.swap(piv, c);
@@ -1037,7 +1039,7 @@ fn invert_fixed<const M: usize>(a: &mut [f64], out: &mut [f64]) -> bool {
             }
         }
     }
-    true
+    Ok(())
 }
 
 /// The row-major `2d × 2d` iteration matrix of the velocity form for the stage size `h`, in
@@ -1084,8 +1086,9 @@ fn stage_solve_converged(err: f64, last_err: f64, iterations: usize) -> bool {
 }
 
 /// Inverts the row-major `n × n` matrix `a` into `out` by Gauss–Jordan elimination with
-/// partial pivoting (`a` is destroyed). Returns `false` if `a` is singular or not finite.
-fn invert_in_place(a: &mut [f64], out: &mut [f64], n: usize) -> bool {
+/// partial pivoting (`a` is destroyed). Fails with the column whose pivot is zero or not
+/// finite (`a` singular or not finite).
+fn invert_in_place(a: &mut [f64], out: &mut [f64], n: usize) -> Result<(), usize> {
     for i in 0..n {
         for j in 0..n {
             out[i * n + j] = if i == j { 1.0 } else { 0.0 };
@@ -1100,7 +1103,7 @@ fn invert_in_place(a: &mut [f64], out: &mut [f64], n: usize) -> bool {
         }
         let p = a[piv * n + c];
         if p == 0.0 || !p.is_finite() {
-            return false;
+            return Err(c);
         }
         if piv != c {
             for j in 0..n {
@@ -1131,7 +1134,7 @@ fn invert_in_place(a: &mut [f64], out: &mut [f64], n: usize) -> bool {
             }
         }
     }
-    true
+    Ok(())
 }
 
 /// Row `r` (mutable) and row `c` (shared) of the row-major `n`-column matrix `a`, `r ≠ c`.
@@ -1259,8 +1262,8 @@ mod tests {
                 .collect();
             let (mut s1, mut s2) = (a.clone(), a.clone());
             let (mut inv1, mut inv2) = (vec![0.0; n * n], vec![0.0; n * n]);
-            assert!(invert_sized(&mut s1, &mut inv1, n));
-            assert!(invert_in_place(&mut s2, &mut inv2, n));
+            assert_eq!(invert_sized(&mut s1, &mut inv1, n), Ok(()));
+            assert_eq!(invert_in_place(&mut s2, &mut inv2, n), Ok(()));
             for i in 0..n {
                 for j in 0..n {
                     let prod: f64 = (0..n).map(|k| a[i * n + k] * inv1[k * n + j]).sum();
@@ -1271,6 +1274,19 @@ mod tests {
                     );
                     assert!((inv1[i * n + j] - inv2[i * n + j]).abs() < 1e-13);
                 }
+            }
+            // A zero column stays exactly zero through the elimination, and a NaN entry
+            // poisons its column: both paths stop at that column and name it.
+            let mut singular = a.clone();
+            for r in 0..n {
+                singular[r * n + 5] = 0.0;
+            }
+            let mut nan = a.clone();
+            nan[3 * n + 3] = f64::NAN;
+            for (mut m, want) in [(singular, 5), (nan, 3)] {
+                let mut m2 = m.clone();
+                assert_eq!(invert_sized(&mut m, &mut inv1, n), Err(want), "n {n}");
+                assert_eq!(invert_in_place(&mut m2, &mut inv2, n), Err(want), "n {n}");
             }
         }
     }

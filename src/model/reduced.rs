@@ -219,8 +219,9 @@ pub(crate) fn generalized_eigen(
     Ok((values, vectors))
 }
 
-/// Index of the first non-positive pivot of a plain Cholesky of `m` (for error messages).
-fn first_bad_pivot(m: &DMatrix<f64>) -> usize {
+/// Index of the first non-positive pivot of a plain Cholesky of `m` (for the errors of
+/// nalgebra's Cholesky, which does not report it).
+pub(crate) fn first_bad_pivot(m: &DMatrix<f64>) -> usize {
     let n = m.nrows();
     let mut l = DMatrix::<f64>::zeros(n, n);
     for j in 0..n {
@@ -250,16 +251,16 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 }
 
 /// In-place Cholesky `a = LLᵀ` of a row-major `n × n` SPD matrix (lower triangle written).
-/// Returns `false` on a non-positive or non-finite pivot.
+/// Fails with the index of the first non-positive or non-finite pivot.
 #[inline]
-pub(crate) fn cholesky_in_place(a: &mut [f64], n: usize) -> bool {
+pub(crate) fn cholesky_in_place(a: &mut [f64], n: usize) -> Result<(), usize> {
     for j in 0..n {
         let mut d = a[j * n + j];
         for k in 0..j {
             d -= a[j * n + k] * a[j * n + k];
         }
         if !(d > 0.0 && d.is_finite()) {
-            return false;
+            return Err(j);
         }
         let djj = d.sqrt();
         a[j * n + j] = djj;
@@ -271,7 +272,7 @@ pub(crate) fn cholesky_in_place(a: &mut [f64], n: usize) -> bool {
             a[i * n + j] = s / djj;
         }
     }
-    true
+    Ok(())
 }
 
 /// Solves `LLᵀ x = b` in place with the factor from [`cholesky_in_place`].
@@ -359,10 +360,10 @@ pub(crate) struct LdltFixed<const M: usize> {
 }
 
 impl<const M: usize> LdltFixed<M> {
-    /// Factors `a`; `None` on a non-positive or non-finite pivot `Dⱼ` (`a` is then not
-    /// positive definite, or not finite).
+    /// Factors `a`; fails with the index `j` of the first non-positive or non-finite pivot
+    /// `Dⱼ` (`a` is then not positive definite, or not finite).
     #[inline(always)]
-    pub(crate) fn new(mut a: [[f64; M]; M]) -> Option<Self> {
+    pub(crate) fn new(mut a: [[f64; M]; M]) -> Result<Self, usize> {
         let mut d = [0.0f64; M];
         let mut inv_d = [0.0f64; M];
         for j in 0..M {
@@ -374,7 +375,7 @@ impl<const M: usize> LdltFixed<M> {
                 dj -= a[j][k] * w[k];
             }
             if !(dj > 0.0 && dj.is_finite()) {
-                return None;
+                return Err(j);
             }
             let r = 1.0 / dj;
             d[j] = dj;
@@ -387,7 +388,7 @@ impl<const M: usize> LdltFixed<M> {
                 a[i][j] = s * r;
             }
         }
-        Some(Self { l: a, inv_d })
+        Ok(Self { l: a, inv_d })
     }
 
     /// Overwrites `b` with `A⁻¹ b`.
@@ -416,16 +417,12 @@ impl<const M: usize> LdltFixed<M> {
 }
 
 /// Solves `A x = b` in place for a symmetric positive definite `A` of compile-time size `M`
-/// by its `L D Lᵀ` factorisation. Returns `false` on a non-positive or non-finite pivot.
+/// by its `L D Lᵀ` factorisation. Fails with the index of the first non-positive or
+/// non-finite pivot.
 #[inline(always)]
-fn ldlt_solve_fixed<const M: usize>(a: &[[f64; M]; M], b: &mut [f64; M]) -> bool {
-    match LdltFixed::new(*a) {
-        Some(f) => {
-            f.solve(b);
-            true
-        }
-        None => false,
-    }
+fn ldlt_solve_fixed<const M: usize>(a: &[[f64; M]; M], b: &mut [f64; M]) -> Result<(), usize> {
+    LdltFixed::new(*a)?.solve(b);
+    Ok(())
 }
 
 /// Tip kinematics in one state.
@@ -765,12 +762,12 @@ impl ReducedModel {
             }
         }
         let mut link_mass_chol = mrho.clone();
-        if !cholesky_in_place(&mut link_mass_chol, n) {
-            return Err(ModelError::NotPositiveDefinite {
+        cholesky_in_place(&mut link_mass_chol, n).map_err(|pivot| {
+            ModelError::NotPositiveDefinite {
                 what: "link mass matrix of the modal basis",
-                pivot: first_bad_pivot(&DMatrix::from_row_slice(n, n, &mrho)),
-            });
-        }
+                pivot,
+            }
+        })?;
         let kz_m = DMatrix::from_row_slice(n, n, &kz);
         let mj_m = DMatrix::from_row_slice(n, n, &mj);
         let (clamped_omega, clamped_vectors) =
@@ -1157,9 +1154,7 @@ impl ReducedModel {
         let c = self.contract_fixed::<N, N1>(&z);
         let mut v = [0.0f64; N1];
         v.copy_from_slice(&p[1..]);
-        if !ldlt_solve_fixed(&c.m, &mut v) {
-            return None;
-        }
+        ldlt_solve_fixed(&c.m, &mut v).ok()?;
         let thm_dot = p[0] / self.arm.motor_inertia;
         qdot[0] = thm_dot;
         qdot[1..].copy_from_slice(&v);
@@ -1301,9 +1296,7 @@ impl ReducedModel {
         let n1 = n + 1;
         let z = &q[2..2 + n];
         self.fill_mass_n::<N>(z, w);
-        if !cholesky_in_place(&mut w.m, n1) {
-            return None;
-        }
+        cholesky_in_place(&mut w.m, n1).ok()?;
         w.v.copy_from_slice(&p[1..]);
         cholesky_solve(&w.m, n1, &mut w.v);
         let thm_dot = p[0] / self.arm.motor_inertia;
@@ -1378,34 +1371,30 @@ impl ReducedModel {
             return self.velocities_general(q, p, qdot, w);
         }
         #[cfg(target_arch = "x86_64")]
-        let ok = if std::arch::is_x86_feature_detected!("avx2") {
+        let solved = if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU supports AVX2 (checked just above).
             unsafe { self.velocities_avx2(q, p, qdot) }
         } else {
             self.velocities_sized(q, p, qdot)
         };
         #[cfg(not(target_arch = "x86_64"))]
-        let ok = self.velocities_sized(q, p, qdot);
-        if ok {
-            Ok(())
-        } else {
-            Err(ModelError::NotPositiveDefinite {
-                what: "mass matrix M(q)",
-                pivot: 0,
-            })
-        }
+        let solved = self.velocities_sized(q, p, qdot);
+        solved.map_err(|pivot| ModelError::NotPositiveDefinite {
+            what: "mass matrix M(q)",
+            pivot,
+        })
     }
 
     /// [`ReducedModel::velocities_sized`] compiled for AVX2 (the same source, bit-identical).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    fn velocities_avx2(&self, q: &[f64], p: &[f64], qdot: &mut [f64]) -> bool {
+    fn velocities_avx2(&self, q: &[f64], p: &[f64], qdot: &mut [f64]) -> Result<(), usize> {
         self.velocities_sized(q, p, qdot)
     }
 
     /// Dispatch of [`ReducedModel::velocities_fixed`] on the compiled sizes.
     #[inline(always)]
-    fn velocities_sized(&self, q: &[f64], p: &[f64], qdot: &mut [f64]) -> bool {
+    fn velocities_sized(&self, q: &[f64], p: &[f64], qdot: &mut [f64]) -> Result<(), usize> {
         match self.n {
             2 => self.velocities_fixed::<2, 3>(q, p, qdot),
             4 => self.velocities_fixed::<4, 5>(q, p, qdot),
@@ -1415,26 +1404,24 @@ impl ReducedModel {
         }
     }
 
-    /// [`ReducedModel::velocities_with`] for a size `N` known at compile time; `false` if the
-    /// mass matrix is not positive definite.
+    /// [`ReducedModel::velocities_with`] for a size `N` known at compile time; fails with the
+    /// failing pivot's index if the mass matrix is not positive definite.
     #[inline(always)]
     pub(crate) fn velocities_fixed<const N: usize, const N1: usize>(
         &self,
         q: &[f64],
         p: &[f64],
         qdot: &mut [f64],
-    ) -> bool {
+    ) -> Result<(), usize> {
         let mut z = [0.0f64; N];
         z.copy_from_slice(&q[2..N + 2]);
         let m = self.contract_fixed::<N, N1>(&z).m;
         let mut v = [0.0f64; N1];
         v.copy_from_slice(&p[1..N + 2]);
-        if !ldlt_solve_fixed(&m, &mut v) {
-            return false;
-        }
+        ldlt_solve_fixed(&m, &mut v)?;
         qdot[0] = p[0] / self.arm.motor_inertia;
         qdot[1..N + 2].copy_from_slice(&v);
-        true
+        Ok(())
     }
 
     /// [`ReducedModel::velocities_with`] for any size, on the workspace.
@@ -1447,12 +1434,10 @@ impl ReducedModel {
     ) -> Result<(), ModelError> {
         let n1 = self.n + 1;
         self.fill_mass(&q[2..], w);
-        if !cholesky_in_place(&mut w.m, n1) {
-            return Err(ModelError::NotPositiveDefinite {
-                what: "mass matrix M(q)",
-                pivot: 0,
-            });
-        }
+        cholesky_in_place(&mut w.m, n1).map_err(|pivot| ModelError::NotPositiveDefinite {
+            what: "mass matrix M(q)",
+            pivot,
+        })?;
         w.v.copy_from_slice(&p[1..]);
         cholesky_solve(&w.m, n1, &mut w.v);
         qdot[0] = p[0] / self.arm.motor_inertia;
@@ -1905,11 +1890,12 @@ mod tests {
         // Indefinite (a negative eigenvalue), singular, and non-finite matrices are refused.
         let mut indefinite = a;
         indefinite[2][2] = -1.0;
-        assert!(LdltFixed::new(indefinite).is_none());
+        // Each refusal names the pivot that failed.
+        assert_eq!(LdltFixed::new(indefinite).err(), Some(2));
         let singular = [[1.0f64; 5]; 5];
-        assert!(LdltFixed::new(singular).is_none());
+        assert_eq!(LdltFixed::new(singular).err(), Some(1));
         let mut nan = a;
         nan[4][4] = f64::NAN;
-        assert!(LdltFixed::new(nan).is_none());
+        assert_eq!(LdltFixed::new(nan).err(), Some(4));
     }
 }
