@@ -504,7 +504,7 @@ fn qos(reliable: bool, durability: Durability, depth: usize, when_full: WhenFull
 /// `sff_twin_msgs`), with the Enhanced mapping `rmw_fastrtps_cpp` clients need.
 fn server<Req, Resp>(
     node: &mut Node,
-    names: &Names<'_>,
+    names: &TopicNames<'_>,
     base: &str,
     ty: &str,
     qos: &QosProfile,
@@ -528,12 +528,13 @@ where
     .map_err(ros_err)
 }
 
-/// Names relative to the node's namespace, built absolute (`/ns/base`).
-struct Names<'a> {
+/// Topic and service names in the node's namespace (`/ns/base`) or absolute (`/base`); not
+/// to be confused with [`crate::config::Names`], the joint and frame names in messages.
+struct TopicNames<'a> {
     namespace: &'a str,
 }
 
-impl Names<'_> {
+impl TopicNames<'_> {
     fn rel(&self, path: &str) -> Result<Name> {
         let full = if self.namespace == "/" {
             format!("/{path}")
@@ -744,7 +745,7 @@ async fn serve_node<P: Plant + 'static>(
         }));
     let node_name = NodeName::new(&opts.namespace, &opts.node_name).map_err(ros_err)?;
     let mut node: Node = context.new_node(node_name, node_options).map_err(ros_err)?;
-    let names = Names {
+    let names = TopicNames {
         namespace: &opts.namespace,
     };
 
