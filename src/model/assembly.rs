@@ -350,7 +350,7 @@ impl Band {
 }
 
 /// `η` indices of element `e`'s DOFs; the root node (node 0) is clamped.
-fn element_dofs(e: usize) -> [Option<usize>; 4] {
+pub(crate) fn element_dofs(e: usize) -> [Option<usize>; 4] {
     let node = |j: usize, k: usize| if j == 0 { None } else { Some(2 * (j - 1) + k) };
     [node(e, 0), node(e, 1), node(e + 1, 0), node(e + 1, 1)]
 }

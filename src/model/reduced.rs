@@ -62,8 +62,11 @@
 
 use nalgebra::{DMatrix, DVector};
 
+use crate::model::assembly::element_dofs;
 use crate::model::params::check_elements;
-use crate::model::{ArmParams, Boundary, Centrifugal, Damping, FemModel, ModelError};
+use crate::model::{
+    ArmParams, Boundary, Centrifugal, Damping, FemModel, HermiteElement, ModelError,
+};
 
 /// 6-point Gauss–Legendre nodes on [−1, 1].
 const GAUSS6_X: [f64; 6] = [
@@ -88,40 +91,6 @@ const GAUSS3_X: [f64; 3] = [-0.774_596_669_241_483_4, 0.0, 0.774_596_669_241_483
 /// 3-point Gauss–Legendre weights.
 const GAUSS3_W: [f64; 3] = [5.0 / 9.0, 8.0 / 9.0, 5.0 / 9.0];
 
-/// Hermite-cubic shape functions of an element of length `le` at `ξ ∈ [0, 1]`: values, first
-/// and second derivatives with respect to `s`, for the local DOFs `(w₁, w₁', w₂, w₂')`.
-fn hermite(xi: f64, le: f64) -> ([f64; 4], [f64; 4], [f64; 4]) {
-    let (x2, x3) = (xi * xi, xi * xi * xi);
-    let n = [
-        1.0 - 3.0 * x2 + 2.0 * x3,
-        le * (xi - 2.0 * x2 + x3),
-        3.0 * x2 - 2.0 * x3,
-        le * (x3 - x2),
-    ];
-    let d = [
-        (6.0 * x2 - 6.0 * xi) / le,
-        1.0 - 4.0 * xi + 3.0 * x2,
-        (6.0 * xi - 6.0 * x2) / le,
-        3.0 * x2 - 2.0 * xi,
-    ];
-    let dd = [
-        (12.0 * xi - 6.0) / (le * le),
-        (6.0 * xi - 4.0) / le,
-        (6.0 - 12.0 * xi) / (le * le),
-        (6.0 * xi - 2.0) / le,
-    ];
-    (n, d, dd)
-}
-
-/// Global beam-DOF index of local DOF `l` of element `e` (`None` on the clamped root node).
-fn global_dof(e: usize, l: usize) -> Option<usize> {
-    if l < 2 {
-        if e == 0 { None } else { Some(2 * (e - 1) + l) }
-    } else {
-        Some(2 * e + (l - 2))
-    }
-}
-
 /// The linear FEM matrices of MODEL.md §4.2 in `q = [θm, θ, η]`, speed-independent parts,
 /// taken from the link assembly [`FemModel`].
 #[derive(Debug, Clone)]
@@ -139,9 +108,9 @@ pub(crate) struct FemLinear {
     pub(crate) mass_w: DMatrix<f64>,
 }
 
-/// The §4.2 matrices of the free-motor system with `elements` Hermite-cubic elements.
-pub(crate) fn fem_linear(arm: &ArmParams, elements: usize) -> Result<FemLinear, ModelError> {
-    let fem = FemModel::new(arm, elements)?;
+/// The §4.2 matrices of the free-motor system of an assembled link.
+fn fem_linear_of(fem: &FemModel) -> FemLinear {
+    let arm = fem.arm();
     let nb = fem.dof_count();
     let dim = nb + 2;
     let (mb, kb) = (fem.mass_beam(), fem.stiffness_bending());
@@ -165,21 +134,12 @@ pub(crate) fn fem_linear(arm: &ArmParams, elements: usize) -> Result<FemLinear, 
     stiffness[(1, 0)] = -k;
     let g = fem.stiffness_geometric();
     let mw = fem.mass_softening();
-    Ok(FemLinear {
+    FemLinear {
         mass,
         stiffness,
         geometric: DMatrix::from_fn(nb, nb, |i, j| g[(i, j)]),
         mass_w: DMatrix::from_fn(nb, nb, |i, j| mw[(i, j)]),
-    })
-}
-
-/// `J0 = Jh + ∫ρ(R+s)² ds + mp(R+L)² + Jp` (MODEL.md §4.2).
-fn j0(arm: &ArmParams) -> f64 {
-    let (l, r) = (arm.link_length, arm.hub_radius);
-    arm.hub_inertia
-        + arm.mass_per_length * ((r + l).powi(3) - r.powi(3)) / 3.0
-        + arm.payload_mass * (r + l) * (r + l)
-        + arm.payload_inertia
+    }
 }
 
 /// Solves `K x = ω² M x` (Cholesky of `M`, symmetric eigen-solve, back-substitution).
@@ -575,11 +535,8 @@ impl ReducedModel {
                 value: modes as f64,
             });
         }
-        let modal = FemModel::new(arm, elements)?.modes(
-            0.0,
-            Boundary::FreeMotor,
-            Centrifugal::StiffeningSoftening,
-        )?;
+        let link = FemModel::new(arm, elements)?;
+        let modal = link.modes(0.0, Boundary::FreeMotor, Centrifugal::StiffeningSoftening)?;
         let nb = 2 * elements;
         if modal.omega_sq.len() < modes {
             return Err(ModelError::InvalidParameter {
@@ -590,7 +547,7 @@ impl ReducedModel {
         }
         let mut basis = vec![0.0; nb * modes];
         let mut retained = Vec::with_capacity(modes);
-        let fem = fem_linear(arm, elements)?;
+        let fem = fem_linear_of(&link);
         for i in 0..modes {
             // Columns are the flexible modes (the rigid-body mode is deflated), [θm, θ, η];
             // their beam parts, scaled to unit link mass (the Ritz space does not depend on
@@ -611,7 +568,7 @@ impl ReducedModel {
             }
             retained.push(modal.omega_sq[i].max(0.0).sqrt() / (2.0 * std::f64::consts::PI));
         }
-        Self::build(arm, elements, modes, basis, retained)
+        Self::build(&link, modes, basis, retained)
     }
 
     /// Builds the model on every FEM beam DOF (`z = η`, `2·elements` coordinates): the full
@@ -621,23 +578,24 @@ impl ReducedModel {
     /// # Errors
     /// As [`ReducedModel::new`].
     pub fn with_full_fem_basis(arm: &ArmParams, elements: usize) -> Result<Self, ModelError> {
-        arm.validate()?;
-        check_elements(elements)?;
-        let nb = 2 * elements;
+        let link = FemModel::new(arm, elements)?;
+        let nb = link.dof_count();
         let mut basis = vec![0.0; nb * nb];
         for i in 0..nb {
             basis[i * nb + i] = 1.0;
         }
-        Self::build(arm, elements, nb, basis, Vec::new())
+        Self::build(&link, nb, basis, Vec::new())
     }
 
+    /// The model on the `n` columns of `basis` (row-major `2·elements × n`) over the
+    /// assembled `link`, whose elements and hub-side inertia it shares.
     fn build(
-        arm: &ArmParams,
-        elements: usize,
+        link: &FemModel,
         n: usize,
         basis: Vec<f64>,
         retained_hz: Vec<f64>,
     ) -> Result<Self, ModelError> {
+        let (arm, elements, element) = (link.arm(), link.elements(), *link.element());
         let (l, r, rho, ei) = (
             arm.link_length,
             arm.hub_radius,
@@ -645,7 +603,7 @@ impl ReducedModel {
             arm.flexural_rigidity,
         );
         let (mp, jp) = (arm.payload_mass, arm.payload_inertia);
-        let le = l / elements as f64;
+        let le = element.length();
         let n2 = n * n;
         let mut mw = vec![0.0; n2];
         let mut mrho = vec![0.0; n2];
@@ -672,8 +630,7 @@ impl ReducedModel {
             let half = 0.5 * (x1 - x0);
             for k in 0..3 {
                 let xi = x0 + half * (1.0 + GAUSS3_X[k]);
-                let (_, d, _) = hermite(xi, le);
-                eval(eb, &d, tmp);
+                eval(eb, &element.shape(xi).d1, tmp);
                 let wt = half * le * GAUSS3_W[k];
                 for i in 0..n {
                     for j in 0..n {
@@ -685,7 +642,7 @@ impl ReducedModel {
         for e in 0..elements {
             for a_loc in 0..4 {
                 for i in 0..n {
-                    eb[a_loc * n + i] = match global_dof(e, a_loc) {
+                    eb[a_loc * n + i] = match element_dofs(e)[a_loc] {
                         Some(gd) => basis[gd * n + i],
                         None => 0.0,
                     };
@@ -696,10 +653,10 @@ impl ReducedModel {
                 let xi = 0.5 * (1.0 + GAUSS6_X[gp]);
                 let wt = 0.5 * le * GAUSS6_W[gp];
                 let s = s0 + xi * le;
-                let (nf, d, dd) = hermite(xi, le);
-                eval(&eb, &nf, &mut phi);
-                eval(&eb, &d, &mut dphi);
-                eval(&eb, &dd, &mut ddphi);
+                let sv = element.shape(xi);
+                eval(&eb, &sv.n, &mut phi);
+                eval(&eb, &sv.d1, &mut dphi);
+                eval(&eb, &sv.d2, &mut ddphi);
                 a.copy_from_slice(&a_node);
                 add_inner(&eb, 0.0, xi, &mut a, &mut inner_d);
                 let wr = wt * rho;
@@ -723,11 +680,11 @@ impl ReducedModel {
             add_inner(&eb, 0.0, 1.0, &mut a_node, &mut inner_d);
         }
         // Tip values (end of the last element).
-        let (nf, d, _) = hermite(1.0, le);
+        let end = element.shape(1.0);
         let mut tip_w = vec![0.0; n];
         let mut tip_slope = vec![0.0; n];
-        eval(&eb, &nf, &mut tip_w);
-        eval(&eb, &d, &mut tip_slope);
+        eval(&eb, &end.n, &mut tip_w);
+        eval(&eb, &end.d1, &mut tip_slope);
         let tip_a = a_node.clone();
         for i in 0..n {
             c[i] += mp * (r + l) * tip_w[i] + jp * tip_slope[i];
@@ -798,7 +755,7 @@ impl ReducedModel {
             n,
             basis,
             retained_hz,
-            j0: j0(arm),
+            j0: link.hub_side_inertia(),
             c,
             mwg,
             mj,
@@ -1506,16 +1463,16 @@ impl ReducedModel {
         let le = self.arm.link_length / self.elements as f64;
         let e = ((s / le).floor() as usize).min(self.elements - 1);
         let xi = ((s - e as f64 * le) / le).clamp(0.0, 1.0);
-        let (nf, d, _) = hermite(xi, le);
+        let sv = HermiteElement::new(le).shape(xi);
         let (mut w, mut ws) = (0.0, 0.0);
-        for a in 0..4 {
-            if let Some(gd) = global_dof(e, a) {
+        for (a, dof) in element_dofs(e).into_iter().enumerate() {
+            if let Some(gd) = dof {
                 let mut eta = 0.0;
                 for i in 0..n {
                     eta += self.basis[gd * n + i] * z[i];
                 }
-                w += nf[a] * eta;
-                ws += d[a] * eta;
+                w += sv.n[a] * eta;
+                ws += sv.d1[a] * eta;
             }
         }
         (w, ws)
@@ -1561,9 +1518,9 @@ impl ReducedModel {
                 let wt = 0.5 * le * GAUSS6_W[gp] * rho;
                 let s = (e as f64 + xi) * le;
                 let f = field(s);
-                let (nf, _, _) = hermite(xi, le);
-                for a in 0..4 {
-                    if let Some(gd) = global_dof(e, a) {
+                let nf = HermiteElement::new(le).shape(xi).n;
+                for (a, dof) in element_dofs(e).into_iter().enumerate() {
+                    if let Some(gd) = dof {
                         for i in 0..n {
                             out[i] += wt * f * nf[a] * self.basis[gd * n + i];
                         }
@@ -1747,7 +1704,7 @@ mod tests {
         // G = ∫ρ(R+s)A + mp(R+L)A(L) must equal ∫P̂ψ'ψ'ᵀ (integration by parts, MODEL.md §4.2).
         let arm = ArmParams::default();
         let model = ReducedModel::new(&arm, 4, 8).unwrap();
-        let fem = fem_linear(&arm, 8).unwrap();
+        let fem = fem_linear_of(&FemModel::new(&arm, 8).unwrap());
         let n = model.n;
         let e = DMatrix::from_row_slice(2 * 8, n, &model.basis);
         let gp = e.transpose() * &fem.geometric * &e;
@@ -1782,7 +1739,7 @@ mod tests {
         let arm = ArmParams::default();
         let elements = 8;
         let model = ReducedModel::new(&arm, 4, elements).unwrap();
-        let fem = fem_linear(&arm, elements).unwrap();
+        let fem = fem_linear_of(&FemModel::new(&arm, elements).unwrap());
         let n = model.n;
         let d = model.dofs();
         let e = DMatrix::from_row_slice(2 * elements, n, &model.basis);
