@@ -101,8 +101,6 @@ pub struct LmOutcome {
     pub x: Vec<f64>,
     /// The residuals there.
     pub residuals: DVector<f64>,
-    /// The Jacobian there.
-    pub jacobian: DMatrix<f64>,
     /// `‖r‖²` there.
     pub cost: f64,
     /// Jacobian evaluations used.
@@ -117,6 +115,10 @@ pub struct LmOutcome {
 const MAX_LAMBDA: f64 = 1e16;
 
 /// Minimises `‖r(x)‖²` from `x0` inside `[lower, upper]` (see the module docs).
+///
+/// No Jacobian is formed at the point it stops on a step or cost rule: a caller that needs one
+/// there (for a covariance) forms it with the weights it settles on, and a caller that goes on
+/// from that point (a longer horizon, new weights) needs a different one.
 ///
 /// # Errors
 /// The problem's error if the start point or the Jacobian at an accepted point cannot be
@@ -236,18 +238,15 @@ pub fn minimise<P: LeastSquares>(
         std::mem::swap(&mut r, &mut r_trial);
         cost = new_cost;
         if delta.norm() <= options.xtol * (x_norm + options.xtol) {
-            problem.jacobian(&x, &r, &mut jac)?;
             break LmStatus::StepConverged;
         }
         if reduction <= options.ftol {
-            problem.jacobian(&x, &r, &mut jac)?;
             break LmStatus::CostConverged;
         }
     };
     Ok(LmOutcome {
         x,
         residuals: r,
-        jacobian: jac,
         cost,
         iterations,
         evaluations,
