@@ -122,8 +122,14 @@ struct Problem<'r> {
     fit_init: bool,
     horizon: f64,
     sigma: Vec<f64>,
+    /// The prediction at the point and horizon of `pred_at`: the last point evaluated (a
+    /// trial step, or the accepted point the solver then asks the Jacobian at).
     pred: Prediction,
-    scratch: DVector<f64>,
+    pred_at: Option<(Vec<f64>, f64)>,
+    /// The prediction at a finite-difference point, apart from `pred`.
+    fd_pred: Prediction,
+    plus: DVector<f64>,
+    minus: DVector<f64>,
 }
 
 impl Problem<'_> {
@@ -149,22 +155,41 @@ impl Problem<'_> {
         (s, init)
     }
 
+    /// Makes `pred` the prediction at `x` over the current horizon (simulating only if it is
+    /// not that already: the simulation is deterministic).
     fn predict(&mut self, x: &[f64]) -> Result<(), ModelError> {
+        if self
+            .pred_at
+            .as_ref()
+            .is_some_and(|(at, h)| at == x && *h == self.horizon)
+        {
+            return Ok(());
+        }
+        self.pred_at = None;
         let (s, init) = self.decode(x);
-        self.sim.run(&s, &init, self.horizon, &mut self.pred)
+        self.sim.run(&s, &init, self.horizon, &mut self.pred)?;
+        self.pred_at = Some((x.to_vec(), self.horizon));
+        Ok(())
     }
 
-    fn pack(&self, out: &mut DVector<f64>) {
-        let len: usize = self.pred.values.iter().map(Vec::len).sum();
-        if out.len() != len {
-            *out = DVector::zeros(len);
-        }
-        let mut k = 0;
-        for (i, (_, series)) in self.record.outputs.iter().enumerate() {
-            for (j, v) in self.pred.values[i].iter().enumerate() {
-                out[k] = (v - series.value[j]) / self.sigma[i];
-                k += 1;
-            }
+    /// Writes the prediction at `x` into `fd_pred`, leaving `pred` as it is.
+    fn predict_fd(&mut self, x: &[f64]) -> Result<(), ModelError> {
+        let (s, init) = self.decode(x);
+        self.sim.run(&s, &init, self.horizon, &mut self.fd_pred)
+    }
+}
+
+/// The weighted residuals `(ŷ − y) / σ` of `pred` against `record`, series after series.
+fn pack(record: &Record, sigma: &[f64], pred: &Prediction, out: &mut DVector<f64>) {
+    let len: usize = pred.values.iter().map(Vec::len).sum();
+    if out.len() != len {
+        *out = DVector::zeros(len);
+    }
+    let mut k = 0;
+    for (i, (_, series)) in record.outputs.iter().enumerate() {
+        for (j, v) in pred.values[i].iter().enumerate() {
+            out[k] = (v - series.value[j]) / sigma[i];
+            k += 1;
         }
     }
 }
@@ -174,7 +199,7 @@ impl LeastSquares for Problem<'_> {
 
     fn residuals(&mut self, x: &[f64], out: &mut DVector<f64>) -> Result<(), ModelError> {
         self.predict(x)?;
-        self.pack(out);
+        pack(self.record, &self.sigma, &self.pred, out);
         Ok(())
     }
 
@@ -189,34 +214,6 @@ impl LeastSquares for Problem<'_> {
             *jac = DMatrix::zeros(r.len(), n);
         }
         let angle = self.params.len();
-        let mut xs = x.to_vec();
-        let mut plus = std::mem::take(&mut self.scratch);
-        for j in 0..n {
-            if j == angle {
-                continue;
-            }
-            let lower = if j < angle {
-                let (lo, _, _) = self.params[j].bounds();
-                self.scalings[j].x_bounds(lo, f64::INFINITY).0
-            } else {
-                f64::NEG_INFINITY
-            };
-            let central = x[j] - FD_STEP >= lower;
-            xs[j] = x[j] + FD_STEP;
-            self.predict(&xs)?;
-            self.pack(&mut plus);
-            if central {
-                xs[j] = x[j] - FD_STEP;
-                self.predict(&xs)?;
-                let mut minus = DVector::zeros(0);
-                self.pack(&mut minus);
-                jac.set_column(j, &((&plus - &minus) / (2.0 * FD_STEP)));
-            } else {
-                jac.set_column(j, &((&plus - r) / FD_STEP));
-            }
-            xs[j] = x[j];
-        }
-        self.scratch = plus;
         // The initial angle, analytically: angles shift by it, the tip position turns by it.
         self.predict(x)?;
         let mut k = 0;
@@ -232,6 +229,35 @@ impl LeastSquares for Problem<'_> {
                 k += 1;
             }
         }
+        let mut xs = x.to_vec();
+        let mut plus = std::mem::take(&mut self.plus);
+        let mut minus = std::mem::take(&mut self.minus);
+        for j in 0..n {
+            if j == angle {
+                continue;
+            }
+            let lower = if j < angle {
+                let (lo, _, _) = self.params[j].bounds();
+                self.scalings[j].x_bounds(lo, f64::INFINITY).0
+            } else {
+                f64::NEG_INFINITY
+            };
+            let central = x[j] - FD_STEP >= lower;
+            xs[j] = x[j] + FD_STEP;
+            self.predict_fd(&xs)?;
+            pack(self.record, &self.sigma, &self.fd_pred, &mut plus);
+            if central {
+                xs[j] = x[j] - FD_STEP;
+                self.predict_fd(&xs)?;
+                pack(self.record, &self.sigma, &self.fd_pred, &mut minus);
+                jac.set_column(j, &((&plus - &minus) / (2.0 * FD_STEP)));
+            } else {
+                jac.set_column(j, &((&plus - r) / FD_STEP));
+            }
+            xs[j] = x[j];
+        }
+        self.plus = plus;
+        self.minus = minus;
         Ok(())
     }
 }
@@ -388,7 +414,10 @@ pub fn fit(
         horizon: horizons[0],
         sigma: vec![1.0; record.outputs.len()],
         pred: Prediction::default(),
-        scratch: DVector::zeros(0),
+        pred_at: None,
+        fd_pred: Prediction::default(),
+        plus: DVector::zeros(0),
+        minus: DVector::zeros(0),
     };
     debug_assert_eq!(problem.unknowns(), unknowns);
     problem.predict(&x)?;
