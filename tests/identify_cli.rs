@@ -2,17 +2,19 @@
 //! values (written here from the library, with encoder-like noise), fitted by the binary; the
 //! JSON report, the parameter file it writes (loaded back as a configuration) and the plot;
 //! every bad-data case refused with exit status 2, naming the column or topic and the row or
-//! time, nothing written; a fit that cannot converge exits 1 and writes nothing.
+//! time, nothing written; a fit that cannot converge exits 1 and writes nothing; a record that
+//! starts with the arm moving is fitted, and its initial state recovered, with
+//! `--fit-initial-state` and not without it.
 
 mod identify_common;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output as ProcOutput, Stdio};
 
-use identify_common::{pulses, sample};
+use identify_common::{Gauss, pulses, sample};
 use serde_json::Value;
 use sff_twin::config::Config;
-use sff_twin::identify::{Output, Record};
+use sff_twin::identify::{InitialState, Output, Prediction, Record, Simulator};
 use sff_twin::model::{Twin, TwinSettings};
 use sff_twin::ros::msgs::{Header, JointState, Time, TipDeflection};
 use sff_twin::ros::record::{RecordSettings, Recorder, Stream};
@@ -403,4 +405,96 @@ fn a_fit_that_does_not_converge_says_why_exits_1_and_writes_nothing() {
     let report: Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(report["converged"], false);
     assert!(!yaml.exists());
+}
+
+/// A record of the fitted model itself (the identification's own simulator, with the truth's
+/// parameters) started from a moving, twisted state, with encoder-like noise on both angles.
+fn moving_start_record(init: &InitialState) -> Record {
+    let template = record(&[(Output::MotorAngle, 0.0), (Output::HubAngle, 0.0)]);
+    let mut sim = Simulator::new(&template);
+    let mut pred = Prediction::default();
+    let horizon = template.end_time() - template.start_time();
+    sim.run(&truth(), init, horizon, &mut pred).unwrap();
+    let mut gauss = Gauss::new(11);
+    let mut rec = template.clone();
+    for (i, (_, series)) in rec.outputs.iter_mut().enumerate() {
+        assert_eq!(pred.values[i].len(), series.len());
+        for (v, p) in series.value.iter_mut().zip(&pred.values[i]) {
+            *v = p + NOISE * gauss.normal();
+        }
+    }
+    rec
+}
+
+#[test]
+fn fit_initial_state_recovers_a_moving_start_that_the_rest_start_cannot_fit() {
+    let init = InitialState {
+        angle: 0.3,
+        twist: 2e-3,
+        motor_speed: 0.1,
+        hub_speed: 0.08,
+    };
+    let csv = scratch("moving.csv");
+    write_csv(&csv, &moving_start_record(&init));
+    let args = [
+        "--data",
+        csv.to_str().unwrap(),
+        "--fit",
+        FIT,
+        "-p",
+        "model.elements:=6",
+        "--json",
+    ];
+    let mut with = args.to_vec();
+    with.push("--fit-initial-state");
+    let out = identify(&with);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: Value = serde_json::from_slice(&out.stdout).unwrap();
+    check_fit(&report);
+    // Each initial-state estimate lies within 3 standard errors of the state the record
+    // started from, and the residuals are the noise.
+    let state = &report["initial_state"];
+    for (name, want) in [
+        ("angle", init.angle),
+        ("twist", init.twist),
+        ("motor_speed", init.motor_speed),
+        ("hub_speed", init.hub_speed),
+    ] {
+        let (v, se) = (
+            state[name]["value"].as_f64().unwrap(),
+            state[name]["std_error"].as_f64().unwrap(),
+        );
+        assert!(se > 0.0 && se.is_finite(), "{name}: standard error {se}");
+        assert!(
+            (v - want).abs() <= 3.0 * se,
+            "{name}: {v} ± {se}, truth {want}"
+        );
+    }
+    let rms = report["residual_rms"]["hub_angle_rad"].as_f64().unwrap();
+    assert!(
+        (rms / NOISE - 1.0).abs() < 0.15,
+        "hub angle residual RMS {rms}"
+    );
+
+    // Without the option the fit starts the arm at rest (only the angle estimated): no
+    // parameter values make it follow the record, so it either gives up (exit 1) or ends far
+    // above the noise (measured: 0.09 rad, with the payload mass 8 times the truth).
+    let out = identify(&args);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    match out.status.code() {
+        Some(0) => {
+            let report: Value = serde_json::from_slice(&out.stdout).unwrap();
+            let rms = report["residual_rms"]["hub_angle_rad"].as_f64().unwrap();
+            assert!(
+                rms > 10.0 * NOISE,
+                "a rest start fitted a moving record: hub angle residual RMS {rms}\n{report}"
+            );
+        }
+        Some(1) => assert!(!stderr.trim().is_empty(), "exit 1 without a reason"),
+        other => panic!("exit {other:?}: {stderr}"),
+    }
 }
