@@ -15,10 +15,7 @@ const CASES: u64 = 20;
 const NOISE: f64 = 2e-4;
 const NAMES: [&str; 3] = ["joint.stiffness", "link.flexural_rigidity", "payload.mass"];
 
-/// Ignored in the default run: 20 fits take minutes in a debug-with-opt-level-2 build on a
-/// loaded 2-core machine. Run with `cargo test --test identify_property -- --ignored`.
 #[test]
-#[ignore = "minutes in a test build; run with --ignored"]
 fn twenty_random_arms_are_recovered_with_honest_standard_errors() {
     let base = TwinSettings {
         elements: 6,
