@@ -8,12 +8,12 @@
 //! the input of the `scipy.optimize.least_squares` baseline `benches/baseline/identify.py`
 //! (`scripts/bench_identify` runs both and compares them).
 //!
-//! Results (criterion medians of 10 fits, 2-core AMD EPYC VM, shared with other sessions):
+//! Results (criterion medians of 10 fits, 2-core AMD EPYC VM, shared with other builds):
 //!
 //! | date | median | conditions |
 //! |---|---|---|
 //! | 2026-12-21 | 0.74 s | load average ≈ 2 |
-//! | 2026-12-21 | 1.02 s | beside another session's build (load ≈ 4) |
+//! | 2026-12-21 | 1.02 s | beside another build (load ≈ 4) |
 //! | 2026-12-21 | 1.36 s | beside the scipy baseline (192 s median, 142× slower) |
 //! | 2026-12-21 | 3.66 s | beside the baseline and a build, 33 % steal time |
 
