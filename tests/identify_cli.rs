@@ -72,6 +72,17 @@ fn identify(args: &[&str]) -> ProcOutput {
         .unwrap()
 }
 
+/// `identify` that must succeed, and its JSON report.
+fn identify_json(args: &[&str]) -> Value {
+    let out = identify(args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
 fn check_fit(report: &Value) {
     assert_eq!(report["converged"], true, "{report}");
     let t = truth().arm;
@@ -111,7 +122,7 @@ fn csv_fit_reports_json_writes_a_loadable_parameter_file_and_a_plot() {
         ]),
     );
     let (yaml, svg) = (scratch("fitted.yaml"), scratch("fit.svg"));
-    let out = identify(&[
+    let report = identify_json(&[
         "--data",
         csv.to_str().unwrap(),
         "--fit",
@@ -124,12 +135,6 @@ fn csv_fit_reports_json_writes_a_loadable_parameter_file_and_a_plot() {
         "--plot",
         svg.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let report: Value = serde_json::from_slice(&out.stdout).unwrap();
     check_fit(&report);
     let rms = &report["residual_rms"];
     for col in ["motor_angle_rad", "hub_angle_rad", "tip_deflection_m"] {
@@ -236,13 +241,7 @@ fn mcap_recording_of_joint_states_and_tip_deflection_fits_alike() {
     ];
     let mut with_ns = args.to_vec();
     with_ns.extend(["--namespace", "/arm1"]);
-    let out = identify(&with_ns);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let report: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let report = identify_json(&with_ns);
     check_fit(&report);
     for col in ["motor_speed_rad_s", "hub_speed_rad_s", "tip_deflection_m"] {
         assert!(report["residual_rms"][col].as_f64().is_some(), "{col}");
@@ -447,13 +446,7 @@ fn fit_initial_state_recovers_a_moving_start_that_the_rest_start_cannot_fit() {
     ];
     let mut with = args.to_vec();
     with.push("--fit-initial-state");
-    let out = identify(&with);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let report: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let report = identify_json(&with);
     check_fit(&report);
     // Each initial-state estimate lies within 3 standard errors of the state the record
     // started from, and the residuals are the noise.
