@@ -23,7 +23,7 @@ mod common;
 
 use std::time::Duration;
 
-use common::{Bench, Proc, ensure_rclpy, run_cli, secs};
+use common::{Bench, Proc, ensure_rclpy, floats, run_cli, secs};
 use serde_json::{Value, json};
 
 const BIN: &str = env!("CARGO_BIN_EXE_sff_twin");
@@ -74,17 +74,6 @@ fn cyclone(bench: &Bench, args: &[&str]) -> Proc {
         args,
         &[("CYCLONEDDS_URI", CYCLONE_LOOPBACK)],
     )
-}
-
-fn floats(v: &Value, what: &str) -> Vec<f64> {
-    v.as_array()
-        .unwrap_or_else(|| panic!("{what} is not a list: {v}"))
-        .iter()
-        .map(|x| {
-            x.as_f64()
-                .unwrap_or_else(|| panic!("{what}: {x} is not a number"))
-        })
-        .collect()
 }
 
 /// The DDS topics and type names rmw_cyclonedds uses for the twin's interface:

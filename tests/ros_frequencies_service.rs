@@ -13,7 +13,7 @@
 
 mod common;
 
-use common::{Bench, ensure_rclpy, run_cli, secs};
+use common::{Bench, ensure_rclpy, floats, run_cli, secs};
 use serde_json::{Value, json};
 
 const BIN: &str = env!("CARGO_BIN_EXE_sff_twin");
@@ -46,17 +46,6 @@ fn cli(hub_speed: f64, boundary: &str, softening: bool, modes: Option<u32>) -> V
     }
     let out = run_cli(BIN, &args);
     serde_json::from_str(&out).unwrap_or_else(|e| panic!("CLI JSON ({e}): {out}"))
-}
-
-fn floats(v: &Value, what: &str) -> Vec<f64> {
-    v.as_array()
-        .unwrap_or_else(|| panic!("{what} is not a list: {v}"))
-        .iter()
-        .map(|x| {
-            x.as_f64()
-                .unwrap_or_else(|| panic!("{what}: {x} is not a number"))
-        })
-        .collect()
 }
 
 fn assert_same(got: &[f64], want: &[f64], what: &str) {

@@ -679,3 +679,15 @@ pub(crate) fn is_root() -> bool {
 pub(crate) fn secs(s: f64) -> Duration {
     Duration::from_secs_f64(s)
 }
+
+/// The JSON list `v` as numbers; panics naming `what` on anything else.
+pub(crate) fn floats(v: &Value, what: &str) -> Vec<f64> {
+    v.as_array()
+        .unwrap_or_else(|| panic!("{what} is not a list: {v}"))
+        .iter()
+        .map(|x| {
+            x.as_f64()
+                .unwrap_or_else(|| panic!("{what}: {x} is not a number"))
+        })
+        .collect()
+}
