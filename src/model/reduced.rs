@@ -1510,6 +1510,7 @@ impl ReducedModel {
     pub(crate) fn project_field(&self, field: impl Fn(f64) -> f64, out: &mut [f64]) {
         let n = self.n;
         let le = self.arm.link_length / self.elements as f64;
+        let element = HermiteElement::new(le);
         let rho = self.arm.mass_per_length;
         out.iter_mut().for_each(|o| *o = 0.0);
         for e in 0..self.elements {
@@ -1518,7 +1519,7 @@ impl ReducedModel {
                 let wt = 0.5 * le * GAUSS6_W[gp] * rho;
                 let s = (e as f64 + xi) * le;
                 let f = field(s);
-                let nf = HermiteElement::new(le).shape(xi).n;
+                let nf = element.shape(xi).n;
                 for (a, dof) in element_dofs(e).into_iter().enumerate() {
                     if let Some(gd) = dof {
                         for i in 0..n {
