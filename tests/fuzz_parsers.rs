@@ -17,7 +17,7 @@
 //!   both formats). A parser that panics, accepts NaN, or answers "invalid value" without the
 //!   name fails here.
 //!
-//! What "names the field" means, per error kind (src/config.rs, `ConfigError`): unknown /
+//! What "names the field" means, per error kind (src/config/error.rs, `ConfigError`): unknown /
 //! wrong-type / out-of-range / read-only name the parameter (a wrong-type or out-of-range one
 //! must be a real parameter of the table, and out-of-range carries the allowed range); a
 //! malformed override repeats the text given; a syntax error names its source (the file).
