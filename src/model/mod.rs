@@ -8,6 +8,7 @@ mod error;
 mod exact;
 mod frequencies;
 mod integrator;
+mod linalg;
 pub mod modal;
 mod params;
 mod reduced;

@@ -1,0 +1,14 @@
+//! The small dense linear algebra of the model: factorisations and inverses on the
+//! integrator's per-step path, and the generalized symmetric-definite eigen-solve every modal
+//! computation goes through.
+//!
+//! Kept apart from the physics so that each routine exists once and its numerical contract
+//! (operation order, failure reporting) is stated in one place.
+
+mod cholesky;
+mod inverse;
+
+pub(crate) use cholesky::{
+    LdltFixed, cholesky_in_place, cholesky_solve, first_bad_pivot, ldlt_solve_fixed,
+};
+pub(crate) use inverse::{invert_fixed, invert_in_place, invert_sized};
