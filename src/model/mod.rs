@@ -2,14 +2,12 @@
 //! reduced nonlinear modal model the twin advances. No ROS, no async runtime, no CLI, no
 //! wall clock in here: time comes in as arguments.
 
-pub mod assembly;
-pub mod beam;
 mod error;
 mod exact;
+pub mod fem;
 mod frequencies;
 mod integrator;
 mod linalg;
-pub mod modal;
 mod params;
 mod reduced;
 mod servo;
@@ -18,13 +16,14 @@ mod spectrum;
 pub mod test_models;
 mod twin;
 
-pub use assembly::{FemModel, QuadraturePoint};
-pub use beam::{HermiteElement, ShapeValues};
+pub use fem::assembly::{FemModel, QuadraturePoint};
+pub use fem::beam::{HermiteElement, ShapeValues};
+pub use fem::modal::{ModalSolution, SystemMatrices};
 pub use error::ModelError;
 pub use exact::{ExactMode, MAX_EXACT_MODES, exact_modes, exact_spectrum};
 pub use frequencies::{FrequencyRequest, natural_frequencies};
 pub use integrator::{Integrator, MAX_H_OMEGA, StepReport};
-pub use modal::{ModalSolution, PencilSolution, SystemMatrices, solve_symmetric_definite};
+pub use linalg::{PencilSolution, solve_symmetric_definite};
 pub use params::{
     ArmParams, Boundary, Centrifugal, Damping, MAX_ELEMENTS, MAX_HUB_SPEED_RAD_S, MAX_MODES,
     ServoGains,

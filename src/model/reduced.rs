@@ -57,14 +57,14 @@
 //! scaled by a pair product (2 × 100 multiply-adds at 4 modes, against 256 + 64 + 64 for the
 //! contraction with one vector and its two follow-ups). The `Hz` of `M_θθ` is `Y z`; every
 //! further contraction is a sum of scaled rows, and the `(n+1)²` mass matrix is factored as
-//! `L D Lᵀ` on fixed-size arrays ([`LdltFixed`]). With AVX2 present the same source is compiled for 4-wide vectors,
+//! `L D Lᵀ` on fixed-size arrays ([`LdltFixed`](crate::model::linalg::LdltFixed)). With AVX2 present the same source is compiled for 4-wide vectors,
 //! bit-identical (no fused multiply-add).
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::model::assembly::element_dofs;
+use crate::model::fem::assembly::element_dofs;
 use crate::model::linalg::{
-    LdltFixed, cholesky_in_place, cholesky_solve, first_bad_pivot, ldlt_solve_fixed,
+    cholesky_in_place, cholesky_solve, first_bad_pivot, ldlt_solve_fixed,
 };
 use crate::model::params::check_elements;
 use crate::model::{

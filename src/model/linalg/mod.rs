@@ -6,9 +6,11 @@
 //! (operation order, failure reporting) is stated in one place.
 
 mod cholesky;
+mod eigen;
 mod inverse;
 
 pub(crate) use cholesky::{
     LdltFixed, cholesky_in_place, cholesky_solve, first_bad_pivot, ldlt_solve_fixed,
 };
+pub use eigen::{PencilSolution, solve_symmetric_definite};
 pub(crate) use inverse::{invert_fixed, invert_in_place, invert_sized};

@@ -20,7 +20,7 @@ use std::sync::OnceLock;
 
 use faer::{Mat, MatRef};
 
-use crate::model::beam::{ElementVector, HermiteElement, ShapeValues, gauss_legendre_unit};
+use crate::model::fem::beam::{ElementVector, HermiteElement, ShapeValues, gauss_legendre_unit};
 use crate::model::params::check_elements;
 use crate::model::{ArmParams, Centrifugal, ModelError};
 
