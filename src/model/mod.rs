@@ -16,11 +16,11 @@ mod spectrum;
 pub mod test_models;
 mod twin;
 
+pub use error::ModelError;
+pub use exact::{ExactMode, MAX_EXACT_MODES, exact_modes, exact_spectrum};
 pub use fem::assembly::{FemModel, QuadraturePoint};
 pub use fem::beam::{HermiteElement, ShapeValues};
 pub use fem::modal::{ModalSolution, SystemMatrices};
-pub use error::ModelError;
-pub use exact::{ExactMode, MAX_EXACT_MODES, exact_modes, exact_spectrum};
 pub use frequencies::{FrequencyRequest, natural_frequencies};
 pub use integrator::{Integrator, MAX_H_OMEGA, StepReport};
 pub use linalg::{PencilSolution, solve_symmetric_definite};

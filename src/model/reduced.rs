@@ -60,11 +60,12 @@
 //! `L D Lᵀ` on fixed-size arrays ([`LdltFixed`](crate::model::linalg::LdltFixed)). With AVX2 present the same source is compiled for 4-wide vectors,
 //! bit-identical (no fused multiply-add).
 
+use faer::Mat;
 use nalgebra::{DMatrix, DVector};
 
 use crate::model::fem::assembly::element_dofs;
 use crate::model::linalg::{
-    cholesky_in_place, cholesky_solve, first_bad_pivot, ldlt_solve_fixed,
+    cholesky_in_place, cholesky_solve, ldlt_solve_fixed, solve_symmetric_definite,
 };
 use crate::model::params::check_elements;
 use crate::model::{
@@ -93,94 +94,6 @@ const GAUSS6_W: [f64; 6] = [
 const GAUSS3_X: [f64; 3] = [-0.774_596_669_241_483_4, 0.0, 0.774_596_669_241_483_4];
 /// 3-point Gauss–Legendre weights.
 const GAUSS3_W: [f64; 3] = [5.0 / 9.0, 8.0 / 9.0, 5.0 / 9.0];
-
-/// The linear FEM matrices of MODEL.md §4.2 in `q = [θm, θ, η]`, speed-independent parts,
-/// taken from the link assembly [`FemModel`].
-#[derive(Debug, Clone)]
-pub(crate) struct FemLinear {
-    /// Mass matrix `M`.
-    pub(crate) mass: DMatrix<f64>,
-    /// Stiffness `K(0)`.
-    #[cfg_attr(not(test), allow(dead_code))]
-    pub(crate) stiffness: DMatrix<f64>,
-    /// Geometric stiffness `G = ∫P̂ N'N'ᵀ` on the beam block (η × η).
-    #[cfg_attr(not(test), allow(dead_code))]
-    pub(crate) geometric: DMatrix<f64>,
-    /// `Mw`: beam mass plus `mp` on the tip `w` DOF, without `Jp` (η × η).
-    #[cfg_attr(not(test), allow(dead_code))]
-    pub(crate) mass_w: DMatrix<f64>,
-}
-
-/// The §4.2 matrices of the free-motor system of an assembled link.
-fn fem_linear_of(fem: &FemModel) -> FemLinear {
-    let arm = fem.arm();
-    let nb = fem.dof_count();
-    let dim = nb + 2;
-    let (mb, kb) = (fem.mass_beam(), fem.stiffness_bending());
-    let b = fem.coupling();
-    let mut mass = DMatrix::zeros(dim, dim);
-    let mut stiffness = DMatrix::zeros(dim, dim);
-    mass[(0, 0)] = arm.motor_inertia;
-    mass[(1, 1)] = fem.hub_side_inertia();
-    for i in 0..nb {
-        mass[(1, 2 + i)] = b[i];
-        mass[(2 + i, 1)] = b[i];
-        for j in 0..nb {
-            mass[(2 + i, 2 + j)] = mb[(i, j)];
-            stiffness[(2 + i, 2 + j)] = kb[(i, j)];
-        }
-    }
-    let k = arm.joint_stiffness;
-    stiffness[(0, 0)] = k;
-    stiffness[(1, 1)] = k;
-    stiffness[(0, 1)] = -k;
-    stiffness[(1, 0)] = -k;
-    let g = fem.stiffness_geometric();
-    let mw = fem.mass_softening();
-    FemLinear {
-        mass,
-        stiffness,
-        geometric: DMatrix::from_fn(nb, nb, |i, j| g[(i, j)]),
-        mass_w: DMatrix::from_fn(nb, nb, |i, j| mw[(i, j)]),
-    }
-}
-
-/// Solves `K x = ω² M x` (Cholesky of `M`, symmetric eigen-solve, back-substitution).
-/// Returns the eigenvalues ascending and the `M`-normalised vectors as columns.
-pub(crate) fn generalized_eigen(
-    k: &DMatrix<f64>,
-    m: &DMatrix<f64>,
-    what: &'static str,
-) -> Result<(Vec<f64>, DMatrix<f64>), ModelError> {
-    let chol = m
-        .clone()
-        .cholesky()
-        .ok_or(ModelError::NotPositiveDefinite {
-            what,
-            pivot: first_bad_pivot(m),
-        })?;
-    let lower = chol.l();
-    let linv = lower
-        .clone()
-        .try_inverse()
-        .ok_or(ModelError::NoConvergence { what })?;
-    let mut c = &linv * k * linv.transpose();
-    c = 0.5 * (&c + c.transpose());
-    let eig = c.symmetric_eigen();
-    let mut order: Vec<usize> = (0..eig.eigenvalues.len()).collect();
-    order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
-    let dim = m.nrows();
-    let mut vectors = DMatrix::zeros(dim, dim);
-    let mut values = Vec::with_capacity(dim);
-    let linv_t = linv.transpose();
-    for (col, &i) in order.iter().enumerate() {
-        values.push(eig.eigenvalues[i]);
-        let y = eig.eigenvectors.column(i);
-        let x = &linv_t * y;
-        vectors.set_column(col, &x);
-    }
-    Ok((values, vectors))
-}
 
 /// `Σ aᵢbᵢ` over the common length.
 #[inline(always)]
@@ -402,13 +315,13 @@ impl ReducedModel {
         }
         let mut basis = vec![0.0; nb * modes];
         let mut retained = Vec::with_capacity(modes);
-        let fem = fem_linear_of(&link);
+        let mass_beam = DMatrix::from_fn(nb, nb, |i, j| link.mass_beam()[(i, j)]);
         for i in 0..modes {
             // Columns are the flexible modes (the rigid-body mode is deflated), [θm, θ, η];
             // their beam parts, scaled to unit link mass (the Ritz space does not depend on
             // the scaling; unit columns keep the tensors well conditioned), positive tip.
             let col = DVector::from_fn(nb, |dof, _| modal.vectors[(2 + dof, i)]);
-            let mass = col.dot(&(fem.mass.view((2, 2), (nb, nb)) * &col));
+            let mass = col.dot(&(&mass_beam * &col));
             if !(mass.is_finite() && mass > 1e-300) {
                 return Err(ModelError::InvalidParameter {
                     name: "model.modes",
@@ -580,11 +493,26 @@ impl ReducedModel {
                 pivot,
             }
         })?;
-        let kz_m = DMatrix::from_row_slice(n, n, &kz);
-        let mj_m = DMatrix::from_row_slice(n, n, &mj);
-        let (clamped_omega, clamped_vectors) =
-            generalized_eigen(&kz_m, &mj_m, "link mass matrix of the modal basis")?;
-        let clamped_omega = clamped_omega.iter().map(|w2| w2.max(0.0).sqrt()).collect();
+        // Hub-clamped link modes `Kz φ = ω² Mzz0 φ` for the link damping. Their signs are
+        // the solver's: the damping matrix is built from `φ φᵀ` and does not depend on them.
+        let clamped = solve_symmetric_definite(
+            Mat::from_fn(n, n, |i, j| mj[i * n + j]).as_ref(),
+            Mat::from_fn(n, n, |i, j| kz[i * n + j]).as_ref(),
+            None,
+        )
+        .map_err(|e| match e {
+            ModelError::NotPositiveDefinite { pivot, .. } => ModelError::NotPositiveDefinite {
+                what: "link mass matrix of the modal basis",
+                pivot,
+            },
+            other => other,
+        })?;
+        let clamped_omega = clamped
+            .omega_sq
+            .iter()
+            .map(|w2| w2.max(0.0).sqrt())
+            .collect();
+        let clamped_vectors = DMatrix::from_fn(n, n, |i, j| clamped.vectors[(i, j)]);
         let (mut y_pairs, mut b_pairs) = (Vec::new(), Vec::new());
         if matches!(n, 2 | 4 | 6 | 8) {
             let np = pairs(n);
@@ -1400,6 +1328,16 @@ mod tests {
     /// Relative tolerance of a central finite difference with step 1e-6 on O(1) data.
     const FD_TOLERANCE: f64 = 1e-6;
 
+    /// A faer matrix of the FEM assembly as a nalgebra one, for the products below.
+    fn dense(m: faer::MatRef<'_, f64>) -> DMatrix<f64> {
+        DMatrix::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)])
+    }
+
+    /// A nalgebra matrix as a faer one, for the eigen-solve.
+    fn faer_of(m: &DMatrix<f64>) -> Mat<f64> {
+        Mat::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)])
+    }
+
     fn state(model: &ReducedModel) -> (Vec<f64>, Vec<f64>) {
         let d = model.dofs();
         let mut q = vec![0.0; d];
@@ -1560,11 +1498,11 @@ mod tests {
         // G = ∫ρ(R+s)A + mp(R+L)A(L) must equal ∫P̂ψ'ψ'ᵀ (integration by parts, MODEL.md §4.2).
         let arm = ArmParams::default();
         let model = ReducedModel::new(&arm, 4, 8).unwrap();
-        let fem = fem_linear_of(&FemModel::new(&arm, 8).unwrap());
+        let fem = FemModel::new(&arm, 8).unwrap();
         let n = model.n;
         let e = DMatrix::from_row_slice(2 * 8, n, &model.basis);
-        let gp = e.transpose() * &fem.geometric * &e;
-        let mwp = e.transpose() * &fem.mass_w * &e;
+        let gp = e.transpose() * dense(fem.stiffness_geometric()) * &e;
+        let mwp = e.transpose() * dense(fem.mass_softening()) * &e;
         for i in 0..n {
             for j in 0..n {
                 assert!((gp[(i, j)] - model.g[i * n + j]).abs() < 1e-12 * (1.0 + gp[(i, j)].abs()));
@@ -1579,7 +1517,9 @@ mod tests {
         for modes in [2, 4, 8] {
             let model = ReducedModel::new(&arm, modes, 10).unwrap();
             let (m, k) = model.linearised(0.0);
-            let (w2, _) = generalized_eigen(&k, &m, "M").unwrap();
+            let w2 = solve_symmetric_definite(faer_of(&m).as_ref(), faer_of(&k).as_ref(), None)
+                .unwrap()
+                .omega_sq;
             for (i, f) in model.retained_frequencies_hz().iter().enumerate() {
                 let fr = w2[i + 1].sqrt() / (2.0 * std::f64::consts::PI);
                 assert!((fr / f - 1.0).abs() < 1e-9, "mode {i}: {fr} vs {f}");
@@ -1595,21 +1535,23 @@ mod tests {
         let arm = ArmParams::default();
         let elements = 8;
         let model = ReducedModel::new(&arm, 4, elements).unwrap();
-        let fem = fem_linear_of(&FemModel::new(&arm, elements).unwrap());
+        let fem = FemModel::new(&arm, elements).unwrap();
         let n = model.n;
         let d = model.dofs();
         let e = DMatrix::from_row_slice(2 * elements, n, &model.basis);
         let omega = 10.0;
-        let kb = fem
-            .stiffness
+        let sys = fem
+            .system(omega, Boundary::FreeMotor, Centrifugal::StiffeningSoftening)
+            .unwrap();
+        let kb_omega = dense(sys.stiffness.as_ref())
             .view((2, 2), (2 * elements, 2 * elements))
             .into_owned();
-        let kzz = e.transpose() * (kb + omega * omega * (&fem.geometric - &fem.mass_w)) * &e;
+        let kzz = e.transpose() * kb_omega * &e;
         let mut full = DMatrix::zeros(2 + 2 * elements, d);
         full[(0, 0)] = 1.0;
         full[(1, 1)] = 1.0;
         full.view_mut((2, 2), (2 * elements, n)).copy_from(&e);
-        let m0 = full.transpose() * &fem.mass * &full;
+        let m0 = full.transpose() * dense(sys.mass.as_ref()) * &full;
         let minv = m0.clone().try_inverse().unwrap();
         // Steady rotation state.
         let mut y = vec![0.0; 2 * d];

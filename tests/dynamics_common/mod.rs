@@ -1,4 +1,5 @@
-//! Helpers shared by the dynamics tests: spectral peak estimation.
+//! Helpers shared by the dynamics tests: spectral peak estimation, and the FEM frequencies
+//! the peaks are compared with.
 
 #![allow(dead_code)]
 
@@ -42,53 +43,27 @@ pub(crate) fn peak_frequency(x: &[f64], rate: f64, lo: f64, hi: f64) -> f64 {
     (k as f64 + delta) * df
 }
 
-use nalgebra::DMatrix;
-use sff_twin::model::{ArmParams, Centrifugal, FemModel};
+use sff_twin::model::{ArmParams, Boundary, Centrifugal, FemModel};
 
 /// Flexible natural frequencies (Hz, ascending) of the MODEL.md §4.2 FEM at hub speed
-/// `omega` with softening, free motor (`locked_motor = false`, rigid mode dropped) or motor
-/// locked; assembled from the link FEM ([`FemModel`]) and solved by Cholesky + symmetric
-/// eigen-solve.
+/// `omega` with softening, free motor (`locked_motor = false`, rigid mode deflated) or motor
+/// locked: the library's own [`FemModel::modes`], the reference the simulated spectra are
+/// measured against.
 pub(crate) fn fem_frequencies(
     arm: &ArmParams,
     elements: usize,
     omega: f64,
     locked_motor: bool,
 ) -> Vec<f64> {
-    let fem = FemModel::new(arm, elements).unwrap();
-    let nb = fem.dof_count();
-    let kb = fem.beam_stiffness(omega, Centrifugal::StiffeningSoftening);
-    let (mb, b) = (fem.mass_beam(), fem.coupling());
-    let d = nb + 2;
-    let mut m = DMatrix::<f64>::zeros(d, d);
-    let mut k = DMatrix::<f64>::zeros(d, d);
-    m[(0, 0)] = arm.motor_inertia;
-    m[(1, 1)] = fem.hub_side_inertia();
-    for i in 0..nb {
-        m[(1, 2 + i)] = b[i];
-        m[(2 + i, 1)] = b[i];
-        for j in 0..nb {
-            m[(2 + i, 2 + j)] = mb[(i, j)];
-            k[(2 + i, 2 + j)] = kb[(i, j)];
-        }
-    }
-    let kj = arm.joint_stiffness;
-    k[(0, 0)] = kj;
-    k[(1, 1)] = kj;
-    k[(0, 1)] = -kj;
-    k[(1, 0)] = -kj;
-    let first = usize::from(locked_motor);
-    let m = m.view((first, first), (d - first, d - first)).into_owned();
-    let k = k.view((first, first), (d - first, d - first)).into_owned();
-    let l = m.cholesky().unwrap().l();
-    let li = l.try_inverse().unwrap();
-    let c = &li * k * li.transpose();
-    let c = 0.5 * (&c + c.transpose());
-    let mut w2: Vec<f64> = c.symmetric_eigen().eigenvalues.iter().copied().collect();
-    w2.sort_by(f64::total_cmp);
-    let skip = usize::from(!locked_motor);
-    w2[skip..]
-        .iter()
-        .map(|x| x.max(0.0).sqrt() / std::f64::consts::TAU)
-        .collect()
+    let boundary = if locked_motor {
+        Boundary::LockedMotor
+    } else {
+        Boundary::FreeMotor
+    };
+    let modes = FemModel::new(arm, elements)
+        .unwrap()
+        .modes(omega, boundary, Centrifugal::StiffeningSoftening)
+        .unwrap();
+    assert!(modes.stable, "FEM unstable at Ω = {omega} rad/s");
+    modes.frequencies_hz()
 }

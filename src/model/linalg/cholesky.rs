@@ -126,7 +126,10 @@ impl<const M: usize> LdltFixed<M> {
 /// by its `L D Lᵀ` factorisation. Fails with the index of the first non-positive or
 /// non-finite pivot.
 #[inline(always)]
-pub(crate) fn ldlt_solve_fixed<const M: usize>(a: &[[f64; M]; M], b: &mut [f64; M]) -> Result<(), usize> {
+pub(crate) fn ldlt_solve_fixed<const M: usize>(
+    a: &[[f64; M]; M],
+    b: &mut [f64; M],
+) -> Result<(), usize> {
     LdltFixed::new(*a)?.solve(b);
     Ok(())
 }
