@@ -12,7 +12,8 @@
 //! - warm: one running twin; `one_shots.py` repeats the one-shot publish, each trial from a
 //!   new DDS participant (a new rclpy context, which is what a new process brings on the
 //!   wire);
-//! - cold: per trial a new twin and a new one-shot process, started together;
+//! - cold: per trial a new twin and a new one-shot participant, started together (the
+//!   participants from one long-lived `one_shots.py`, as for warm);
 //! - with the shipped profile: as warm, with `one_shots.py` run with
 //!   `FASTDDS_DEFAULT_PROFILES_FILE=config/fastdds_publisher_profile.xml` (20 ms writer
 //!   heartbeat), as a user who cannot change a publisher would (Fast DDS applies the default
@@ -64,8 +65,8 @@ const SERVICE_TRIALS: usize = 5;
 /// The one-shot acceptance tests run one at a time (module docs).
 static SERIAL: Mutex<()> = Mutex::new(());
 
-/// Trial counts of the acceptance tests, warm and from one-shot processes (a fresh twin, the
-/// shipped profile): 100 each, or 200 warm under `SFF_TWIN_LONG=1`. With fewer trials a 99 %
+/// Trial counts of the acceptance tests, warm and the others (a fresh twin, the shipped
+/// profile): 100 each, or 200 warm under `SFF_TWIN_LONG=1`. With fewer trials a 99 %
 /// bound means no miss at all, which a delivery rate just above 99 % fails by chance (20
 /// trials: 1 run in 5 at 99 %); 100 trials test the bound itself.
 fn trial_counts() -> (usize, usize) {
@@ -193,7 +194,7 @@ enum Trials {
     /// One running twin; `one_shots.py` repeats the one-shot publish, each time from a new
     /// DDS participant.
     Warm,
-    /// Per trial a new twin and a new one-shot process, started together.
+    /// Per trial a new twin and a new one-shot participant, started together.
     FreshTwin,
     /// As [`Trials::Warm`], from a `one_shots.py` with `FASTDDS_DEFAULT_PROFILES_FILE` set
     /// to `config/fastdds_publisher_profile.xml`.
@@ -252,24 +253,28 @@ impl Trials {
     }
 }
 
-/// `trials` times a new twin and a new one-shot process started together, one after the
+/// `trials` times a new twin and a new one-shot participant started together, one after the
 /// other; the publish-to-joint_states latency [s] of each delivered one.
+///
+/// The participants come from one `one_shots.py --from-stdin` process, each a new rclpy
+/// context (a new DDS participant on the wire, as a new process brings), so that a trial does
+/// not pay Python's start-up of a few seconds. A trial starts only after the previous
+/// participant is shut down and its twin stopped.
 fn fresh_twin_trials(bench: &Bench, trials: usize, first: f64) -> Vec<f64> {
     // The watcher outlives fresh twins: it sees each new one's joint_states.
     let mut twin = bench.node(BIN, &["run"]);
     let mut watch = watcher(bench);
     twin.stop();
+    let mut shots =
+        bench.peer_with_input("one_shots.py", &["--from-stdin", "--max-seconds", "580"]);
+    shots.expect_event("ready", secs(60.0));
 
     let mut latencies = Vec::new();
     for k in 0..trials {
         let value = format!("{:.3}", first + 0.001 * k as f64);
         twin = bench.node(BIN, &["run"]);
-        let mut shot = bench.peer(
-            "one_shots.py",
-            &["--count", "1", "--first", &value, "--max-seconds", "60"],
-        );
-        let published = shot.expect_event("published", secs(60.0));
-        shot.expect_success(secs(10.0));
+        shots.send_line(&format!("{k} {value}"));
+        let published = shots.expect_event("published", secs(60.0));
         let (value, t) = (number(&published, "value"), number(&published, "t"));
         if let Some(change) = wait_for_torque(&mut watch, value, secs(ARRIVAL_WINDOW_S + 0.5)) {
             let latency = number(&change, "t") - t;
@@ -277,9 +282,13 @@ fn fresh_twin_trials(bench: &Bench, trials: usize, first: f64) -> Vec<f64> {
                 latencies.push(latency);
             }
         }
+        shots.expect_event("closed", secs(10.0));
         assert!(twin.is_running(), "trial {k}: the twin must still run");
         twin.stop();
     }
+    shots.close_input();
+    shots.expect_event("done", secs(10.0));
+    shots.expect_success(secs(10.0));
     latencies
 }
 

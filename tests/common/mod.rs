@@ -22,9 +22,9 @@
 )]
 
 use std::collections::VecDeque;
-use std::io::{BufRead, BufReader, Read};
+use std::io::{BufRead, BufReader, Read, Write};
 use std::path::{Path, PathBuf};
-use std::process::{Child, ChildStdout, Command, ExitStatus, Stdio};
+use std::process::{Child, ChildStdin, ChildStdout, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::mpsc::{self, Receiver};
 use std::sync::{Arc, Mutex, OnceLock};
@@ -265,6 +265,11 @@ impl Bench {
         args: &[&str],
         extra_env: &[(&str, &str)],
     ) -> Proc {
+        Proc::start(label, self.command(program, args, extra_env), false)
+    }
+
+    /// The command that runs `program args` as [`Bench::spawn`] does.
+    fn command(&self, program: &Path, args: &[&str], extra_env: &[(&str, &str)]) -> Command {
         let mut cmd;
         match &self.isolation {
             Isolation::Namespace { holder, user } => {
@@ -309,7 +314,7 @@ impl Bench {
         for (k, v) in extra_env {
             cmd.env(k, v);
         }
-        Proc::start(label, cmd)
+        cmd
     }
 
     /// Starts the Python peer `tests/peers/<script>` with `args`.
@@ -319,11 +324,20 @@ impl Bench {
 
     /// Starts the Python peer `tests/peers/<script>` with `args` and `extra_env`.
     pub(crate) fn peer_env(&self, script: &str, args: &[&str], extra_env: &[(&str, &str)]) -> Proc {
+        Proc::start(script, self.peer_command(script, args, extra_env), false)
+    }
+
+    /// As [`Bench::peer`], with its stdin a pipe that [`Proc::send_line`] writes to.
+    pub(crate) fn peer_with_input(&self, script: &str, args: &[&str]) -> Proc {
+        Proc::start(script, self.peer_command(script, args, &[]), true)
+    }
+
+    fn peer_command(&self, script: &str, args: &[&str], extra_env: &[(&str, &str)]) -> Command {
         let path = repo_dir().join("tests/peers").join(script);
         let path = path.to_string_lossy().into_owned();
         let mut all = vec!["-u", path.as_str()];
         all.extend_from_slice(args);
-        self.spawn(script, &self.rclpy.python.clone(), &all, extra_env)
+        self.command(&self.rclpy.python.clone(), &all, extra_env)
     }
 
     /// Starts the Python peer `tests/peers/<script>` under `SCHED_FIFO` priority 40 when
@@ -411,6 +425,8 @@ pub(crate) struct Proc {
     lines: Receiver<String>,
     stderr: Arc<Mutex<VecDeque<u8>>>,
     status: Option<ExitStatus>,
+    /// The write end of its stdin, when started with one.
+    input: Option<ChildStdin>,
 }
 
 fn pump_stdout(out: ChildStdout, tx: mpsc::Sender<String>) {
@@ -427,8 +443,8 @@ fn pump_stdout(out: ChildStdout, tx: mpsc::Sender<String>) {
 }
 
 impl Proc {
-    fn start(label: &str, mut cmd: Command) -> Proc {
-        cmd.stdin(Stdio::null())
+    fn start(label: &str, mut cmd: Command, input: bool) -> Proc {
+        cmd.stdin(if input { Stdio::piped() } else { Stdio::null() })
             .stdout(Stdio::piped())
             .stderr(Stdio::piped());
         let mut child = cmd
@@ -452,13 +468,31 @@ impl Proc {
                 k.drain(..excess);
             }
         });
+        let input = child.stdin.take();
         Proc {
             label: label.to_owned(),
             child,
             lines,
             stderr,
             status: None,
+            input,
         }
+    }
+
+    /// Writes `line` and a newline to the process's stdin (started with one, e.g. by
+    /// [`Bench::peer_with_input`]).
+    pub(crate) fn send_line(&mut self, line: &str) {
+        let Some(input) = self.input.as_mut() else {
+            self.fail("was started without stdin");
+        };
+        if let Err(e) = writeln!(input, "{line}").and_then(|()| input.flush()) {
+            self.fail(&format!("cannot write {line:?} to its stdin: {e}"));
+        }
+    }
+
+    /// Closes its stdin (end of input).
+    pub(crate) fn close_input(&mut self) {
+        self.input = None;
     }
 
     /// The label given at start (the script or program name).

@@ -7,8 +7,15 @@ the tool's default with ``--once``), publishes once, stays ``--keep-alive`` seco
 tool's default 0.1 s) and shuts the context down. Trial ``k`` publishes
 ``--first + k * --step`` and emits ``published`` (trial, value, monotonic time); ``done``
 ends the run.
+
+With ``--from-stdin`` the trials are driven by the test instead: after ``ready`` each input
+line ``k value`` runs trial ``k`` publishing ``value`` and emits ``closed`` once its context
+is shut down (its participant gone); end of input ends the run with ``done``. A test that
+starts a new twin per trial so pays Python's start-up once, not per trial; each trial is still
+a new DDS participant.
 """
 
+import sys
 import time
 
 import rclpy
@@ -42,7 +49,23 @@ def one_shot(args, k, value):
         rclpy.shutdown(context=context)
 
 
+def from_stdin(args):
+    peerlib.emit("ready")
+    count = 0
+    for line in sys.stdin:
+        if not line.strip():
+            continue
+        k, value = line.split()
+        one_shot(args, int(k), float(value))
+        peerlib.emit("closed", trial=int(k))
+        count += 1
+    peerlib.emit("done", count=count)
+
+
 def main(_node, args):
+    if args.from_stdin:
+        from_stdin(args)
+        return
     for k in range(args.count):
         one_shot(args, k, args.first + k * args.step)
         if args.pause > 0:
@@ -54,11 +77,13 @@ if __name__ == "__main__":
     p = peerlib.parser(__doc__)
     p.add_argument("--topic", default="torque_cmd")
     p.add_argument("--count", type=int, default=1)
-    p.add_argument("--first", type=float, required=True)
+    p.add_argument("--first", type=float, default=0.0)
     p.add_argument("--step", type=float, default=0.001)
     p.add_argument("--keep-alive", type=float, default=0.1)
     p.add_argument("--pause", type=float, default=0.0,
                    help="seconds between the end of one trial and the next")
     p.add_argument("--match-timeout", type=float, default=20.0)
+    p.add_argument("--from-stdin", action="store_true",
+                   help="run one trial per input line `k value` (module docs)")
     a = p.parse_args()
     peerlib.run(main, a, "one_shots")
