@@ -1020,6 +1020,78 @@ impl ReducedModel {
         dissipated
     }
 
+    /// Momenta and generalised forces from velocities for any size: `p = M(q) q̇` and
+    /// `ṗ = ∂T/∂q|_q̇ − ∂V/∂q + Q`, as [`ReducedModel::momenta_forces_fixed`] (on `w`, with
+    /// the size known at run time). Writes `p` and `ṗ` and returns the dissipated power (W)
+    /// and the arm mass matrix `M(z)` (row-major `(n+1)²`, index 0 = θ), held in `w`. A
+    /// non-finite state gives non-finite results.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    pub(crate) fn momenta_forces<'w>(
+        &self,
+        q: &[f64],
+        qdot: &[f64],
+        torque: f64,
+        forces: &DampingForces,
+        p: &mut [f64],
+        pdot: &mut [f64],
+        w: &'w mut EvalWorkspace,
+    ) -> (f64, &'w [f64]) {
+        let n = self.n;
+        let n1 = n + 1;
+        let z = &q[2..2 + n];
+        self.fill_mass_n::<0>(z, w);
+        let arm_v = &qdot[1..2 + n];
+        p[0] = self.arm.motor_inertia * qdot[0];
+        for (pi, row) in p[1..2 + n].iter_mut().zip(w.m.chunks_exact(n1)) {
+            *pi = dot(row, arm_v);
+        }
+        let thm_dot = qdot[0];
+        let th_dot = qdot[1];
+        let zd = &qdot[2..2 + n];
+        let k = self.arm.joint_stiffness;
+        let spring = k * (q[0] - q[1]);
+        let rel = thm_dot - th_dot;
+        let joint = forces.joint * rel;
+        let motor = forces.motor * thm_dot;
+        pdot[0] = torque - spring - joint - motor;
+        pdot[1] = spring + joint;
+        let mut dissipated = joint * rel + motor * thm_dot;
+        let half_w2 = 0.5 * th_dot * th_dot;
+        let nn = n * n;
+        for a in 0..n {
+            // ½θ̇² ∂M_θθ/∂z_a = ½θ̇² (2 (Mw−G)z + Hz)_a
+            let mz = dot(&self.mwg[a * n..(a + 1) * n], z);
+            let kzz = dot(&self.kz[a * n..(a + 1) * n], z);
+            let mut g = half_w2 * (2.0 * mz + w.hz[a]);
+            // θ̇ ż·∂M_θz/∂z_a = 2θ̇ Σ_k ż_k Sz_ka
+            let mut s = 0.0;
+            for (szk, zdk) in w.sz.chunks_exact(n).zip(zd) {
+                s += zdk * szk[a];
+            }
+            g += 2.0 * th_dot * s;
+            // ½ żᵀ ∂Y/∂z_a ż = Σ_i ż_i Σ_j R_iaj ż_j
+            let mut y = 0.0;
+            for (i, zdi) in zd.iter().enumerate() {
+                let base = i * nn + a * n;
+                y += zdi * dot(&w.r[base..base + n], zd);
+            }
+            g += y;
+            pdot[2 + a] = g - kzz;
+        }
+        if !forces.link.is_empty() {
+            for a in 0..n {
+                let mut f = 0.0;
+                for j in 0..n {
+                    f += forces.link[a * n + j] * zd[j];
+                }
+                pdot[2 + a] -= f;
+                dissipated += f * zd[a];
+            }
+        }
+        (dissipated, &w.m)
+    }
+
     /// [`ReducedModel::derivatives`] with the size known at compile time (`0`: runtime).
     #[inline(always)]
     fn derivatives_n<const N: usize>(

@@ -81,13 +81,20 @@
 //!
 //! No allocation per step: every buffer is sized in [`Integrator::new`].
 
+mod dynamic;
+mod fixed;
+#[cfg(test)]
+mod state_form;
+
 use nalgebra::DMatrix;
 
 use crate::model::ModelError;
-use crate::model::linalg::{
-    LdltFixed, first_bad_pivot, invert_fixed, invert_in_place, invert_sized,
-};
+use crate::model::linalg::first_bad_pivot;
 use crate::model::reduced::{DampingForces, EvalWorkspace, ReducedModel};
+use dynamic::DynamicWork;
+use crate::model::linalg::invert_in_place;
+#[cfg(test)]
+use crate::model::linalg::invert_sized;
 
 /// `√3/6`.
 const SQRT3_6: f64 = 0.288_675_134_594_812_9;
@@ -97,10 +104,6 @@ const SQRT3: f64 = 1.732_050_807_568_877_2;
 const A: [[f64; 2]; 2] = [[0.25, 0.25 - SQRT3_6], [0.25 + SQRT3_6, 0.25]];
 /// Nodes `cᵢ`.
 const C: [f64; 2] = [0.5 - SQRT3_6, 0.5 + SQRT3_6];
-/// Whether `dofs` is one of the compiled sizes, integrated in the velocity form.
-fn velocity_form(dofs: usize) -> bool {
-    matches!(dofs, 4 | 6 | 8 | 10)
-}
 
 /// Weights of the cubic through the stage values at `t = c₁ − 2, c₂ − 2, c₁ − 1, c₂ − 1`
 /// (the two previous sub-steps, in units of the sub-step) evaluated at `t = c₁` and `c₂`.
@@ -169,36 +172,18 @@ pub struct Integrator {
     dofs: usize,
     step: f64,
     base_substeps: usize,
-    /// Inverted iteration matrices at rest, one per retry level, column-major `(4d)²`.
+    /// Inverted iteration matrices at rest, one per retry level, column-major `(2d)²`.
     newton: Vec<Vec<f64>>,
-    /// Inverted iteration matrix from the Jacobian at a recent state (level 0), column-major
-    /// `(4d)²`.
+    /// Inverted iteration matrix from a recent state (level 0), column-major `(2d)²`.
     live: Vec<f64>,
-    /// Row-major inverse being formed, `(4d)²`.
-    jac_inv: Vec<f64>,
     live_valid: bool,
-    /// Jacobian buffer `(2d)²`, finite-difference columns.
-    jac: Vec<f64>,
-    /// Matrix being inverted, `(4d)²`.
+    /// Matrix being inverted and its row-major inverse, `(2d)²` each.
     scratch: Vec<f64>,
-    fd_base: Vec<f64>,
-    fd_y: Vec<f64>,
+    inv: Vec<f64>,
     refreshed: usize,
     work: EvalWorkspace,
     y0: Vec<f64>,
-    z: Vec<f64>,
-    f: Vec<f64>,
-    ys: Vec<f64>,
-    res: Vec<f64>,
-    dz: Vec<f64>,
-    prev_z: Vec<f64>,
-    prev_inc: Vec<f64>,
     predictor_valid: bool,
-    /// Velocity form (the compiled sizes): inverted iteration matrices at rest, one per
-    /// retry level, column-major `(2d)²`.
-    newton_v: Vec<Vec<f64>>,
-    /// Velocity-form iteration matrix from a recent state (level 0), column-major `(2d)²`.
-    live_v: Vec<f64>,
     /// The previous sub-step's stage velocities, `2d`.
     prev_v: Vec<f64>,
     /// The stage velocities of the sub-step before, `2d`, and whether they are of the
@@ -209,6 +194,8 @@ pub struct Integrator {
     /// (cleared by the first sub-step that uses it).
     end_v: Vec<f64>,
     end_v_valid: bool,
+    /// Buffers of the dynamic-size path.
+    dynamic: DynamicWork,
 }
 
 impl Integrator {
@@ -243,31 +230,20 @@ impl Integrator {
             step,
             base_substeps,
             newton: Vec::new(),
-            live: vec![0.0; 16 * d * d],
-            jac_inv: vec![0.0; 16 * d * d],
+            live: vec![0.0; 4 * d * d],
             live_valid: false,
-            jac: vec![0.0; 4 * d * d],
-            scratch: vec![0.0; 16 * d * d],
-            fd_base: vec![0.0; 2 * d],
-            fd_y: vec![0.0; 2 * d],
+            scratch: vec![0.0; 4 * d * d],
+            inv: vec![0.0; 4 * d * d],
             refreshed: 0,
             work: model.workspace(),
             y0: vec![0.0; 2 * d],
-            z: vec![0.0; 4 * d],
-            f: vec![0.0; 4 * d],
-            ys: vec![0.0; 2 * d],
-            res: vec![0.0; 4 * d],
-            dz: vec![0.0; 4 * d],
-            prev_z: vec![0.0; 4 * d],
-            prev_inc: vec![0.0; 2 * d],
             predictor_valid: false,
-            newton_v: Vec::new(),
-            live_v: vec![0.0; 4 * d * d],
             prev_v: vec![0.0; 2 * d],
             prev2_v: vec![0.0; 2 * d],
             prev2_valid: false,
             end_v: vec![0.0; d],
             end_v_valid: false,
+            dynamic: DynamicWork::new(d),
         };
         me.rebuild(model, forces)?;
         Ok(me)
@@ -285,21 +261,7 @@ impl Integrator {
         let d = model.dofs();
         assert_eq!(d, self.dofs, "model size changed; build a new Integrator");
         let (m0, k0) = model.linearised(0.0);
-        // Velocity damping matrix Dv: ṗ = … − Dv q̇.
-        let mut dv = DMatrix::<f64>::zeros(d, d);
-        let (c, bm) = (forces.joint, forces.motor);
-        dv[(0, 0)] = c + bm;
-        dv[(0, 1)] = -c;
-        dv[(1, 0)] = -c;
-        dv[(1, 1)] = c;
-        let n = d - 2;
-        if !forces.link.is_empty() {
-            for i in 0..n {
-                for j in 0..n {
-                    dv[(2 + i, 2 + j)] = forces.link[i * n + j];
-                }
-            }
-        }
+        let dv = velocity_damping(forces, d);
         let minv = m0
             .clone()
             .cholesky()
@@ -308,58 +270,27 @@ impl Integrator {
                 pivot: first_bad_pivot(&m0),
             })?
             .inverse();
-        self.newton_v.clear();
-        if velocity_form(d) {
-            // Velocity form at rest: P = I, C = Dv M0⁻¹, G = −K0 M0⁻¹.
-            let row_major = |m: &DMatrix<f64>| m.transpose().as_slice().to_vec();
-            let p = row_major(&DMatrix::<f64>::identity(d, d));
-            let c = row_major(&(&dv * &minv));
-            let g = row_major(&(-(&k0 * &minv)));
-            let s = 2 * d;
-            for level in 0..=RETRY_LEVELS {
-                let h = self.substep(level);
-                let mut it = vec![0.0; s * s];
-                velocity_iteration_matrix(d, h, &p, &c, &g, &mut it);
-                let mut inv = vec![0.0; s * s];
-                if invert_in_place(&mut it, &mut inv, s).is_err() {
-                    return Err(ModelError::NoConvergence {
-                        what: "Gauss-Legendre iteration matrix",
-                    });
-                }
-                let mut flat = vec![0.0; s * s];
-                for r in 0..s {
-                    for col in 0..s {
-                        flat[col * s + r] = inv[r * s + col];
-                    }
-                }
-                self.newton_v.push(flat);
-            }
-        }
-        // The (q, p) form: the other sizes' solver, formed for every size so that the two
-        // forms can be checked against each other.
-        let mut jac = DMatrix::<f64>::zeros(2 * d, 2 * d);
-        jac.view_mut((0, d), (d, d)).copy_from(&minv);
-        jac.view_mut((d, 0), (d, d)).copy_from(&(-&k0));
-        jac.view_mut((d, d), (d, d)).copy_from(&(-(&dv * &minv)));
+        // At rest: P = I, C = Dv M0⁻¹, G = −K0 M0⁻¹.
+        let row_major = |m: &DMatrix<f64>| m.transpose().as_slice().to_vec();
+        let p = row_major(&DMatrix::<f64>::identity(d, d));
+        let c = row_major(&(&dv * &minv));
+        let g = row_major(&(-(&k0 * &minv)));
+        let s = 2 * d;
         self.newton.clear();
         for level in 0..=RETRY_LEVELS {
             let h = self.substep(level);
-            let s = 2 * d;
-            let mut it = DMatrix::<f64>::identity(2 * s, 2 * s);
-            for i in 0..2 {
-                for j in 0..2 {
-                    let block = -h * A[i][j] * &jac;
-                    let mut v = it.view_mut((i * s, j * s), (s, s));
-                    v += block;
-                }
+            let mut it = vec![0.0; s * s];
+            velocity_iteration_matrix(d, h, &p, &c, &g, &mut it);
+            let mut inv = vec![0.0; s * s];
+            if invert_in_place(&mut it, &mut inv, s).is_err() {
+                return Err(ModelError::NoConvergence {
+                    what: "Gauss-Legendre iteration matrix",
+                });
             }
-            let inv = it.lu().try_inverse().ok_or(ModelError::NoConvergence {
-                what: "Gauss-Legendre iteration matrix",
-            })?;
-            let mut flat = vec![0.0; 4 * s * s];
-            for r in 0..2 * s {
-                for col in 0..2 * s {
-                    flat[col * 2 * s + r] = inv[(r, col)];
+            let mut flat = vec![0.0; s * s];
+            for r in 0..s {
+                for col in 0..s {
+                    flat[col * s + r] = inv[r * s + col];
                 }
             }
             self.newton.push(flat);
@@ -367,68 +298,6 @@ impl Integrator {
         self.predictor_valid = false;
         self.live_valid = false;
         Ok(())
-    }
-
-    /// Re-forms the level-0 iteration matrix from a finite-difference Jacobian at `y`
-    /// (allocation-free). Leaves the rest matrix in use if the state cannot be evaluated.
-    fn refresh_live(
-        &mut self,
-        model: &ReducedModel,
-        forces: &DampingForces,
-        y: &[f64],
-        torque: f64,
-    ) {
-        let d = self.dofs;
-        let s = 2 * d;
-        {
-            let (q, p) = y.split_at(d);
-            let (fq, fp) = self.fd_base.split_at_mut(d);
-            if model
-                .derivatives(q, p, torque, forces, fq, fp, &mut self.work)
-                .is_none()
-            {
-                self.live_valid = false;
-                return;
-            }
-        }
-        for j in 0..s {
-            self.fd_y.copy_from_slice(y);
-            let delta = 1e-7 * (1.0 + y[j].abs());
-            self.fd_y[j] += delta;
-            let (q, p) = self.fd_y.split_at(d);
-            let (fq, fp) = self.ys.split_at_mut(d);
-            if model
-                .derivatives(q, p, torque, forces, fq, fp, &mut self.work)
-                .is_none()
-            {
-                self.live_valid = false;
-                return;
-            }
-            for i in 0..s {
-                self.jac[i * s + j] = (self.ys[i] - self.fd_base[i]) / delta;
-            }
-        }
-        let h = self.substep(0);
-        let m = 2 * s;
-        for bi in 0..2 {
-            for bj in 0..2 {
-                for i in 0..s {
-                    for j in 0..s {
-                        let id = if bi == bj && i == j { 1.0 } else { 0.0 };
-                        self.scratch[(bi * s + i) * m + bj * s + j] =
-                            id - h * A[bi][bj] * self.jac[i * s + j];
-                    }
-                }
-            }
-        }
-        self.live_valid = invert_sized(&mut self.scratch, &mut self.jac_inv, m).is_ok();
-        if self.live_valid {
-            for r in 0..m {
-                for c in 0..m {
-                    self.live[c * m + r] = self.jac_inv[r * m + c];
-                }
-            }
-        }
     }
 
     /// The physics step `h` in s.
@@ -521,7 +390,7 @@ impl Integrator {
 
     /// One sub-step at retry `level`, on the fixed-size path for the compiled sizes (AVX2
     /// build when the CPU has it: the same source and bit-identical results, no fused
-    /// multiply-add), else on [`Integrator::substep_gl`].
+    /// multiply-add), else on [`Integrator::substep_dynamic`].
     #[inline]
     fn substep_any(
         &mut self,
@@ -568,400 +437,8 @@ impl Integrator {
             6 => self.substep_fixed::<6, 12, 4, 5>(model, forces, y, torque, level),
             8 => self.substep_fixed::<8, 16, 6, 7>(model, forces, y, torque, level),
             10 => self.substep_fixed::<10, 20, 8, 9>(model, forces, y, torque, level),
-            _ => self.substep_gl(model, forces, y, torque, level),
+            _ => self.substep_dynamic(model, forces, y, torque, level),
         }
-    }
-
-    /// One Gauss–Legendre sub-step for `D` degrees of freedom known at compile time
-    /// (`S = 2D` stage unknowns, `N = D − 2` flexible coordinates, `N1 = N + 1`), solved for
-    /// the stage velocities (see the module docs), on stack arrays with loops of fixed length.
-    #[inline(always)]
-    fn substep_fixed<const D: usize, const S: usize, const N: usize, const N1: usize>(
-        &mut self,
-        model: &ReducedModel,
-        forces: &DampingForces,
-        y: &mut [f64],
-        torque: f64,
-        level: usize,
-    ) -> Option<(f64, usize)> {
-        debug_assert!(D == self.dofs && S == 2 * D && N + 2 == D && N1 == N + 1);
-        let y: &mut [f64; S] = y.try_into().ok()?;
-        let h = self.substep(level);
-        let (a00, a01, a10, a11) = (h * A[0][0], h * A[0][1], h * A[1][0], h * A[1][1]);
-        let inv_jm = 1.0 / model.arm().motor_inertia;
-        let mut q0 = [0.0f64; D];
-        let mut p0 = [0.0f64; D];
-        q0.copy_from_slice(&y[..D]);
-        p0.copy_from_slice(&y[D..]);
-        let warm = self.predictor_valid && level == 0;
-        // q̇(y₀) is known at the start of a step (the previous step formed it).
-        let start_v = warm && self.end_v_valid;
-        self.end_v_valid = false;
-        // Stage velocities V = [V₁, V₂]: extrapolated by a cubic in t (error O(h⁴)) through
-        // q̇(y₀) and three of the previous two sub-steps' stages when q̇(y₀) is known, else
-        // through their four stages; from the previous one's stages (the derivative of its
-        // collocation polynomial, linear in t) if it is the only one, else both at q̇(y₀).
-        let mut v = [0.0f64; S];
-        if warm && self.prev2_valid {
-            let (older, prev) = (&self.prev2_v[..S], &self.prev_v[..S]);
-            let (weights, third, fourth) = if start_v {
-                (&ENDPOINT_CUBIC, &prev[D..], &self.end_v[..D])
-            } else {
-                (&CUBIC, &prev[..D], &prev[D..])
-            };
-            for (i, w) in weights.iter().enumerate() {
-                for j in 0..D {
-                    v[i * D + j] =
-                        w[0] * older[j] + w[1] * older[D + j] + w[2] * third[j] + w[3] * fourth[j];
-                }
-            }
-        } else if warm {
-            let prev = &self.prev_v[..S];
-            for i in 0..2 {
-                let w2 = (1.0 + C[i] - C[0]) / (C[1] - C[0]);
-                let w1 = 1.0 - w2;
-                for j in 0..D {
-                    v[i * D + j] = w1 * prev[j] + w2 * prev[D + j];
-                }
-            }
-        } else {
-            let fac = LdltFixed::<N1>::new(model.arm_mass_fixed::<N, N1>(&q0)).ok()?;
-            let mut v0 = p0;
-            v0[0] *= inv_jm;
-            fac.solve(&mut v0[1..]);
-            v[..D].copy_from_slice(&v0);
-            v[D..].copy_from_slice(&v0);
-        }
-        // Scale of each block of y₀ (angles, z, their momenta): the floor of the relative size
-        // of a stage error.
-        const BLOCKS: usize = 4;
-        let bounds = [(0, 2), (2, D), (D, D + 2), (D + 2, S)];
-        let mut y_scale = [f64::MIN_POSITIVE; BLOCKS];
-        for (b, &(lo, hi)) in bounds.iter().enumerate() {
-            for r in lo..hi {
-                y_scale[b] = max_finite(y_scale[b], y[r].abs());
-            }
-        }
-        let newton = if level == 0 && self.live_valid {
-            &self.live_v[..S * S]
-        } else {
-            &self.newton_v[level][..S * S]
-        };
-        let (cols, _) = newton.as_chunks::<S>();
-        // Forces at the last evaluated stages; each stage's mass matrix at the first
-        // (predicted) stage values, factored: what its corrections are scaled by.
-        let mut g = [0.0f64; S];
-        let mut facs = [LdltFixed::<N1> {
-            l: [[0.0; N1]; N1],
-            inv_d: [0.0; N1],
-        }; 2];
-        let mut diss = [0.0; 2];
-        let mut momentum_gap = [0.0f64; S];
-        let mut last_err = f64::INFINITY;
-        let mut converged = false;
-        let mut iterations = 0;
-        while iterations < MAX_ITERATIONS {
-            iterations += 1;
-            // Stage increments of q: Zᵢ = h Σⱼ aᵢⱼ Vⱼ.
-            let mut zq = [0.0f64; S];
-            for j in 0..D {
-                let (v0, v1) = (v[j], v[D + j]);
-                zq[j] = a00 * v0 + a01 * v1;
-                zq[D + j] = a10 * v0 + a11 * v1;
-            }
-            let mut mom = [0.0f64; S];
-            for i in 0..2 {
-                let mut qi = [0.0f64; D];
-                for j in 0..D {
-                    qi[j] = q0[j] + zq[i * D + j];
-                }
-                let (d, m) = model.momenta_forces_fixed::<N, N1>(
-                    &qi,
-                    &v[i * D..(i + 1) * D],
-                    torque,
-                    forces,
-                    &mut mom[i * D..(i + 1) * D],
-                    &mut g[i * D..(i + 1) * D],
-                );
-                diss[i] = d;
-                if iterations == 1 {
-                    facs[i] = LdltFixed::<N1>::new(m).ok()?;
-                }
-            }
-            // Rᵢ = M(Qᵢ)Vᵢ − p₀ − h Σⱼ aᵢⱼ g(Qⱼ, Vⱼ), and the momentum increments h Σⱼ aᵢⱼ gⱼ.
-            let mut res = [0.0f64; S];
-            let mut zp = [0.0f64; S];
-            let mut total = 0.0;
-            for j in 0..D {
-                let (g0, g1) = (g[j], g[D + j]);
-                zp[j] = a00 * g0 + a01 * g1;
-                zp[D + j] = a10 * g0 + a11 * g1;
-                res[j] = mom[j] - p0[j] - zp[j];
-                res[D + j] = mom[D + j] - p0[j] - zp[D + j];
-                total += res[j] + res[D + j];
-            }
-            if !total.is_finite() {
-                return None;
-            }
-            // ΔV = −(I ⊗ M⁻¹) N R: N R as a sum of the columns of N scaled by R (vectorises),
-            // then each stage's block through the mass factor.
-            let mut dv = [0.0f64; S];
-            for (col, &rc) in cols.iter().zip(&res) {
-                for r in 0..S {
-                    dv[r] -= rc * col[r];
-                }
-            }
-            // R + ΔW, ΔW = −N R the correction of the stage momenta: what they miss once
-            // corrected, to first order (for p₁ below).
-            for r in 0..S {
-                momentum_gap[r] = res[r] + dv[r];
-            }
-            for (stage, fac) in facs.iter().enumerate() {
-                let b = &mut dv[stage * D..(stage + 1) * D];
-                b[0] *= inv_jm;
-                fac.solve(&mut b[1..]);
-            }
-            // Block-wise relative size of the stage error: for q the correction of Zᵢ it
-            // makes, h Σⱼ aᵢⱼ ΔVⱼ; for p the residual (the stage momenta's disagreement).
-            // Row r of y first takes the larger of its two stages' (error, increment).
-            let mut row_err = [0.0f64; S];
-            let mut row_inc = [0.0f64; S];
-            let mut dv_sum = 0.0;
-            for j in 0..D {
-                let (d0, d1) = (dv[j], dv[D + j]);
-                dv_sum += d0 + d1;
-                let (e0, e1) = (a00 * d0 + a01 * d1, a10 * d0 + a11 * d1);
-                row_err[j] = max_finite(e0.abs(), e1.abs());
-                row_inc[j] = max_finite(zq[j].abs(), zq[D + j].abs());
-                row_err[D + j] = max_finite(res[j].abs(), res[D + j].abs());
-                row_inc[D + j] = max_finite(zp[j].abs(), zp[D + j].abs());
-            }
-            let mut err: f64 = 0.0;
-            for (b, &(lo, hi)) in bounds.iter().enumerate() {
-                let (mut num, mut den) = (0.0f64, y_scale[b]);
-                for r in lo..hi {
-                    num = max_finite(num, row_err[r]);
-                    den = max_finite(den, row_inc[r]);
-                }
-                err = max_finite(err, num / den);
-            }
-            if !(err.is_finite() && dv_sum.is_finite()) {
-                return None;
-            }
-            for r in 0..S {
-                v[r] += dv[r];
-            }
-
-            if stage_solve_converged(err, last_err, iterations) {
-                converged = true;
-                break;
-            }
-            last_err = err;
-        }
-        if !converged {
-            return None;
-        }
-        // q₁ = q₀ + h Σ bᵢ Vᵢ with the last correction applied, so that q₁ carries only the
-        // error that correction leaves. p₁ = p₀ + Σ dᵢ (Pᵢ − p₀), d = bᵀA⁻¹ = (−√3, √3), from
-        // the corrected stage momenta Pᵢ ≈ M(Qᵢ)Vᵢ + ΔWᵢ = p₀ + h Σⱼ aᵢⱼ gⱼ + Rᵢ + ΔWᵢ:
-        // h Σ bᵢ gᵢ at the last evaluated stages plus Σ dᵢ (Rᵢ + ΔWᵢ), so that p₁, too, misses
-        // only what the last correction leaves (the forces alone, evaluated before it, miss
-        // that correction times hJ). p_θm + p_θ changes by hτ − bm Δθm to round-off: the
-        // rest iteration matrix is exact on that linear row.
-        let half_h = 0.5 * h;
-        for j in 0..D {
-            y[j] += half_h * (v[j] + v[D + j]);
-            y[D + j] +=
-                half_h * (g[j] + g[D + j]) + SQRT3 * (momentum_gap[D + j] - momentum_gap[j]);
-        }
-        self.prev2_v[..S].copy_from_slice(&self.prev_v[..S]);
-        self.prev_v[..S].copy_from_slice(&v);
-        self.prev2_valid = warm;
-        self.predictor_valid = true;
-        if level == 0 && iterations > REFRESH_ITERATIONS {
-            self.refresh_live_v::<D, S, N, N1>(model, forces, y, torque, &facs[1]);
-            self.refreshed += 1;
-        }
-        Some((half_h * (diss[0] + diss[1]), iterations))
-    }
-
-    /// Re-forms the level-0 velocity-form iteration matrix at the state `y` (see the module
-    /// docs) from finite differences of the momenta and forces, scaled by the mass factor
-    /// `fac` the corrections will be scaled by; leaves the rest matrix in use if the state
-    /// cannot be evaluated.
-    #[inline(always)]
-    fn refresh_live_v<const D: usize, const S: usize, const N: usize, const N1: usize>(
-        &mut self,
-        model: &ReducedModel,
-        forces: &DampingForces,
-        y: &[f64; S],
-        torque: f64,
-        fac: &LdltFixed<N1>,
-    ) {
-        self.live_valid = false;
-        let inv_jm = 1.0 / model.arm().motor_inertia;
-        let mut q = [0.0f64; D];
-        let mut v = [0.0f64; D];
-        q.copy_from_slice(&y[..D]);
-        v.copy_from_slice(&y[D..]);
-        v[0] *= inv_jm;
-        fac.solve(&mut v[1..]);
-        let (mut mom, mut g) = ([0.0f64; D], [0.0f64; D]);
-        model.momenta_forces_fixed::<N, N1>(&q, &v, torque, forces, &mut mom, &mut g);
-        // ∂(M q̇, ṗ)/∂q and ∂ṗ/∂q̇ by columns, row-major D × D: Φq − gv and gq.
-        let mut phi_gv = [[0.0f64; D]; D];
-        let mut g_q = [[0.0f64; D]; D];
-        let (mut m1, mut g1) = ([0.0f64; D], [0.0f64; D]);
-        for j in 0..D {
-            let saved = q[j];
-            let delta = 1e-7 * (1.0 + saved.abs());
-            q[j] = saved + delta;
-            model.momenta_forces_fixed::<N, N1>(&q, &v, torque, forces, &mut m1, &mut g1);
-            q[j] = saved;
-            for i in 0..D {
-                phi_gv[i][j] = (m1[i] - mom[i]) / delta;
-                g_q[i][j] = (g1[i] - g[i]) / delta;
-            }
-            let saved = v[j];
-            let delta = 1e-7 * (1.0 + saved.abs());
-            v[j] = saved + delta;
-            model.momenta_forces_fixed::<N, N1>(&q, &v, torque, forces, &mut m1, &mut g1);
-            v[j] = saved;
-            for i in 0..D {
-                phi_gv[i][j] -= (g1[i] - g[i]) / delta;
-            }
-        }
-        // Right-multiplied by M⁻¹ (M symmetric: each row through the factor).
-        for row in phi_gv.iter_mut().chain(g_q.iter_mut()) {
-            row[0] *= inv_jm;
-            fac.solve(&mut row[1..]);
-        }
-        let mut identity = [[0.0f64; D]; D];
-        for (i, row) in identity.iter_mut().enumerate() {
-            row[i] = 1.0;
-        }
-        let h = self.substep(0);
-        let (flat, inv) = (&mut self.scratch[..S * S], &mut self.jac_inv[..S * S]);
-        velocity_iteration_matrix(
-            D,
-            h,
-            identity.as_flattened(),
-            phi_gv.as_flattened(),
-            g_q.as_flattened(),
-            flat,
-        );
-        if invert_fixed::<S>(flat, inv).is_ok() && inv.iter().all(|x| x.is_finite()) {
-            for r in 0..S {
-                for c in 0..S {
-                    self.live_v[c * S + r] = inv[r * S + c];
-                }
-            }
-            self.live_valid = true;
-        }
-    }
-
-    /// One Gauss–Legendre sub-step at retry `level`; returns the dissipated energy and the
-    /// iteration count, `None` on failure (then `y` is unchanged).
-    fn substep_gl(
-        &mut self,
-        model: &ReducedModel,
-        forces: &DampingForces,
-        y: &mut [f64],
-        torque: f64,
-        level: usize,
-    ) -> Option<(f64, usize)> {
-        let d = self.dofs;
-        let s = 2 * d;
-        let h = self.substep(level);
-        // Predictor.
-        if self.predictor_valid && level == 0 {
-            let (c1, c2) = (C[0], C[1]);
-            for i in 0..2 {
-                let sg = 1.0 + C[i];
-                let l1 = sg * (sg - c2) / (c1 * (c1 - c2));
-                let l2 = sg * (sg - c1) / (c2 * (c2 - c1));
-                for j in 0..s {
-                    self.z[i * s + j] =
-                        l1 * self.prev_z[j] + l2 * self.prev_z[s + j] - self.prev_inc[j];
-                }
-            }
-        } else {
-            self.z.iter_mut().for_each(|v| *v = 0.0);
-        }
-        let mut diss = [0.0; 2];
-        let mut last_err = f64::INFINITY;
-        let mut converged = false;
-        let mut iterations = 0;
-        while iterations < MAX_ITERATIONS {
-            iterations += 1;
-            for i in 0..2 {
-                for j in 0..s {
-                    self.ys[j] = y[j] + self.z[i * s + j];
-                }
-                let (q, p) = self.ys.split_at(d);
-                let (fq, fp) = self.f[i * s..(i + 1) * s].split_at_mut(d);
-                diss[i] = model
-                    .derivatives(q, p, torque, forces, fq, fp, &mut self.work)?
-                    .dissipated;
-            }
-            for i in 0..2 {
-                for j in 0..s {
-                    self.res[i * s + j] =
-                        -self.z[i * s + j] + h * (A[i][0] * self.f[j] + A[i][1] * self.f[s + j]);
-                }
-            }
-            let newton = if level == 0 && self.live_valid {
-                &self.live
-            } else {
-                &self.newton[level]
-            };
-            // dz = N res as a sum of the columns of N scaled by res (vectorises).
-            self.dz.iter_mut().for_each(|v| *v = 0.0);
-            for (col, &rc) in newton.chunks_exact(2 * s).zip(&self.res) {
-                for (o, a) in self.dz.iter_mut().zip(col) {
-                    *o += rc * a;
-                }
-            }
-            // Block-wise relative size of the correction: angles, z, their momenta.
-            let mut err: f64 = 0.0;
-            for (lo, hi) in [(0, 2), (2, d), (d, d + 2), (d + 2, s)] {
-                let (mut num, mut den) = (0.0f64, f64::MIN_POSITIVE);
-                for stage in 0..2 {
-                    for r in lo..hi {
-                        num = num.max(self.dz[stage * s + r].abs());
-                        den = den.max(y[r].abs()).max(self.z[stage * s + r].abs());
-                    }
-                }
-                err = err.max(num / den);
-            }
-            if !err.is_finite() {
-                return None;
-            }
-            for r in 0..2 * s {
-                self.z[r] += self.dz[r];
-            }
-            if stage_solve_converged(err, last_err, iterations) {
-                converged = true;
-                break;
-            }
-            last_err = err;
-        }
-        if !converged {
-            return None;
-        }
-        // y₁ = y₀ + h Σ bᵢ F(Yᵢ) (F at the last evaluated stages: keeps p_θm + p_θ exact).
-        for j in 0..s {
-            let inc = 0.5 * h * (self.f[j] + self.f[s + j]);
-            self.prev_inc[j] = inc;
-            y[j] += inc;
-        }
-        self.prev_z.copy_from_slice(&self.z);
-        self.predictor_valid = true;
-        if level == 0 && iterations > REFRESH_ITERATIONS {
-            self.refresh_live(model, forces, y, torque);
-            self.refreshed += 1;
-        }
-        Some((0.5 * h * (diss[0] + diss[1]), iterations))
     }
 }
 
@@ -987,6 +464,25 @@ fn velocity_iteration_matrix(d: usize, h: f64, p: &[f64], c: &[f64], g: &[f64], 
     }
 }
 
+/// The velocity damping matrix `Dv` of `forces` on `d` degrees of freedom: `ṗ = … − Dv q̇`.
+fn velocity_damping(forces: &DampingForces, d: usize) -> DMatrix<f64> {
+    let mut dv = DMatrix::<f64>::zeros(d, d);
+    let (c, bm) = (forces.joint, forces.motor);
+    dv[(0, 0)] = c + bm;
+    dv[(0, 1)] = -c;
+    dv[(1, 0)] = -c;
+    dv[(1, 1)] = c;
+    let n = d - 2;
+    if !forces.link.is_empty() {
+        for i in 0..n {
+            for j in 0..n {
+                dv[(2 + i, 2 + j)] = forces.link[i * n + j];
+            }
+        }
+    }
+    dv
+}
+
 /// The larger of `a` and `b`, one instruction: for the stage error measures, whose inputs
 /// are finite (the residual is checked before, the correction after).
 /// Unlike `f64::max` it does not skip a NaN in `b` (it returns it), nor propagate one in `a`.
@@ -1010,6 +506,7 @@ fn stage_solve_converged(err: f64, last_err: f64, iterations: usize) -> bool {
 
 #[cfg(test)]
 mod tests {
+    use super::state_form::StateForm;
     use super::*;
     use crate::model::{ArmParams, Damping};
 
@@ -1033,28 +530,40 @@ mod tests {
         (model, forces, integrator, y)
     }
 
+    /// The largest difference of `y` from `reference` over `range`, relative to the block's
+    /// largest entry in `reference`.
+    fn block_difference(y: &[f64], reference: &[f64], range: std::ops::Range<usize>) -> f64 {
+        let scale = reference[range.clone()]
+            .iter()
+            .fold(0.0f64, |m, v| m.max(v.abs()));
+        range
+            .map(|i| (y[i] - reference[i]).abs() / scale)
+            .fold(0.0f64, f64::max)
+    }
+
     #[test]
     fn velocity_form_is_the_same_method_as_the_state_form() {
-        // Both stage solves converge to the same Gauss–Legendre solution: from the same
-        // state, 50 steps of the two agree to the solves' accumulated round-off (measured
-        // 1e-12–1.5e-10 of each block; the largest at 8 modes, where the (q, p) form needs
-        // ~18 iterations and stops on its rounding-floor rule), far closer than the same
-        // steps taken at a quarter of the sub-step, which move the state by the scheme's
-        // truncation error (measured 1.8e-9–2.4e-7).
-        for modes in [2, 4, 6, 8] {
+        // The stage solves converge to the same Gauss–Legendre solution: from the same
+        // state, 50 steps of the integrator (the fixed-size path at 2, 4, 6, 8 modes, the
+        // dynamic one at 1, 3, 5), of the dynamic path on its own and of the (q, p) form
+        // agree to the solves' accumulated round-off, far closer than the same steps taken at
+        // a quarter of the sub-step, which move the state by the scheme's truncation error.
+        for modes in [2, 4, 6, 8, 1, 3, 5] {
             let (model, forces, mut fast, y0) = moving(modes);
-            let mut general = fast.clone();
             fast.invalidate_predictor();
-            general.invalidate_predictor();
+            let mut dynamic = fast.clone();
+            let h = fast.substep(0);
+            let mut state_form = StateForm::new(&model, &forces, h);
             let mut quarter =
                 Integrator::new(&model, &forces, 0.25e-3 / fast.base_substeps() as f64).unwrap();
-            let (mut ya, mut yb, mut yc) = (y0.clone(), y0.clone(), y0);
+            let (mut ya, mut yb, mut yc, mut yd) = (y0.clone(), y0.clone(), y0.clone(), y0);
             for k in 0..50 * fast.base_substeps() {
                 fast.substep_sized(&model, &forces, &mut ya, 0.5, 0)
                     .unwrap();
-                general
-                    .substep_gl(&model, &forces, &mut yb, 0.5, 0)
+                dynamic
+                    .substep_dynamic(&model, &forces, &mut yd, 0.5, 0)
                     .unwrap();
+                state_form.substep(&model, &forces, &mut yb, 0.5).unwrap();
                 for j in 0..4 {
                     quarter
                         .advance(&model, &forces, &mut yc, 0.5, (4 * k + j) as f64)
@@ -1063,22 +572,22 @@ mod tests {
             }
             let d = model.dofs();
             for (block, range) in [("q", 0..d), ("p", d..2 * d)] {
-                let scale = yb[range.clone()].iter().fold(0.0f64, |m, v| m.max(v.abs()));
-                let worst = |y: &[f64]| {
-                    range
-                        .clone()
-                        .map(|i| (y[i] - yb[i]).abs() / scale)
-                        .fold(0.0f64, f64::max)
-                };
-                let (forms, truncation) = (worst(&ya), worst(&yc));
+                let forms = block_difference(&ya, &yb, range.clone());
+                let paths = block_difference(&ya, &yd, range.clone());
+                let truncation = block_difference(&yc, &yb, range.clone());
                 eprintln!(
-                    "{modes} modes, {block}: forms differ by {forms:.1e}, a quarter sub-step \
-                     moves it by {truncation:.1e}"
+                    "{modes} modes, {block}: the (q, p) form differs by {forms:.1e}, the \
+                     dynamic path by {paths:.1e}, a quarter sub-step moves it by \
+                     {truncation:.1e}"
                 );
                 assert!(
                     forms <= 5e-10 && forms < 0.1 * truncation,
                     "{modes} modes, {block}: the forms differ by {forms:.1e} of the block, \
                      a quarter sub-step by {truncation:.1e}"
+                );
+                assert!(
+                    paths <= 5e-10 && paths < 0.1 * truncation,
+                    "{modes} modes, {block}: the paths differ by {paths:.1e} of the block"
                 );
             }
         }
