@@ -90,11 +90,11 @@ use nalgebra::DMatrix;
 
 use crate::model::ModelError;
 use crate::model::linalg::first_bad_pivot;
-use crate::model::reduced::{DampingForces, EvalWorkspace, ReducedModel};
-use dynamic::DynamicWork;
 use crate::model::linalg::invert_in_place;
 #[cfg(test)]
 use crate::model::linalg::invert_sized;
+use crate::model::reduced::{DampingForces, EvalWorkspace, ReducedModel};
+use dynamic::DynamicWork;
 
 /// `√3/6`.
 const SQRT3_6: f64 = 0.288_675_134_594_812_9;
