@@ -19,8 +19,7 @@
 //! The measured order is 4 (test `dynamics_integrator_order`).
 //!
 //! # Stage solve
-//! For the compiled sizes (2, 4, 6, 8 modes: 4, 6, 8, 10 degrees of freedom) the collocation
-//! equations are solved for the **stage velocities** `Vᵢ`, with `Qᵢ = q₀ + h Σⱼ aᵢⱼ Vⱼ` and
+//! The collocation equations are solved for the **stage velocities** `Vᵢ`, with `Qᵢ = q₀ + h Σⱼ aᵢⱼ Vⱼ` and
 //! the residual
 //! ```text
 //! Rᵢ(V) = M(Qᵢ) Vᵢ − p₀ − h Σⱼ aᵢⱼ g(Qⱼ, Vⱼ),     g(q, q̇) = ṗ = ∂T/∂q|_q̇ − ∂V/∂q + Q,
@@ -45,10 +44,11 @@
 //! change `h Σⱼ aᵢⱼ ΔVⱼ` the correction makes to the stage increments, for the momenta the
 //! residual `R`, the disagreement of the stage momenta.
 //!
-//! Other sizes (a custom basis, the full-FEM reference) solve the same equations for the
-//! stage increments of `(q, p)` with the iteration matrix `I − h (A ⊗ J₀)`, `J₀` the Jacobian
-//! of the linearisation at rest, the stages predicted by extrapolating the previous step's
-//! collocation polynomial (error `O(h³)`).
+//! Every size runs this scheme: the compiled sizes (2, 4, 6, 8 modes: 4, 6, 8, 10 degrees of
+//! freedom) on fixed-size arrays (`fixed.rs`), the others (a custom basis, the full-FEM
+//! reference) with the same predictor, iteration matrix, stopping rule and update on run-time
+//! sizes (`dynamic.rs`). The tests solve the same method in its `(q, p)` form (`state_form.rs`)
+//! and check both paths against it.
 //!
 //! Iterations stop at round-off: when the block-wise relative error is below 1e-13, or when
 //! the error it leaves, estimated from the observed linear contraction rate
@@ -67,17 +67,11 @@
 //! matrix is a fixed-size Gauss–Jordan elimination on whole rows. With AVX2 present those
 //! paths are compiled a second time for 4-wide vectors: the same source and the same order of
 //! every operation (no fused multiply-add), so the results are bit-identical with or without
-//! it. Measured at 4 modes in the bench state (free vibration at ≈ 8.6 rad/s): 3.2
-//! iterations per step (3.8 with the four-stage cubic predictor), no refresh in 1000 steps,
-//! contraction rate 0.001–0.007 (the `(q, p)` form before it: 6.3 iterations, 41 refreshes per
-//! 1000 steps, contraction 0.003 just after a refresh and 0.1 twenty steps later). With a
-//! Jacobian re-formed at every step (finite differences) the iterations drop only to 3.3, and
-//! with the exact Jacobian of each stage at its predicted value to 3.2: the rest matrix with
-//! per-stage mass scaling is near the best a simplified Newton iteration gets from this
-//! predictor. The solve stops once the error it leaves is below its tolerance, so the energy
-//! error it adds can grow like the number of steps times 1e-13: after 60 s of free motion
-//! at 9.3 rad/s, 3.3e-9 (1.5e-9 with a tolerance of 3e-14, the truncation error alone, at 3.6
-//! iterations per step). Step times are in `benches/step.rs`.
+//! it. At 4 modes in the bench state (free vibration at ≈ 8.6 rad/s) a step takes 3.2
+//! iterations with no refresh in 1000 steps (contraction rate 0.001–0.007). The solve stops
+//! once the error it leaves is below its tolerance, so the energy error it adds grows at most
+//! like the number of steps times 1e-13: 3.3e-9 after 60 s of free motion at 9.3 rad/s. Step
+//! times are in `benches/step.rs`.
 //!
 //! No allocation per step: every buffer is sized in [`Integrator::new`].
 
