@@ -85,7 +85,7 @@ fn main() -> Result<()> {
         .iter()
         .copied()
         .fold(0.0, f64::max);
-    // The integrator's own rule (src/model/integrator.rs): hω ≤ MAX_H_OMEGA on the top mode.
+    // The integrator's own rule (src/model/integrator/mod.rs): hω ≤ MAX_H_OMEGA on the top mode.
     let substeps = ((h * TAU * f_max / MAX_H_OMEGA).ceil() as usize).max(1);
     let mut q = Vec::with_capacity(SPIN_UP_STEPS + FREE_STEPS + 1);
     let mut qdot = Vec::with_capacity(SPIN_UP_STEPS + FREE_STEPS + 1);

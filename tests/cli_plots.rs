@@ -299,7 +299,7 @@ fn campbell_data_obeys_the_orderings_of_model_md_4_2() {
     for boundary in Boundary::ALL {
         let d = CampbellDiagram::compute(&arm, boundary, 150.0, 4, 20, 31).unwrap();
         assert_eq!(d.boundary, boundary);
-        // A valid arm never loses stability (modal.rs: G − Mw ⪰ 0 on clamped fields).
+        // A valid arm never loses stability (fem/modal.rs: G − Mw ⪰ 0 on clamped fields).
         assert!(d.stiffening.unstable.is_empty() && d.softening.unstable.is_empty());
         assert_eq!(d.stiffening.speeds_rad_s.len(), 31);
         assert_eq!(d.stiffening.speeds_rad_s[30], 150.0);
