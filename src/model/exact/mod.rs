@@ -63,9 +63,13 @@
 //! Mode shapes are the null vector of `H` (SVD) at each root, normalised to unit generalised
 //! mass `Jm Θm² + Jh Θ² + ∫ρu² ds + mp u(L)² + Jp u'(L)²` (MODEL.md §2 at `Ω = 0`).
 
+mod brent;
+
 use nalgebra::DMatrix;
 
+use crate::model::linalg::{lu_determinant, lu_solve4, negative_eigenvalues};
 use crate::model::{ArmParams, Boundary, Centrifugal, Method, ModelError, Spectrum};
+use brent::brent;
 
 /// Largest number of flexible modes [`exact_modes`] and [`exact_spectrum`] return.
 pub const MAX_EXACT_MODES: usize = 50;
@@ -451,7 +455,7 @@ impl Problem {
             return Ok(hi);
         }
         if flo.is_finite() && fhi.is_finite() && (flo < 0.0) != (fhi < 0.0) {
-            Ok(brent(f, lo, hi, flo, fhi))
+            Ok(brent(f, lo, hi, flo, fhi, ROOT_REL_TOL))
         } else {
             // No usable sign change (e.g. rounding right at the root): bisect on the count,
             // then accept the point only if the determinant really (nearly) vanishes there,
@@ -537,193 +541,6 @@ fn near_clamped_clamped_pole(lambda: f64) -> bool {
     [MEMBER_SPLIT * lambda, (1.0 - MEMBER_SPLIT) * lambda]
         .into_iter()
         .any(|z| z >= 4.0 && (1.0 / z.cosh() - z.cos()).abs() < 1e-10)
-}
-
-/// Solves `A X = B` for 4×4 `A`, `B` by LU with partial pivoting; `None` if singular.
-fn lu_solve4(mut a: [[f64; 4]; 4], mut b: [[f64; 4]; 4]) -> Option<[[f64; 4]; 4]> {
-    for c in 0..4 {
-        let p = (c..4).max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs()))?;
-        if a[p][c] == 0.0 || !a[p][c].is_finite() {
-            return None;
-        }
-        a.swap(c, p);
-        b.swap(c, p);
-        for r in c + 1..4 {
-            let f = a[r][c] / a[c][c];
-            for k in c..4 {
-                a[r][k] -= f * a[c][k];
-            }
-            for k in 0..4 {
-                b[r][k] -= f * b[c][k];
-            }
-        }
-    }
-    let mut x = [[0.0; 4]; 4];
-    for col in 0..4 {
-        for r in (0..4).rev() {
-            let mut s = b[r][col];
-            for k in r + 1..4 {
-                s -= a[r][k] * x[k][col];
-            }
-            x[r][col] = s / a[r][r];
-        }
-    }
-    Some(x)
-}
-
-/// Determinant of the top-left `n×n` block by LU with partial pivoting (destroys `h`).
-fn lu_determinant(h: &mut [[f64; 6]; 6], n: usize) -> f64 {
-    let mut det = 1.0;
-    for c in 0..n {
-        let mut p = c;
-        for r in c + 1..n {
-            if h[r][c].abs() > h[p][c].abs() {
-                p = r;
-            }
-        }
-        if h[p][c] == 0.0 {
-            return 0.0;
-        }
-        if p != c {
-            h.swap(c, p);
-            det = -det;
-        }
-        det *= h[c][c];
-        for r in c + 1..n {
-            let f = h[r][c] / h[c][c];
-            for k in c + 1..n {
-                h[r][k] -= f * h[c][k];
-            }
-        }
-    }
-    det
-}
-
-/// Number of negative eigenvalues of the symmetric top-left `n×n` block of `d` (destroyed):
-/// symmetric scaling (a congruence, so the inertia is kept) then cyclic Jacobi rotations
-/// until the Gershgorin discs separate from 0.
-fn negative_eigenvalues(d: &mut [[f64; 6]; 6], n: usize) -> usize {
-    let mut s = [1.0; 6];
-    for i in 0..n {
-        let m = d[i][..n].iter().fold(0.0_f64, |m, v| m.max(v.abs()));
-        if m > 0.0 {
-            s[i] = 1.0 / m.sqrt();
-        }
-    }
-    for i in 0..n {
-        for j in 0..n {
-            d[i][j] *= s[i] * s[j];
-        }
-    }
-    for _sweep in 0..50 {
-        // Stop as soon as no Gershgorin disc contains 0: the discs left of 0 then hold
-        // exactly the negative eigenvalues, so the diagonal signs give the inertia.
-        let mut separated = true;
-        let mut off = 0.0;
-        let mut total = 0.0;
-        for i in 0..n {
-            let mut radius = 0.0;
-            for j in 0..n {
-                let v = d[i][j] * d[i][j];
-                total += v;
-                if i != j {
-                    off += v;
-                    radius += d[i][j].abs();
-                }
-            }
-            separated &= d[i][i].abs() > radius;
-        }
-        if separated || off <= 1e-30 * total {
-            break;
-        }
-        for p in 0..n {
-            for q in p + 1..n {
-                if d[p][q] == 0.0 {
-                    continue;
-                }
-                let theta = (d[q][q] - d[p][p]) / (2.0 * d[p][q]);
-                let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
-                let t = if theta == 0.0 { 1.0 } else { t };
-                let c = 1.0 / (t * t + 1.0).sqrt();
-                let sn = t * c;
-                for k in 0..n {
-                    let (dkp, dkq) = (d[k][p], d[k][q]);
-                    d[k][p] = c * dkp - sn * dkq;
-                    d[k][q] = sn * dkp + c * dkq;
-                }
-                for k in 0..n {
-                    let (dpk, dqk) = (d[p][k], d[q][k]);
-                    d[p][k] = c * dpk - sn * dqk;
-                    d[q][k] = sn * dpk + c * dqk;
-                }
-            }
-        }
-    }
-    (0..n).filter(|&i| d[i][i] < 0.0).count()
-}
-
-/// Brent's root finder on `[a, b]` with `f(a)`, `f(b)` of opposite sign (Brent, Algorithms
-/// for Minimization without Derivatives, 1973, ch. 4 `zero`), to `ROOT_REL_TOL` relative.
-fn brent(f: impl Fn(f64) -> f64, a: f64, b: f64, fa: f64, fb: f64) -> f64 {
-    let (mut a, mut b, mut fa, mut fb) = (a, b, fa, fb);
-    let mut c = a;
-    let mut fc = fa;
-    let mut d = b - a;
-    let mut e = d;
-    for _ in 0..200 {
-        if (fb > 0.0) == (fc > 0.0) {
-            c = a;
-            fc = fa;
-            d = b - a;
-            e = d;
-        }
-        if fc.abs() < fb.abs() {
-            a = b;
-            b = c;
-            c = a;
-            fa = fb;
-            fb = fc;
-            fc = fa;
-        }
-        let tol = 2.0 * f64::EPSILON * b.abs() + 0.5 * ROOT_REL_TOL * b.abs();
-        let m = 0.5 * (c - b);
-        if m.abs() <= tol || fb == 0.0 {
-            return b;
-        }
-        if e.abs() < tol || fa.abs() <= fb.abs() {
-            d = m;
-            e = m;
-        } else {
-            let s = fb / fa;
-            let (mut p, mut q);
-            if a == c {
-                p = 2.0 * m * s;
-                q = 1.0 - s;
-            } else {
-                let qq = fa / fc;
-                let r = fb / fc;
-                p = s * (2.0 * m * qq * (qq - r) - (b - a) * (r - 1.0));
-                q = (qq - 1.0) * (r - 1.0) * (s - 1.0);
-            }
-            if p > 0.0 {
-                q = -q;
-            } else {
-                p = -p;
-            }
-            if 2.0 * p < (3.0 * m * q - (tol * q).abs()).min((e * q).abs()) {
-                e = d;
-                d = p / q;
-            } else {
-                d = m;
-                e = m;
-            }
-        }
-        a = b;
-        fa = fb;
-        b += if d.abs() > tol { d } else { tol.copysign(m) };
-        fb = f(b);
-    }
-    b
 }
 
 /// One exact natural mode of the non-rotating arm (MODEL.md §4.1), mass-normalised.
