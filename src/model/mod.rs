@@ -10,6 +10,7 @@ mod integrator;
 mod linalg;
 mod params;
 mod reduced;
+mod sensors;
 mod servo;
 mod spectrum;
 #[doc(hidden)]
@@ -29,6 +30,7 @@ pub use params::{
     ServoGains,
 };
 pub use reduced::{DampingForces, EvalWorkspace, ModalTensors, ReducedModel, TipState};
+pub use sensors::{Readings, Sensor, SensorSpec, SensorSuite};
 pub use servo::SpeedServo;
 pub use spectrum::{Method, Spectrum};
 pub use twin::{Balance, Command, Outputs, Twin, TwinSettings};

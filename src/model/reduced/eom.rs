@@ -5,6 +5,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::*;
+use crate::model::linalg::first_bad_pivot;
 
 impl ReducedModel {
     /// Fills `R_ijk = Σ_l Q4_ijkl z_l` and `Sz_kj = Σ_m S_kjm z_m`, then the arm mass matrix
@@ -453,5 +454,53 @@ impl ReducedModel {
             }
         }
         (m, k)
+    }
+
+    /// Generalised accelerations `q̈` in the state `(q, q̇)` under `torque` (N·m, on `θm`) and
+    /// the dissipative `forces`: `M(q) q̈ = ṗ − Ṁ q̇`, with `ṗ` the equations of motion's and
+    /// `Ṁ q̇ = ∂(M(q) v)/∂q · q̇ |_{v = q̇}` by a central difference along `q̇` (relative error
+    /// ~1e-10). Allocates; meant for sensor models and tests, not for the stepping loop.
+    ///
+    /// # Errors
+    /// [`ModelError::NotPositiveDefinite`] if the state is not finite.
+    pub fn accelerations(
+        &self,
+        q: &[f64],
+        qdot: &[f64],
+        torque: f64,
+        forces: &DampingForces,
+    ) -> Result<Vec<f64>, ModelError> {
+        let d = self.dofs();
+        let mut work = self.workspace();
+        let (mut p, mut pdot) = (vec![0.0; d], vec![0.0; d]);
+        self.momenta_forces(q, qdot, torque, forces, &mut p, &mut pdot, &mut work);
+        let speed = qdot.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+        let mut rhs = DVector::from_column_slice(&pdot);
+        if speed > 0.0 {
+            let eps = 1e-5 / speed;
+            let shifted = |sign: f64| -> Vec<f64> {
+                let qs: Vec<f64> = q
+                    .iter()
+                    .zip(qdot)
+                    .map(|(a, v)| a + sign * eps * v)
+                    .collect();
+                let mut ps = vec![0.0; d];
+                self.momenta(&qs, qdot, &mut ps);
+                ps
+            };
+            let (plus, minus) = (shifted(1.0), shifted(-1.0));
+            for i in 0..d {
+                rhs[i] -= (plus[i] - minus[i]) / (2.0 * eps);
+            }
+        }
+        let m = self.mass_matrix(q);
+        let chol = m
+            .clone()
+            .cholesky()
+            .ok_or(ModelError::NotPositiveDefinite {
+                what: "mass matrix of the sensed state",
+                pivot: first_bad_pivot(&m),
+            })?;
+        Ok(chol.solve(&rhs).as_slice().to_vec())
     }
 }

@@ -25,6 +25,23 @@ impl ReducedModel {
         (w, ws)
     }
 
+    /// Curvature `w''(s)` at arc length `s ∈ [0, L]` for coordinates `z`.
+    pub(crate) fn curvature_at(&self, z: &[f64], s: f64) -> f64 {
+        let n = self.n;
+        let le = self.arm.link_length / self.elements as f64;
+        let e = ((s / le).floor() as usize).min(self.elements - 1);
+        let xi = ((s - e as f64 * le) / le).clamp(0.0, 1.0);
+        let sv = HermiteElement::new(le).shape(xi);
+        let mut curvature = 0.0;
+        for (a, dof) in element_dofs(e).into_iter().enumerate() {
+            if let Some(gd) = dof {
+                let eta: f64 = (0..n).map(|i| self.basis[gd * n + i] * z[i]).sum();
+                curvature += sv.d2[a] * eta;
+            }
+        }
+        curvature
+    }
+
     /// Tip kinematics for state `q` and rates `q̇`.
     pub fn tip(&self, q: &[f64], qdot: &[f64]) -> TipState {
         let n = self.n;
@@ -82,5 +99,46 @@ impl ReducedModel {
     /// Beam-field value `w(s)` at `s` for coordinates `z` (deflection only).
     pub(crate) fn field_at(&self, z: &[f64], s: f64) -> f64 {
         self.shape_at(z, s).0
+    }
+
+    /// Root bending moment `M0 = EI ψ''(0)ᵀ z` in N·m for modal coordinates `z`.
+    pub fn root_moment(&self, z: &[f64]) -> f64 {
+        self.arm.flexural_rigidity * self.curvature_at(z, 0.0)
+    }
+
+    /// Specific force at the tip in the state `(q, q̇)` with accelerations `q̈` (from
+    /// [`ReducedModel::accelerations`]), in m/s², in the frame turned by `θ + w'(L)`: `[0]`
+    /// along the deformed link's tangent, `[1]` normal to it (MODEL.md §7).
+    ///
+    /// With `p = (x, y) = (R + L − u(L), w(L))` in the hub frame the tip's inertial
+    /// acceleration in hub-frame components is
+    /// `(ẍ − 2θ̇ẏ − θ̈y − θ̇²x, ÿ + 2θ̇ẋ + θ̈x − θ̇²y)`, then turned by `−w'(L)` into the tip
+    /// frame (MODEL.md §7).
+    pub fn tip_specific_force(&self, q: &[f64], qdot: &[f64], qddot: &[f64]) -> [f64; 2] {
+        let n = self.n;
+        let (z, zd, zdd) = (&q[2..2 + n], &qdot[2..2 + n], &qddot[2..2 + n]);
+        // u(L) = ½ zᵀA z, u̇ = zᵀA ż, ü = żᵀA ż + zᵀA z̈ (A = A(L) symmetric).
+        let a_times = |v: &[f64]| -> Vec<f64> {
+            (0..n)
+                .map(|i| dot(&self.tip_a[i * n..(i + 1) * n], v))
+                .collect()
+        };
+        let (az, azd) = (a_times(z), a_times(zd));
+        let u = 0.5 * dot(z, &az);
+        let u_dot = dot(&az, zd);
+        let u_ddot = dot(zd, &azd) + dot(&az, zdd);
+        let arm = &self.arm;
+        let x = arm.hub_radius + arm.link_length - u;
+        let (xd, xdd) = (-u_dot, -u_ddot);
+        let (y, yd, ydd) = (
+            dot(&self.tip_w, z),
+            dot(&self.tip_w, zd),
+            dot(&self.tip_w, zdd),
+        );
+        let (w, wdd) = (qdot[1], qddot[1]);
+        let ax = xdd - 2.0 * w * yd - wdd * y - w * w * x;
+        let ay = ydd + 2.0 * w * xd + wdd * x - w * w * y;
+        let (sn, cs) = dot(&self.tip_slope, z).sin_cos();
+        [cs * ax + sn * ay, -sn * ax + cs * ay]
     }
 }
