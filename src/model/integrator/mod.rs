@@ -498,6 +498,71 @@ fn stage_solve_converged(err: f64, last_err: f64, iterations: usize) -> bool {
         || (iterations >= 3 && err >= 0.5 * last_err && err < 1e-8)
 }
 
+/// Blocks of the rows of `y` whose stage errors are measured relative to each other: the
+/// angles `θm, θ`, the deflections `z`, and their momenta.
+const BLOCKS: usize = 4;
+
+/// The row ranges of the [`BLOCKS`] blocks of `y` for `d` degrees of freedom.
+#[inline(always)]
+fn blocks(d: usize) -> [(usize, usize); BLOCKS] {
+    [(0, 2), (2, d), (d, d + 2), (d + 2, 2 * d)]
+}
+
+/// What the stage solve of one sub-step is formed from: its size, the Butcher matrix scaled
+/// by it, the torque, the retry level, how the stages are predicted, and the scale of each
+/// block of `y₀`.
+#[derive(Debug, Clone, Copy)]
+struct Substep {
+    /// The sub-step size `h`.
+    h: f64,
+    /// `h aᵢⱼ`.
+    a00: f64,
+    a01: f64,
+    a10: f64,
+    a11: f64,
+    /// `1 / Jm`.
+    inv_jm: f64,
+    torque: f64,
+    level: usize,
+    /// The stages are extrapolated from the previous sub-steps' (level 0, after a sub-step).
+    warm: bool,
+    /// `q̇(y₀)` is known (the previous step formed it) and joins the extrapolation.
+    start_v: bool,
+    /// Scale of each block of `y₀`: the floor of the relative size of a stage error.
+    y_scale: [f64; BLOCKS],
+}
+
+impl Integrator {
+    /// The [`Substep`] at retry `level` from a state with the block scales `y_scale`; `q̇(y₀)`
+    /// from the previous step serves this sub-step only.
+    #[inline(always)]
+    fn start_substep(
+        &mut self,
+        model: &ReducedModel,
+        torque: f64,
+        level: usize,
+        y_scale: [f64; BLOCKS],
+    ) -> Substep {
+        let h = self.substep(level);
+        let warm = self.predictor_valid && level == 0;
+        let start_v = warm && self.end_v_valid;
+        self.end_v_valid = false;
+        Substep {
+            h,
+            a00: h * A[0][0],
+            a01: h * A[0][1],
+            a10: h * A[1][0],
+            a11: h * A[1][1],
+            inv_jm: 1.0 / model.arm().motor_inertia,
+            torque,
+            level,
+            warm,
+            start_v,
+            y_scale,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::state_form::StateForm;
