@@ -19,7 +19,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::IdentifyError;
-use super::lm::{LeastSquares, LmOptions, LmStatus, minimise};
+use super::lm::{LeastSquares, LmOptions, LmOutcome, LmStatus, minimise};
 use super::params::{Parameter, Scaling};
 use super::record::{Output, Record};
 use super::simulate::{InitialState, Prediction, Simulator};
@@ -301,6 +301,79 @@ pub fn fit(
     options: &FitOptions,
 ) -> Result<Fit, IdentifyError> {
     record.validate(&|k, t| format!("sample {k} (t = {t} s)"))?;
+    let params = chosen_parameters(base, options)?;
+    let unknowns = params.len() + if options.fit_initial_state { 4 } else { 1 };
+    check_data(record, options, params.len(), unknowns)?;
+    let start = Start::new(&params, base, options.fit_initial_state);
+    let mut sim = Simulator::new(record);
+    let horizons = stage_horizons(record, base, &mut sim)?;
+    let given: Vec<Option<f64>> = record
+        .outputs
+        .iter()
+        .map(|(o, _)| options.noise.iter().find(|(g, _)| g == o).map(|(_, s)| *s))
+        .collect();
+    let mut problem = Problem {
+        sim,
+        record,
+        base: *base,
+        params: params.clone(),
+        scalings: start.scalings.clone(),
+        fit_init: options.fit_initial_state,
+        horizon: horizons[0],
+        sigma: vec![1.0; record.outputs.len()],
+        pred: Prediction::default(),
+        pred_at: None,
+        fd_pred: Prediction::default(),
+        plus: DVector::zeros(0),
+        minus: DVector::zeros(0),
+    };
+    debug_assert_eq!(problem.unknowns(), unknowns);
+    let mut x = start.x.clone();
+    problem.predict(&x)?;
+    problem.reweight(&given);
+    let (out, iterations) = run_stages(&mut problem, &horizons, &start, &given, options, &mut x)?;
+    let (cov, s2) = covariance(&mut problem, &x)?;
+    let se = standard_errors(&cov, &start.scalings, &x);
+    let (settings, initial) = problem.decode(&x);
+    let n = params.len();
+    let parameters = parameter_estimates(&params, &settings, base, &start, &x, &cov, &se);
+    let initial_state = initial_estimates(&initial, &se[n..], options.fit_initial_state);
+    let correlation = (0..n)
+        .map(|i| {
+            (0..n)
+                .map(|j| if i == j { 1.0 } else { correlation(&cov, i, j) })
+                .collect()
+        })
+        .collect();
+    let rms = residual_rms(record, &problem.pred);
+    Ok(Fit {
+        parameters,
+        initial_state,
+        correlation,
+        residual_rms: record.outputs.iter().map(|(o, _)| *o).zip(rms).collect(),
+        noise: record
+            .outputs
+            .iter()
+            .enumerate()
+            .map(|(i, (o, _))| (*o, problem.sigma[i], given[i].is_none()))
+            .collect(),
+        iterations,
+        converged: out.status.converged(),
+        status: out.status,
+        horizons,
+        settings,
+        initial,
+        prediction: problem.pred.clone(),
+        reduced_chi_square: s2,
+    })
+}
+
+/// The parameters named in `options`, each once, with start values in `base` inside their
+/// ranges.
+fn chosen_parameters(
+    base: &TwinSettings,
+    options: &FitOptions,
+) -> Result<Vec<&'static Parameter>, IdentifyError> {
     if options.parameters.is_empty() {
         return Err(IdentifyError::NoParameters);
     }
@@ -324,7 +397,17 @@ pub fn fit(
             });
         }
     }
-    let unknowns = params.len() + if options.fit_initial_state { 4 } else { 1 };
+    Ok(params)
+}
+
+/// That `record` has [`SAMPLES_PER_UNKNOWN`] measured values per estimated quantity
+/// (`unknowns`, of which `n_params` parameters) and that the given noise levels are usable.
+fn check_data(
+    record: &Record,
+    options: &FitOptions,
+    n_params: usize,
+    unknowns: usize,
+) -> Result<(), IdentifyError> {
     let needed = SAMPLES_PER_UNKNOWN * unknowns;
     if record.measurements() < needed {
         let columns: Vec<&str> = record.outputs.iter().map(|(o, _)| o.column()).collect();
@@ -337,7 +420,7 @@ pub fn fit(
                  quantity)",
                 record.measurements(),
                 unknowns,
-                params.len()
+                n_params
             ),
         ));
     }
@@ -350,32 +433,59 @@ pub fn fit(
             ));
         }
     }
-    let scalings: Vec<Scaling> = params.iter().map(|p| p.scaling(p.get(base))).collect();
-    let mut x: Vec<f64> = params
-        .iter()
-        .zip(&scalings)
-        .map(|(p, s)| s.to_x(p.get(base)))
-        .collect();
-    x.push(0.0);
-    if options.fit_initial_state {
-        x.extend([0.0; 3]);
-    }
-    let mut lower = Vec::with_capacity(x.len());
-    let mut upper = Vec::with_capacity(x.len());
-    for (p, s) in params.iter().zip(&scalings) {
-        let (lo, hi, _) = p.bounds();
-        let (a, b) = s.x_bounds(lo, hi);
-        lower.push(a);
-        upper.push(b);
-    }
-    for _ in params.len()..x.len() {
-        lower.push(f64::NEG_INFINITY);
-        upper.push(f64::INFINITY);
-    }
+    Ok(())
+}
 
-    // Horizons: three periods of the lowest flexible mode after the torque first moves, then
-    // growing to the whole record.
-    let mut sim = Simulator::new(record);
+/// The scaled coordinates of the fit: each parameter's scaling, the start point (the start
+/// values, the initial state at rest) and the bounds (the parameters' ranges; the initial
+/// state is free).
+struct Start {
+    scalings: Vec<Scaling>,
+    x: Vec<f64>,
+    lower: Vec<f64>,
+    upper: Vec<f64>,
+}
+
+impl Start {
+    fn new(params: &[&'static Parameter], base: &TwinSettings, fit_init: bool) -> Self {
+        let scalings: Vec<Scaling> = params.iter().map(|p| p.scaling(p.get(base))).collect();
+        let mut x: Vec<f64> = params
+            .iter()
+            .zip(&scalings)
+            .map(|(p, s)| s.to_x(p.get(base)))
+            .collect();
+        x.push(0.0);
+        if fit_init {
+            x.extend([0.0; 3]);
+        }
+        let mut lower = Vec::with_capacity(x.len());
+        let mut upper = Vec::with_capacity(x.len());
+        for (p, s) in params.iter().zip(&scalings) {
+            let (lo, hi, _) = p.bounds();
+            let (a, b) = s.x_bounds(lo, hi);
+            lower.push(a);
+            upper.push(b);
+        }
+        for _ in params.len()..x.len() {
+            lower.push(f64::NEG_INFINITY);
+            upper.push(f64::INFINITY);
+        }
+        Self {
+            scalings,
+            x,
+            lower,
+            upper,
+        }
+    }
+}
+
+/// The horizons of the stages, s after the first sample: three periods of the start model's
+/// lowest flexible mode after the torque first moves, then growing to the whole record.
+fn stage_horizons(
+    record: &Record,
+    base: &TwinSettings,
+    sim: &mut Simulator<'_>,
+) -> Result<Vec<f64>, IdentifyError> {
     let t0 = sim.start_time();
     let total = record.end_time() - t0;
     let f1 = sim
@@ -398,45 +508,39 @@ pub fn fit(
         h = (first_torque - t0) + (h - (first_torque - t0)) * HORIZON_GROWTH;
     }
     horizons.push(total);
+    Ok(horizons)
+}
 
-    let given: Vec<Option<f64>> = record
-        .outputs
-        .iter()
-        .map(|(o, _)| options.noise.iter().find(|(g, _)| g == o).map(|(_, s)| *s))
-        .collect();
-    let mut problem = Problem {
-        sim,
-        record,
-        base: *base,
-        params: params.clone(),
-        scalings: scalings.clone(),
-        fit_init: options.fit_initial_state,
-        horizon: horizons[0],
-        sigma: vec![1.0; record.outputs.len()],
-        pred: Prediction::default(),
-        pred_at: None,
-        fd_pred: Prediction::default(),
-        plus: DVector::zeros(0),
-        minus: DVector::zeros(0),
-    };
-    debug_assert_eq!(problem.unknowns(), unknowns);
-    problem.predict(&x)?;
-    let update_sigma = |problem: &mut Problem<'_>| -> f64 {
-        let rms = residual_rms(record, &problem.pred);
+impl Problem<'_> {
+    /// Sets the noise of each output to the given one, or else to the RMS residual of
+    /// `pred` (floored); returns the largest relative change of an estimated one.
+    fn reweight(&mut self, given: &[Option<f64>]) -> f64 {
+        let rms = residual_rms(self.record, &self.pred);
         let mut change = 0.0f64;
         for i in 0..rms.len() {
             if let Some(s) = given[i] {
-                problem.sigma[i] = s;
+                self.sigma[i] = s;
             } else {
-                let s = floor_sigma(rms[i], &record.outputs[i].1.value);
-                change = change.max((s / problem.sigma[i] - 1.0).abs());
-                problem.sigma[i] = s;
+                let s = floor_sigma(rms[i], &self.record.outputs[i].1.value);
+                change = change.max((s / self.sigma[i] - 1.0).abs());
+                self.sigma[i] = s;
             }
         }
         change
-    };
-    update_sigma(&mut problem);
+    }
+}
 
+/// Minimises over each horizon in turn from `x`, leaving the optimum in `x` and `pred` and
+/// the noise re-estimated there; the final stage is repeated until the noise estimates
+/// settle. Returns the last outcome and the iterations over all stages.
+fn run_stages(
+    problem: &mut Problem<'_>,
+    horizons: &[f64],
+    start: &Start,
+    given: &[Option<f64>],
+    options: &FitOptions,
+    x: &mut Vec<f64>,
+) -> Result<(LmOutcome, usize), IdentifyError> {
     let mut iterations = 0;
     let last = horizons.len() - 1;
     let mut outcome = None;
@@ -462,23 +566,28 @@ pub fn fit(
         };
         let reps = if final_stage { REWEIGHTS } else { 1 };
         for _ in 0..reps {
-            let out = minimise(&mut problem, &x, &lower, &upper, &opts)?;
+            let out = minimise(problem, x, &start.lower, &start.upper, &opts)?;
             iterations += out.iterations;
             x.clone_from(&out.x);
-            problem.predict(&x)?;
-            let change = update_sigma(&mut problem);
+            problem.predict(x)?;
+            let change = problem.reweight(given);
             outcome = Some(out);
             if change < REWEIGHT_TOL {
                 break;
             }
         }
     }
-    let out = outcome.expect("at least one stage ran");
-    // Residuals and Jacobian with the final weights.
+    Ok((outcome.expect("at least one stage ran"), iterations))
+}
+
+/// The covariance `s² (JrᵀJr)⁻¹` of the estimates in the scaled coordinates at the optimum
+/// `x` (infinite if `JrᵀJr` is singular) and `s² = J / (N − n)`, from the residuals and
+/// Jacobian with the final weights.
+fn covariance(problem: &mut Problem<'_>, x: &[f64]) -> Result<(DMatrix<f64>, f64), IdentifyError> {
     let mut r = DVector::zeros(0);
-    problem.residuals(&x, &mut r)?;
+    problem.residuals(x, &mut r)?;
     let mut jac = DMatrix::zeros(r.len(), x.len());
-    problem.jacobian(&x, &r, &mut jac)?;
+    problem.jacobian(x, &r, &mut jac)?;
     let cost = r.norm_squared();
     let dof = (r.len() as f64 - x.len() as f64).max(1.0);
     let s2 = cost / dof;
@@ -487,8 +596,13 @@ pub fn fit(
         .cholesky()
         .map(|c| c.inverse() * s2)
         .unwrap_or_else(|| DMatrix::from_element(x.len(), x.len(), f64::INFINITY));
+    Ok((cov, s2))
+}
 
-    let n = params.len();
+/// The standard errors of the unknowns at `x` in their own units (the twist in rad, the
+/// coordinate `x` of it in mrad), from the covariance `cov` in the scaled coordinates.
+fn standard_errors(cov: &DMatrix<f64>, scalings: &[Scaling], x: &[f64]) -> Vec<f64> {
+    let n = scalings.len();
     let dp: Vec<f64> = (0..x.len())
         .map(|i| {
             if i < n {
@@ -500,14 +614,31 @@ pub fn fit(
             }
         })
         .collect();
-    let se: Vec<f64> = (0..x.len())
+    (0..x.len())
         .map(|i| dp[i].abs() * cov[(i, i)].max(0.0).sqrt())
-        .collect();
-    let corr = |i: usize, j: usize| cov[(i, j)] / (cov[(i, i)] * cov[(j, j)]).sqrt();
-    let (settings, initial) = problem.decode(&x);
-    let mut estimates = Vec::with_capacity(n);
+        .collect()
+}
+
+/// The correlation of unknowns `i` and `j` from the covariance `cov`.
+fn correlation(cov: &DMatrix<f64>, i: usize, j: usize) -> f64 {
+    cov[(i, j)] / (cov[(i, i)] * cov[(j, j)]).sqrt()
+}
+
+/// The estimates of `params` at the optimum `x` (`settings` decoded from it) with their
+/// standard errors `se`, flagged where the data cannot tell them apart: undetermined, a
+/// large relative error, a high correlation with another parameter, at a bound.
+fn parameter_estimates(
+    params: &[&'static Parameter],
+    settings: &TwinSettings,
+    base: &TwinSettings,
+    start: &Start,
+    x: &[f64],
+    cov: &DMatrix<f64>,
+    se: &[f64],
+) -> Vec<Estimate> {
+    let mut estimates = Vec::with_capacity(params.len());
     for (i, p) in params.iter().enumerate() {
-        let value = p.get(&settings);
+        let value = p.get(settings);
         let mut flags = Vec::new();
         if !se[i].is_finite() {
             flags.push("not determined by the data (singular information matrix)".to_string());
@@ -518,12 +649,12 @@ pub fn fit(
             ));
         }
         for (j, q) in params.iter().enumerate() {
-            let c = corr(i, j);
+            let c = correlation(cov, i, j);
             if j != i && c.abs() > CORRELATION_FLAG {
                 flags.push(format!("correlation {c:+.3} with {}", q.name));
             }
         }
-        if x[i] <= lower[i] || x[i] >= upper[i] {
+        if x[i] <= start.lower[i] || x[i] >= start.upper[i] {
             flags.push("at the bound of its range".to_string());
         }
         estimates.push(Estimate {
@@ -534,14 +665,20 @@ pub fn fit(
             flags,
         });
     }
+    estimates
+}
+
+/// The initial-state estimates of `initial` with their standard errors `se` (the angle's,
+/// then with `fit_init` the twist's and both speeds').
+fn initial_estimates(initial: &InitialState, se: &[f64], fit_init: bool) -> Vec<Estimate> {
     let mut init_est = vec![Estimate {
         name: "initial.angle".into(),
         value: initial.angle,
-        std_error: se[n],
+        std_error: se[0],
         initial: 0.0,
         flags: Vec::new(),
     }];
-    if options.fit_initial_state {
+    if fit_init {
         for (k, (name, v)) in [
             ("initial.twist", initial.twist),
             ("initial.motor_speed", initial.motor_speed),
@@ -553,38 +690,11 @@ pub fn fit(
             init_est.push(Estimate {
                 name: name.into(),
                 value: v,
-                std_error: se[n + 1 + k],
+                std_error: se[1 + k],
                 initial: 0.0,
                 flags: Vec::new(),
             });
         }
     }
-    let correlation = (0..n)
-        .map(|i| {
-            (0..n)
-                .map(|j| if i == j { 1.0 } else { corr(i, j) })
-                .collect()
-        })
-        .collect();
-    let rms = residual_rms(record, &problem.pred);
-    Ok(Fit {
-        parameters: estimates,
-        initial_state: init_est,
-        correlation,
-        residual_rms: record.outputs.iter().map(|(o, _)| *o).zip(rms).collect(),
-        noise: record
-            .outputs
-            .iter()
-            .enumerate()
-            .map(|(i, (o, _))| (*o, problem.sigma[i], given[i].is_none()))
-            .collect(),
-        iterations,
-        converged: out.status.converged(),
-        status: out.status,
-        horizons,
-        settings,
-        initial,
-        prediction: problem.pred.clone(),
-        reduced_chi_square: s2,
-    })
+    init_est
 }
