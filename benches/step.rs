@@ -110,8 +110,8 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use sff_twin::config::Config;
 use sff_twin::model::{Command, Twin, TwinSettings};
-use sff_twin::ros::node::StateFrames;
-use sff_twin::ros::realtime::{Drive, Plant, Sample};
+use sff_twin::ros::rt::protocol::{Plant, build_twin};
+use sff_twin::ros::state::StateFrames;
 
 /// The bench state: `modes` retained, 2 s at 3 N·m then 0.5 s free. Prints the iterations
 /// and Jacobian refreshes per step over the next 1000 free steps (on a copy).
@@ -155,23 +155,22 @@ fn bench_step(c: &mut Criterion) {
 
 /// The node's per-tick work at the default 1 kHz physics and publish rates, without the
 /// transport: one physics step of the default twin (4 modes) as the loop drives it, its
-/// outputs read into the loop's sample, the three state messages built and serialized to CDR
-/// (what the middleware's `write` does next on the loop thread, before the send buffer).
+/// outputs read in place as the loop reads them, the three state messages built and
+/// serialized to CDR (what the middleware's `write` does next on the loop thread, before the
+/// send buffer).
 fn bench_node_tick(c: &mut Criterion) {
     let cfg = Config::load(None, &[]).expect("the embedded default configuration");
-    let mut plant = sff_twin::ros::plant::build(&cfg).expect("the default twin");
+    let mut plant = build_twin(&cfg).expect("the default twin");
     for _ in 0..2000 {
-        Plant::step(&mut plant, Drive::Torque(3.0)).expect("finite");
+        Plant::step(&mut plant, Command::Torque(3.0)).expect("finite");
     }
     let frames = StateFrames::of(&cfg);
-    let mut sample = Sample::default();
     let mut bytes: Vec<u8> = Vec::with_capacity(1024);
     let mut group = c.benchmark_group("node_tick");
     group.bench_function("step_and_messages", |b| {
         b.iter(|| {
-            Plant::step(&mut plant, Drive::Torque(0.0)).expect("finite");
-            plant.sample(&mut sample);
-            let m = frames.messages(&sample);
+            Plant::step(&mut plant, Command::Torque(0.0)).expect("finite");
+            let m = frames.messages(Plant::outputs(&plant));
             bytes.clear();
             cdr_encoding::to_writer::<_, byteorder::LittleEndian, _>(&mut bytes, &m.joint_states)
                 .expect("cdr");

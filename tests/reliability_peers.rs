@@ -30,7 +30,7 @@ use std::time::{Duration, Instant};
 use common::{Bench, Proc, ensure_rclpy, run_cli, secs};
 use node_support::*;
 use serde_json::{Value, json};
-use sff_twin::ros::hz::StallWatch;
+use sff_twin::ros::tools::hz::StallWatch;
 
 /// The default publish rate (config/default.yaml) [Hz].
 const RATE_HZ: f64 = 200.0;
@@ -315,7 +315,7 @@ fn a_torque_flood_holds_rates_and_memory_and_the_last_command_wins() {
     // the figures are reported).
     let last = wait_for_torque(&mut watch, 0.123, secs(5.0));
     // What the flood left: memory the middleware freed goes back to the system only at the
-    // node's next heap trim (every 10 s, `HEAP_TRIM_PERIOD_S` in src/ros/node.rs), so the
+    // node's next heap trim (every 10 s, `HEAP_TRIM_PERIOD_S` in src/ros/diagnostics.rs), so the
     // figure is taken a full trim period after the flood; during it RSS rises and falls with
     // the command reader's buffers (up to +6 MiB at 20 kHz, measured 2026-12-21).
     let settled = Instant::now();

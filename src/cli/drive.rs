@@ -1,8 +1,8 @@
 //! `sff_twin drive`: plays a torque profile into a running twin's `torque_cmd` at a fixed rate
-//! ([`crate::ros::drive`]).
+//! ([`crate::ros::tools::drive`]).
 
 use crate::profile::TorqueProfile;
-use crate::ros::drive::{DriveOptions, DriveReport, drive};
+use crate::ros::tools::drive::{DriveOptions, DriveReport, drive};
 
 /// Arguments of `sff_twin drive`.
 #[derive(Debug, Clone, clap::Args)]

@@ -1,8 +1,8 @@
 //! `sff_twin hz`: the receive rate, gaps and period jitter of the twin's `joint_states` from a
 //! real-time Rust subscriber, with the machine's own stalls measured beside them
-//! ([`crate::ros::hz`]).
+//! ([`crate::ros::tools::hz`]).
 
-use crate::ros::hz::{HzOptions, HzReport, measure};
+use crate::ros::tools::hz::{HzOptions, HzReport, measure};
 
 /// Arguments of `sff_twin hz`.
 #[derive(Debug, Clone, clap::Args)]

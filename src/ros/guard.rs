@@ -148,7 +148,7 @@ impl ProbeLink {
             .durability(policy::Durability::Volatile)
             .history(policy::History::KeepLast { depth: 8 })
             .build();
-        let token = std::process::id() as u64 ^ ((super::realtime::monotonic_ns() as u64) << 20);
+        let token = std::process::id() as u64 ^ ((super::rt::os::monotonic_ns() as u64) << 20);
         // A topic of this process's own: the probes of other twins in the domain are never
         // matched, so their traffic grows with the number of twins, not with its square.
         let name = format!("sff_twin_liveliness_{token:016x}");
@@ -212,7 +212,7 @@ impl ProbeLink {
         loop {
             std::thread::sleep(PERIOD);
             if self.round(drop_probes) {
-                last_ok_ns.store(super::realtime::monotonic_ns(), Ordering::Relaxed);
+                last_ok_ns.store(super::rt::os::monotonic_ns(), Ordering::Relaxed);
             }
         }
     }
@@ -223,7 +223,7 @@ pub fn spawn(context: &Context, limits: Limits, status: Arc<Status>) -> std::io:
     set_rttime_limit();
     let drop_probes = std::env::var("SFF_TWIN_TEST_DROP_PROBES").is_ok_and(|v| v == "1");
     let last_ok_ns = Arc::new(std::sync::atomic::AtomicI64::new(
-        super::realtime::monotonic_ns(),
+        super::rt::os::monotonic_ns(),
     ));
     let probe = if limits.stall_s > 0.0 {
         match ProbeLink::new(context) {
@@ -340,7 +340,7 @@ impl Guard {
     /// An ERROR finding when no probe came back for longer than the limit.
     fn check_middleware(&mut self) -> Option<(u8, String)> {
         let last_ok = self.probe.as_ref()?.load(Ordering::Relaxed);
-        let silent = (super::realtime::monotonic_ns() - last_ok).max(0) as f64 * 1e-9;
+        let silent = (super::rt::os::monotonic_ns() - last_ok).max(0) as f64 * 1e-9;
         self.status
             .probe_silence_ms
             .store((silent * 1e3) as u64, Ordering::Relaxed);

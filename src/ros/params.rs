@@ -4,11 +4,18 @@
 //! value, and read-only ones with a reason), and an accepted change is handed on as an
 //! [`Live`] effect (each parameter's own, in `PARAMS`) for the running twin.
 
+use std::path::PathBuf;
+use std::sync::atomic::Ordering;
+use std::sync::mpsc::{Receiver, Sender, SyncSender, channel};
 use std::sync::{Arc, Mutex, MutexGuard};
 
-use ros2_client::ParameterValue;
+use ros2_client::{NodeOptions, ParameterValue};
 
+use crate::Error;
 use crate::config::{Config, Live, PARAMS, ParamValue, spec};
+use crate::ros::commands::send_control;
+use crate::ros::rt::os::monotonic_ns;
+use crate::ros::rt::protocol::{CommandLimits, Control, Pacing, Plant, Stats};
 
 /// A configuration value as a ROS parameter value.
 pub fn to_ros(value: ParamValue) -> ParameterValue {
@@ -123,6 +130,151 @@ impl LiveConfig {
         (self.on_change)(live, &next);
         Ok(())
     }
+}
+
+/// The running configuration for `cfg`: each accepted change goes to the loop through `ctl`,
+/// or, for a payload change, to a rebuild thread that prepares the new model off the loop.
+///
+/// # Errors
+/// [`Error::Io`] when the rebuild thread cannot be started.
+pub(crate) fn start_live<P: Plant>(
+    cfg: &Config,
+    ctl: &SyncSender<Control<P::Model>>,
+) -> crate::Result<Arc<LiveConfig>> {
+    let (rebuild_tx, rebuild_rx) = channel::<Config>();
+    let live = {
+        let ctl = ctl.clone();
+        let rebuild = Mutex::new(rebuild_tx);
+        LiveConfig::new(
+            cfg.clone(),
+            Box::new(move |effect, cfg| {
+                let rebuild = rebuild.lock().unwrap_or_else(|e| e.into_inner());
+                dispatch(effect, cfg, &ctl, &rebuild);
+            }),
+        )
+    };
+    let ctl = ctl.clone();
+    std::thread::Builder::new()
+        .name("sff_twin-rebuild".into())
+        .spawn(move || rebuild_worker::<P>(rebuild_rx, ctl))
+        .map_err(|source| Error::Io {
+            path: PathBuf::from("<rebuild thread>"),
+            source,
+        })?;
+    Ok(live)
+}
+
+/// Pushes an accepted parameter change to where it takes effect.
+fn dispatch<M>(effect: Live, cfg: &Config, ctl: &SyncSender<Control<M>>, rebuild: &Sender<Config>) {
+    let control = match effect {
+        Live::Payload => {
+            if rebuild.send(cfg.clone()).is_err() {
+                log::error!("model rebuild worker is gone; the payload change is not applied");
+            }
+            return;
+        }
+        Live::Damping => Control::Damping(cfg.damping),
+        Live::Servo => Control::Servo(cfg.servo),
+        Live::Limits => Control::Limits(CommandLimits::of(cfg)),
+        Live::Pacing => Control::Pacing(Pacing::of(cfg)),
+        // Refused while running, or read where it is used.
+        Live::ReadOnly | Live::ReadWhereUsed => return,
+    };
+    send_control(ctl, control);
+}
+
+/// Builds each replacement model off the loop thread; only the latest request counts.
+fn rebuild_worker<P: Plant>(rx: Receiver<Config>, ctl: SyncSender<Control<P::Model>>) {
+    while let Ok(mut cfg) = rx.recv() {
+        while let Ok(newer) = rx.try_recv() {
+            cfg = newer;
+        }
+        let t0 = monotonic_ns();
+        match P::prepare(&cfg) {
+            Ok(model) => {
+                log::info!(
+                    "model rebuilt for payload {} kg, {} kg·m² in {:.1} ms",
+                    cfg.arm.payload_mass,
+                    cfg.arm.payload_inertia,
+                    (monotonic_ns() - t0) as f64 * 1e-6
+                );
+                if ctl.send(Control::Swap(Box::new(model))).is_err() {
+                    return;
+                }
+            }
+            Err(e) => log::error!("model rebuild failed, the previous model stays: {e}"),
+        }
+    }
+}
+
+/// The node's options: rosout, every parameter declared with its value in `cfg`, and every
+/// set checked against `live` (refusals counted in `stats`).
+pub(crate) fn node_options(
+    cfg: &Config,
+    live: &Arc<LiveConfig>,
+    stats: &Arc<Stats>,
+) -> NodeOptions {
+    let mut node_options = NodeOptions::new().enable_rosout(true);
+    for (name, value) in declared(cfg) {
+        node_options = node_options.declare_parameter(name, value);
+    }
+    let lv = live.clone();
+    let la = live.clone();
+    let (sv, sa) = (stats.clone(), stats.clone());
+    // Every set goes through the validator, which knows every parameter's type and refuses
+    // unknown names itself: otherwise the middleware would refuse a wrong type or an unknown
+    // name before it, and that refusal could not be counted in /diagnostics.
+    node_options
+        .allow_undeclared_parameters(true)
+        .parameter_validator(Box::new(move |n, v| {
+            count_refusal(
+                &sv.rejected_parameters,
+                declared_type(n, v).and_then(|()| lv.validate(n, v)),
+            )
+        }))
+        .parameter_set_action(Box::new(move |n, v| {
+            count_refusal(&sa.rejected_parameters, la.apply(n, v))
+        }))
+}
+
+/// Refuses a value whose ROS type is not the parameter's declared type (an integer for a
+/// double too: the parameter keeps the type it was declared with). Unknown names pass here;
+/// the configuration refuses them by name.
+fn declared_type(
+    name: &str,
+    value: &ros2_client::ParameterValue,
+) -> std::result::Result<(), String> {
+    use crate::config::ParamKind;
+    use ros2_client::ParameterValue as V;
+    let Ok(spec) = crate::config::spec(name) else {
+        return Ok(());
+    };
+    let same = matches!(
+        (spec.kind(), value),
+        (ParamKind::Bool, V::Boolean(_))
+            | (ParamKind::Integer, V::Integer(_))
+            | (ParamKind::Double, V::Double(_))
+            | (ParamKind::String, V::String(_))
+    );
+    if same {
+        Ok(())
+    } else {
+        Err(format!(
+            "invalid parameter `{name}`: expected {}, got {value:?}",
+            spec.kind().name()
+        ))
+    }
+}
+
+/// Counts `result` in `counter` when it is a refusal, and passes it on.
+fn count_refusal<T, E>(
+    counter: &std::sync::atomic::AtomicU64,
+    result: std::result::Result<T, E>,
+) -> std::result::Result<T, E> {
+    if result.is_err() {
+        counter.fetch_add(1, Ordering::Relaxed);
+    }
+    result
 }
 
 #[cfg(test)]

@@ -1,16 +1,29 @@
-//! The node's services, as plain functions of their request: the natural-frequency answer
-//! (blocking and possibly slow, so the node runs it on a worker, never on the real-time loop;
-//! cached per request) and the checks of the command services.
+//! The node's services, as plain functions of their request and the twin's state: the
+//! natural-frequency answer (blocking and possibly slow, so the node runs it on a worker, never
+//! on the real-time loop; cached per request), and `set_torque`, `reset`, `pause` and `step`,
+//! which hand a request to the loop and answer with what it took. `serve` runs one server.
 
 use std::collections::HashMap;
+use std::pin::pin;
 use std::sync::atomic::Ordering;
+use std::sync::mpsc::sync_channel;
 use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use futures::StreamExt;
+use ros2_client::Server;
 
 use crate::config::Config;
 use crate::model::MAX_MODES;
 use crate::model::{ArmParams, Boundary, Centrifugal, ModelError, Spectrum};
-use crate::ros::msgs::{GetNaturalFrequenciesRequest as Req, GetNaturalFrequenciesResponse};
-use crate::ros::realtime::Stats;
+use crate::ros::commands::{Commands, Rejected, send_control};
+use crate::ros::msgs::{
+    GetNaturalFrequenciesRequest as Req, GetNaturalFrequenciesResponse, SetBoolRequest,
+    SetBoolResponse, SetTorqueRequest, SetTorqueResponse, StepRequest, StepResponse,
+    TriggerResponse,
+};
+use crate::ros::rt::os::request_normal;
+use crate::ros::rt::protocol::{Control, Hold, Stats};
 
 /// The frequency computation: the same front the CLI's `frequencies` command uses, so the
 /// service and `sff_twin frequencies --json` agree for the same request.
@@ -155,10 +168,9 @@ impl Frequencies {
     }
 
     /// As [`Frequencies::spectrum`], but a solved answer is not kept: for the live hub speed
-    /// (the `natural_frequencies` topic, `use_current_speed` in torque mode), whose exact value never comes
-    /// again, so that keeping it would only fill the cache (a 10 h fast-mode run filled it to
-    /// its capacity with answers never asked for twice; without them the node's resident
-    /// memory settled about 1.5 MiB lower).
+    /// (the `natural_frequencies` topic, `use_current_speed` in torque mode), whose exact
+    /// value never comes again, so that keeping it would only fill the cache with answers
+    /// never asked for twice (in a long fast-mode run, up to its capacity).
     ///
     /// # Errors
     /// The solver's refusal, as text.
@@ -260,6 +272,188 @@ impl Frequencies {
             nonrotating_frequencies_hz: still.frequencies_hz.clone(),
             model: q.centrifugal.name().to_string(),
         }
+    }
+}
+
+/// Most physics steps one `step` call may ask for (1000 s of simulation at 1 kHz).
+pub const MAX_STEPS_PER_CALL: u32 = 1_000_000;
+
+/// Returns a blocking-pool thread to normal scheduling before a long computation: blocking
+/// threads are started by the real-time I/O workers and inherit their `SCHED_FIFO`.
+pub(crate) fn lower_priority() {
+    // Leaving real-time scheduling is never refused.
+    let _ = request_normal();
+}
+
+/// Serves one service: each request answered by `handle` (which may await), errors logged.
+pub(crate) async fn serve<Req, Resp, F, Fut>(
+    server: Server<Req, Resp>,
+    what: &'static str,
+    handle: F,
+) where
+    Req: ros2_client::Message + Clone + 'static,
+    Resp: ros2_client::Message + 'static,
+    F: Fn(Req) -> Fut,
+    Fut: std::future::Future<Output = Resp>,
+{
+    let mut requests = pin!(server.receive_request_stream());
+    while let Some(r) = requests.next().await {
+        match r {
+            Ok((id, req)) => {
+                let resp = handle(req).await;
+                if let Err(e) = server.async_send_response(id, resp).await {
+                    log::warn!("{what}: response not sent: {e:?}");
+                }
+            }
+            Err(e) => log::warn!("{what}: bad request: {e:?}"),
+        }
+    }
+}
+
+/// `get_natural_frequencies`: a cached answer (or a refusal) at once; a solve on a blocking
+/// thread at normal priority, so that it never holds up an I/O worker.
+pub(crate) async fn get_natural_frequencies(
+    f: Arc<Frequencies>,
+    cfg: Config,
+    stats: Arc<Stats>,
+    req: Req,
+) -> GetNaturalFrequenciesResponse {
+    if f.answers_at_once(&cfg, &req, &stats) {
+        return f.answer(&cfg, &req, &stats);
+    }
+    tokio::task::spawn_blocking(move || {
+        lower_priority();
+        f.answer(&cfg, &req, &stats)
+    })
+    .await
+    .unwrap_or_else(|e| GetNaturalFrequenciesResponse {
+        success: false,
+        message: format!("frequency computation failed: {e}"),
+        ..Default::default()
+    })
+}
+
+/// `set_torque`: a torque held for `duration` s (0: until the next command), through the
+/// same validation and saturation as the command topics.
+pub(crate) fn set_torque<M>(c: &Commands<M>, req: &SetTorqueRequest) -> SetTorqueResponse {
+    if !(req.duration.is_finite() && req.duration >= 0.0) {
+        c.reject(
+            "set_torque",
+            Rejected::NonFinite {
+                what: "duration",
+                value: req.duration,
+            },
+        );
+        return SetTorqueResponse {
+            success: false,
+            message: format!("duration: allowed finite, >= 0 s, got {}", req.duration),
+        };
+    }
+    let hold = if req.duration == 0.0 {
+        Hold::UntilNext
+    } else {
+        Hold::For(req.duration)
+    };
+    match c.torque("set_torque", req.torque, hold) {
+        Ok((applied, saturated)) => SetTorqueResponse {
+            success: true,
+            message: match (saturated, req.duration) {
+                (true, d) if d > 0.0 => format!(
+                    "torque {} N·m saturated to {applied} N·m, held {d} s",
+                    req.torque
+                ),
+                (true, _) => format!(
+                    "torque {} N·m saturated to {applied} N·m, held until the next \
+                 command",
+                    req.torque
+                ),
+                (false, d) if d > 0.0 => format!("{applied} N·m held {d} s"),
+                (false, _) => {
+                    format!("{applied} N·m held until the next command")
+                }
+            },
+        },
+        Err(message) => SetTorqueResponse {
+            success: false,
+            message,
+        },
+    }
+}
+
+/// `reset`: back to rest, commands cleared; time keeps running.
+pub(crate) fn reset<M>(c: &Commands<M>) -> TriggerResponse {
+    let ok = send_control(&c.ctl, Control::Reset);
+    let t = c.stats.sim_time();
+    TriggerResponse {
+        success: ok,
+        message: if ok {
+            format!("reset to rest at t = {t} s")
+        } else {
+            "the real-time loop is not accepting requests".into()
+        },
+    }
+}
+
+/// `pause`: `data: true` pauses, `false` resumes.
+pub(crate) fn pause<M>(c: &Commands<M>, req: &SetBoolRequest) -> SetBoolResponse {
+    let ok = send_control(&c.ctl, Control::Pause(req.data));
+    SetBoolResponse {
+        success: ok,
+        message: match (ok, req.data) {
+            (true, true) => "paused".into(),
+            (true, false) => "running".into(),
+            (false, _) => "the real-time loop is not accepting requests".into(),
+        },
+    }
+}
+
+/// `step`: while paused, exactly `steps` physics steps (at most [`MAX_STEPS_PER_CALL`]); the
+/// answer waits on a blocking thread for the loop's reply.
+pub(crate) async fn step<M>(c: &Commands<M>, req: &StepRequest) -> StepResponse {
+    let st = &c.stats;
+    if req.steps > MAX_STEPS_PER_CALL {
+        st.rejected_requests.fetch_add(1, Ordering::Relaxed);
+        return StepResponse {
+            success: false,
+            message: format!(
+                "steps: allowed 0 to {MAX_STEPS_PER_CALL}, got {}",
+                req.steps
+            ),
+            sim_time: st.sim_time(),
+        };
+    }
+    let (reply_tx, reply_rx) = sync_channel(1);
+    if !send_control(
+        &c.ctl,
+        Control::Step {
+            steps: req.steps,
+            reply: reply_tx,
+        },
+    ) {
+        return StepResponse {
+            success: false,
+            message: "the real-time loop is not accepting requests".into(),
+            sim_time: st.sim_time(),
+        };
+    }
+    let answer =
+        tokio::task::spawn_blocking(move || reply_rx.recv_timeout(Duration::from_secs(600))).await;
+    match answer {
+        Ok(Ok(Ok(t))) => StepResponse {
+            success: true,
+            message: format!("{} steps taken", req.steps),
+            sim_time: t,
+        },
+        Ok(Ok(Err(message))) => StepResponse {
+            success: false,
+            message,
+            sim_time: st.sim_time(),
+        },
+        _ => StepResponse {
+            success: false,
+            message: "the real-time loop did not answer".into(),
+            sim_time: st.sim_time(),
+        },
     }
 }
 

@@ -30,8 +30,8 @@ use serde::Serialize;
 
 use crate::profile::TorqueProfile;
 use crate::ros::msgs::Float64;
-use crate::ros::node::tool_node;
-use crate::ros::realtime::{monotonic_ns, request_fifo, sleep_until};
+use crate::ros::rt::os::{monotonic_ns, request_fifo, sleep_until};
+use crate::ros::tools::tool_node;
 use crate::{Error, Result};
 
 /// `SCHED_FIFO` priority of the publishing thread and of this process's middleware threads:

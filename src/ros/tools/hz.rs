@@ -30,8 +30,8 @@ use ros2_client::{
 use serde::Serialize;
 
 use crate::ros::msgs::JointState;
-use crate::ros::node::tool_node;
-use crate::ros::realtime::{pin_thread, request_fifo};
+use crate::ros::rt::os::{pin_thread, request_fifo};
+use crate::ros::tools::tool_node;
 use crate::{Error, Result};
 
 /// `SCHED_FIFO` priority of the subscriber: below the twin's threads (48–50) and above
