@@ -14,6 +14,18 @@ fn sff_twin(args: &[&str]) -> Output {
         .expect("the sff_twin binary runs")
 }
 
+/// Runs the node's command line inside a loopback-only network namespace: a bad parameter is
+/// refused before any DDS participant starts, but were it not, the node must reach no network.
+fn node(args: &[&str]) -> Output {
+    Command::new("unshare")
+        .args(["-n", "sh", "-c", "ip link set lo up && exec \"$0\" \"$@\""])
+        .arg(env!("CARGO_BIN_EXE_sff_twin"))
+        .args(args)
+        .env("ROS_DOMAIN_ID", "211")
+        .output()
+        .expect("unshare runs the node")
+}
+
 fn json(args: &[&str]) -> Value {
     let out = sff_twin(args);
     assert!(
@@ -159,7 +171,11 @@ fn paper_preset_loads() {
 
 /// Runs a bad command line and returns its single stderr line, checking exit status 2.
 fn refused(args: &[&str]) -> String {
-    let out = sff_twin(args);
+    let out = if args.first() == Some(&"run") {
+        node(args)
+    } else {
+        sff_twin(args)
+    };
     assert_eq!(out.status.code(), Some(2), "{args:?} must exit 2");
     assert!(out.stdout.is_empty(), "{args:?} printed a result");
     let err = String::from_utf8_lossy(&out.stderr).trim_end().to_string();
@@ -214,15 +230,16 @@ fn unknown_keys_in_a_file_are_errors() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-/// The model's limits are one set: `frequencies`, `simulate` and `identify` give the same
-/// verdict on the same `model.elements` and `model.modes`, at and past both ends (the limits
-/// are `MAX_ELEMENTS` and `MAX_MODES` of `sff_twin::model`).
+/// The model's limits are one set: `frequencies`, `simulate`, `identify` and the node (`run`)
+/// give the same verdict on the same `model.elements` and `model.modes`, at and past both ends
+/// (the limits are `MAX_ELEMENTS` and `MAX_MODES` of `sff_twin::model`).
 #[test]
 fn every_command_gives_the_same_verdict_on_the_model_limits() {
     use sff_twin::model::{MAX_ELEMENTS, MAX_MODES};
-    let commands: [&[&str]; 3] = [
+    let commands: [&[&str]; 4] = [
         &["frequencies", "--method", "fem"],
         &["simulate", "--duration", "0.01"],
+        &["run"],
         &[
             "identify",
             "--data",
