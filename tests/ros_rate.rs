@@ -211,8 +211,9 @@ fn joint_states_at_200_hz() {
 }
 
 #[test]
-#[ignore = "known failure on the full patch set: 3-7 ms gaps that no machine stall explains, \
-            3 of 4 runs on 2026-12-21 (green with rustdds 0002-0004 alone); run with --ignored"]
+#[ignore = "fails in 2 of 10 idle runs (2026-12-22): 3.0-3.9 ms receive gaps at sff_twin hz \
+            without a machine stall, while the wire (scripts/wire_gaps, 1020 s) shows no such \
+            gap; run with --ignored"]
 fn joint_states_at_1_khz() {
     let Some((stats, report)) =
         measure(1000.0, WINDOW_1_KHZ_S, &["-p", "sim.publish_rate_hz:=1000"])

@@ -34,6 +34,10 @@ pub struct HzArgs {
     /// Print the report as one JSON object.
     #[arg(long)]
     pub json: bool,
+    /// Add the window and the machine's stalls on the wall clock to the JSON report
+    /// (`wall_clock`), to judge a packet capture's gaps by (`scripts/wire_gaps`).
+    #[arg(long, requires = "json")]
+    pub stall_windows: bool,
 }
 
 /// Runs `sff_twin hz`.
@@ -63,6 +67,7 @@ pub fn run(args: &HzArgs) -> crate::Result<()> {
         nominal_hz: args.nominal_hz,
         long_gap_periods: args.long_gap_periods,
         depth: args.depth,
+        stall_windows: args.stall_windows,
     })?;
     if args.json {
         let text = serde_json::to_string(&report)

@@ -20,7 +20,7 @@
 use std::pin::pin;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use futures::StreamExt;
 use ros2_client::{
@@ -63,6 +63,9 @@ pub struct HzOptions {
     pub long_gap_periods: f64,
     /// Reader history depth.
     pub depth: usize,
+    /// Report the machine's stalls as wall-clock windows
+    /// ([`HzReport::machine_stall_windows_unix_s`]), to judge a packet capture's gaps by.
+    pub stall_windows: bool,
 }
 
 /// p50 / p99 / max of a sample (s).
@@ -137,6 +140,20 @@ pub struct HzReport {
     pub machine_max_stall_s: f64,
     /// Whether the subscriber and the sleepers ran under `SCHED_FIFO`.
     pub realtime: bool,
+    /// With [`HzOptions::stall_windows`]: the window and the machine's stalls on the wall
+    /// clock.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub wall_clock: Option<WallClock>,
+}
+
+/// The recording window and the machine's stalls in s since the Unix epoch
+/// (`CLOCK_REALTIME`, the clock of a packet capture's timestamps).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct WallClock {
+    /// `[start, end]` of the recording window.
+    pub window_unix_s: [f64; 2],
+    /// The union of the stalls in the window as `[start, end]`, sorted and disjoint.
+    pub machine_stalls_unix_s: Vec<[f64; 2]>,
 }
 
 /// The machine's stalls, as seen by one `SCHED_FIFO` [`SLEEPER_PRIORITY`] sleeper pinned to each
@@ -304,6 +321,7 @@ async fn record(opts: &HzOptions, name: Name, realtime: bool) -> Result<HzReport
     while next(warm_end).await?.is_some() {}
 
     let watch = StallWatch::start();
+    let epoch = (Instant::now(), SystemTime::now());
     let expected = opts.nominal_hz.unwrap_or(1000.0) * opts.duration_s;
     let mut rx: Vec<(Instant, f64)> = Vec::with_capacity((2.0 * expected) as usize + 16);
     let start = Instant::now();
@@ -316,7 +334,43 @@ async fn record(opts: &HzOptions, name: Name, realtime: bool) -> Result<HzReport
         .into_iter()
         .filter(|&(s, e)| e > start && s < end)
         .collect();
-    Ok(report(opts, start, &rx, &stalls, realtime))
+    let mut report = report(opts, start, &rx, &stalls, realtime);
+    if opts.stall_windows {
+        report.wall_clock = Some(WallClock::of(start, end, &stalls, epoch));
+    }
+    Ok(report)
+}
+
+impl WallClock {
+    /// The window `[start, end]` and the union of `stalls` (sorted by start) on the wall
+    /// clock, through one `(Instant, SystemTime)` pair taken together.
+    fn of(
+        start: Instant,
+        end: Instant,
+        stalls: &[(Instant, Instant)],
+        epoch: (Instant, SystemTime),
+    ) -> Self {
+        let base = epoch
+            .1
+            .duration_since(UNIX_EPOCH)
+            .map_or(0.0, |d| d.as_secs_f64());
+        let unix = |t: Instant| match t.checked_duration_since(epoch.0) {
+            Some(d) => base + d.as_secs_f64(),
+            None => base - epoch.0.duration_since(t).as_secs_f64(),
+        };
+        let mut windows: Vec<[f64; 2]> = Vec::new();
+        for &(s, e) in stalls {
+            let (s, e) = (unix(s), unix(e));
+            match windows.last_mut() {
+                Some(last) if s <= last[1] => last[1] = last[1].max(e),
+                _ => windows.push([s, e]),
+            }
+        }
+        Self {
+            window_unix_s: [unix(start), unix(end)],
+            machine_stalls_unix_s: windows,
+        }
+    }
 }
 
 fn report(
@@ -385,6 +439,7 @@ fn report(
             .map(|&(s, e)| e.duration_since(s).as_secs_f64())
             .fold(0.0, f64::max),
         realtime,
+        wall_clock: None,
     }
 }
 
@@ -402,6 +457,40 @@ mod tests {
             nominal_hz: Some(nominal),
             long_gap_periods: 3.0,
             depth: 1000,
+            stall_windows: false,
+        }
+    }
+
+    #[test]
+    fn stall_windows_are_the_union_of_the_stalls_on_the_wall_clock() {
+        let t0 = Instant::now();
+        let ms = |x: u64| t0 + Duration::from_millis(x);
+        let epoch = (ms(10), UNIX_EPOCH + Duration::from_secs(1_000));
+        // Two sleepers' overlapping stalls merge; a stall before the epoch pair maps back.
+        let stalls = [
+            (t0, ms(2)),
+            (ms(11), ms(14)),
+            (ms(12), ms(15)),
+            (ms(20), ms(21)),
+        ];
+        let clock = WallClock::of(t0, ms(30), &stalls, epoch);
+        let [a, b] = clock.window_unix_s;
+        assert!(
+            (a - 999.990).abs() < 1e-9 && (b - 1000.020).abs() < 1e-9,
+            "{a} {b}"
+        );
+        let w = clock.machine_stalls_unix_s;
+        let expected = [
+            [999.990, 999.992],
+            [1000.001, 1000.005],
+            [1000.010, 1000.011],
+        ];
+        assert_eq!(w.len(), expected.len(), "{w:?}");
+        for (got, want) in w.iter().zip(expected) {
+            assert!(
+                (got[0] - want[0]).abs() < 1e-9 && (got[1] - want[1]).abs() < 1e-9,
+                "{w:?}"
+            );
         }
     }
 
