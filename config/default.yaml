@@ -56,3 +56,45 @@ sff_twin:
     record:
       chunk_s: 1.0             # --record: write a chunk once it spans this long [s], 0.01..60 (a crash loses at most one chunk)
       sync_s: 1.0              # --record: sync the file to disk at least this often [s], 0.01..600
+    # The simulated sensors (sensors topic, simulate --sensors): each reading is
+    # quantize(value(t - delay_s) + bias + N(0, noise_std^2), resolution), sampled at rate_hz and
+    # held between samples. noise_std, bias and resolution are live; rate_hz, delay_s and the
+    # seed are fixed once the node runs. The defaults are those of a calibrated rig (bias 0, no
+    # transport delay):
+    # - encoders: 4096-line quadrature, read on every edge (x4): resolution 2 pi/16384 rad;
+    #   noise_std resolution/sqrt(12) (one count's uniform spread, for the disk's graduation
+    #   error; the quantization adds its own resolution^2/12 to the variance); 1 kHz.
+    # - root strain gauge: a full bridge at the link root (as on Quanser's rotary flexible link)
+    #   with a bridge amplifier of 1 microstrain RMS noise and a 16-bit ADC over +-1000
+    #   microstrain. On the default strip the surface strain is M c/EI (c = 1.5 mm, half the
+    #   thickness), so 1 microstrain is 1e-6 * 6.21/0.0015 = 4.14e-3 N m and one ADC step
+    #   2000/65536 microstrain = 1.263e-4 N m; 1 kHz. Other arms: scale both by EI/c.
+    # - tip accelerometer: a +-3 g analog MEMS part (ADXL335: 150 ug/sqrt(Hz) on x and y) behind a
+    #   250 Hz anti-alias filter, read at 500 Hz by a 12-bit ADC over +-3 g: noise
+    #   150e-6 * 9.80665 * sqrt(250) = 2.33e-2 m/s^2, resolution 6 * 9.80665/4096 = 1.437e-2 m/s^2.
+    sensors:
+      motor_angle:
+        noise_std: 1.1070552760218615e-4  # [rad], >= 0 (live)
+        bias: 0.0                         # [rad], finite (live)
+        resolution: 3.834951969714103e-4  # quantization step [rad], >= 0, 0: none (live)
+        rate_hz: 1000.0                   # sampling rate [Hz], > 0
+        delay_s: 0.0                      # transport delay [s], 0..1
+      hub_angle:
+        noise_std: 1.1070552760218615e-4  # [rad], >= 0 (live)
+        bias: 0.0                         # [rad], finite (live)
+        resolution: 3.834951969714103e-4  # [rad], >= 0 (live)
+        rate_hz: 1000.0                   # [Hz], > 0
+        delay_s: 0.0                      # [s], 0..1
+      root_moment:
+        noise_std: 4.14e-3                # [N m], >= 0 (live)
+        bias: 0.0                         # [N m], finite (live)
+        resolution: 1.263427734375e-4     # [N m], >= 0 (live)
+        rate_hz: 1000.0                   # [Hz], > 0
+        delay_s: 0.0                      # [s], 0..1
+      tip_acceleration:
+        noise_std: 2.33e-2                # each axis [m/s^2], >= 0 (live)
+        bias: 0.0                         # [m/s^2], finite (live)
+        resolution: 1.43652099609375e-2   # [m/s^2], >= 0 (live)
+        rate_hz: 500.0                    # [Hz], > 0
+        delay_s: 0.0                      # [s], 0..1
+      seed: 0                             # noise seed, integer >= 0: the same seed, the same noise

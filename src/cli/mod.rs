@@ -100,6 +100,7 @@ fn is_usage_error(e: &crate::Error) -> bool {
         crate::Error::Model(m) => matches!(
             m,
             ModelError::InvalidParameter { .. }
+                | ModelError::InvalidSensor { .. }
                 | ModelError::UnknownBoundary { .. }
                 | ModelError::Unsupported(_)
         ),

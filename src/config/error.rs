@@ -65,6 +65,16 @@ impl From<ModelError> for ConfigError {
                 range: range.to_string(),
                 given: format_f64(value),
             },
+            ModelError::InvalidSensor {
+                sensor,
+                field,
+                range,
+                value,
+            } => ConfigError::OutOfRange {
+                name: format!("sensors.{}.{field}", sensor.name()),
+                range: range.to_string(),
+                given: format_f64(value),
+            },
             other => ConfigError::Syntax {
                 source_name: "configuration".into(),
                 message: other.to_string(),

@@ -19,7 +19,7 @@ pub use error::ConfigError;
 pub use param::{Live, ParamKind, ParamSpec, ParamValue, Rule};
 pub use table::{PARAMS, markdown_table, spec};
 
-use crate::model::{ArmParams, Damping, ServoGains, TwinSettings};
+use crate::model::{ArmParams, Damping, Sensor, SensorSpec, ServoGains, TwinSettings};
 use param::format_f64;
 
 /// The embedded default configuration file, `config/default.yaml`.
@@ -124,6 +124,74 @@ pub struct RecordTiming {
     pub sync_s: f64,
 }
 
+/// The simulated sensors (`sensors.*`): how each reports (noise, bias, resolution, rate,
+/// delay; [`SensorSpec`]) and the seed of their noise. Defaults are those of a real rig; the
+/// sources of each number are in `config/default.yaml`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorSettings {
+    /// Motor encoder, rad (default: a 4096-line quadrature encoder, 2π/16384 rad, 1 kHz).
+    pub motor_angle: SensorSpec,
+    /// Hub encoder, rad (default: as the motor encoder).
+    pub hub_angle: SensorSpec,
+    /// Root strain gauge, N·m (default: 1 µε of bridge noise on the default strip, 1 kHz).
+    pub root_moment: SensorSpec,
+    /// Tip accelerometer, both axes, m/s² (default: a ±3 g MEMS part, 500 Hz).
+    pub tip_acceleration: SensorSpec,
+    /// Seed of the noise generator: the same seed repeats the noise (default `0`).
+    pub seed: u64,
+}
+
+impl SensorSettings {
+    /// The specification of `sensor`.
+    pub fn spec(&self, sensor: Sensor) -> SensorSpec {
+        match sensor {
+            Sensor::MotorAngle => self.motor_angle,
+            Sensor::HubAngle => self.hub_angle,
+            Sensor::RootMoment => self.root_moment,
+            Sensor::TipAcceleration => self.tip_acceleration,
+        }
+    }
+
+    /// Every specification, in [`Sensor::ALL`] order (as
+    /// [`SensorSuite::new`](crate::model::SensorSuite::new) takes them).
+    pub fn specs(&self) -> [SensorSpec; 4] {
+        Sensor::ALL.map(|s| self.spec(s))
+    }
+}
+
+impl Default for SensorSettings {
+    fn default() -> Self {
+        // A 4096-line quadrature encoder counts 4 × 4096 edges per turn.
+        let count = std::f64::consts::TAU / 16384.0;
+        let encoder = SensorSpec {
+            noise_std: count / 12f64.sqrt(),
+            bias: 0.0,
+            resolution: count,
+            rate_hz: 1000.0,
+            delay_s: 0.0,
+        };
+        Self {
+            motor_angle: encoder,
+            hub_angle: encoder,
+            root_moment: SensorSpec {
+                noise_std: 4.14e-3,
+                bias: 0.0,
+                resolution: 1.263427734375e-4,
+                rate_hz: 1000.0,
+                delay_s: 0.0,
+            },
+            tip_acceleration: SensorSpec {
+                noise_std: 2.33e-2,
+                bias: 0.0,
+                resolution: 1.43652099609375e-2,
+                rate_hz: 500.0,
+                delay_s: 0.0,
+            },
+            seed: 0,
+        }
+    }
+}
+
 /// The whole configuration of the twin.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Config {
@@ -145,6 +213,8 @@ pub struct Config {
     pub frequencies: FrequencySettings,
     /// `--record` files.
     pub record: RecordTiming,
+    /// The simulated sensors.
+    pub sensors: SensorSettings,
 }
 
 impl Default for Config {
@@ -187,6 +257,7 @@ impl Default for Config {
                 chunk_s: 1.0,
                 sync_s: 1.0,
             },
+            sensors: SensorSettings::default(),
         }
     }
 }
@@ -203,6 +274,9 @@ impl Config {
         self.arm.validate()?;
         self.damping.validate()?;
         self.servo.validate()?;
+        for sensor in Sensor::ALL {
+            self.sensors.spec(sensor).validate(sensor)?;
+        }
         if self.sim.publish_rate_hz > self.sim.physics_rate_hz {
             return Err(ConfigError::OutOfRange {
                 name: "sim.publish_rate_hz".into(),
@@ -214,6 +288,13 @@ impl Config {
             });
         }
         Ok(())
+    }
+
+    /// The specifications of the simulated sensors, in [`Sensor::ALL`] order: what the
+    /// sensors' model reports ([`SensorSuite`](crate::model::SensorSuite), with the seed
+    /// `self.sensors.seed`), and the measurement noise an estimator of the same rig assumes.
+    pub fn sensor_specs(&self) -> [SensorSpec; 4] {
+        self.sensors.specs()
     }
 
     /// The settings of the twin this configuration describes (the node and `simulate`
@@ -236,6 +317,7 @@ mod tests {
 
     use super::file::flatten;
     use super::*;
+    use crate::config::spec as spec_of;
 
     #[test]
     fn embedded_default_file_is_the_default_and_lists_every_parameter() {
@@ -368,6 +450,162 @@ mod tests {
             "README.md's parameter table is out of date; paste config::markdown_table():\n{}",
             markdown_table()
         );
+    }
+
+    /// The five fields of a sensor's specification, by their parameter names.
+    const SENSOR_FIELDS: [&str; 5] = ["noise_std", "bias", "resolution", "rate_hz", "delay_s"];
+
+    fn field_of(spec: &SensorSpec, field: &str) -> f64 {
+        match field {
+            "noise_std" => spec.noise_std,
+            "bias" => spec.bias,
+            "resolution" => spec.resolution,
+            "rate_hz" => spec.rate_hz,
+            _ => spec.delay_s,
+        }
+    }
+
+    #[test]
+    fn sensor_specs_are_the_sensors_parameters_in_sensor_order() {
+        let mut cfg = Config::default();
+        for (k, sensor) in Sensor::ALL.into_iter().enumerate() {
+            for (f, field) in SENSOR_FIELDS.into_iter().enumerate() {
+                // Distinct values, each allowed by every field's range (delays up to 1 s).
+                let value = 0.01 * (1 + 5 * k + f) as f64;
+                cfg.apply_override(&format!("sensors.{}.{field}:={value}", sensor.name()))
+                    .unwrap();
+            }
+        }
+        cfg.apply_override("sensors.seed:=42").unwrap();
+        cfg.validate().unwrap();
+        for (k, spec) in cfg.sensor_specs().iter().enumerate() {
+            for (f, field) in SENSOR_FIELDS.into_iter().enumerate() {
+                let value = 0.01 * (1 + 5 * k + f) as f64;
+                assert_eq!(field_of(spec, field), value, "{:?} {field}", Sensor::ALL[k]);
+            }
+        }
+        assert_eq!(cfg.sensors.seed, 42);
+        let back = Config::from_yaml(&cfg.to_yaml("sff_twin"), "generated").unwrap();
+        assert_eq!(back.sensor_specs(), cfg.sensor_specs());
+    }
+
+    #[test]
+    fn default_encoders_count_the_edges_of_a_4096_line_disk() {
+        let specs = Config::default().sensor_specs();
+        for spec in &specs[..2] {
+            assert_eq!(spec.resolution, std::f64::consts::TAU / 16384.0);
+            assert_eq!(spec.noise_std, spec.resolution / 12f64.sqrt());
+        }
+        assert_eq!(Config::default().sensors.seed, 0);
+        assert!(specs.iter().all(|s| s.delay_s == 0.0 && s.bias == 0.0));
+    }
+
+    #[test]
+    fn bad_sensor_values_name_the_parameter_range_and_value_on_every_path() {
+        let cases = [
+            ("hub_angle", "noise_std", "-0.5", "finite, >= 0", "-0.5"),
+            ("root_moment", "bias", ".inf", "finite", "inf"),
+            (
+                "tip_acceleration",
+                "resolution",
+                ".nan",
+                "finite, >= 0",
+                "NaN",
+            ),
+            ("motor_angle", "rate_hz", "0", "finite, > 0", "0.0"),
+            ("root_moment", "delay_s", "1.5", "0.0 to 1.0", "1.5"),
+        ];
+        for (sensor, field, given, range, shown) in cases {
+            let expected = format!(
+                "invalid parameter `sensors.{sensor}.{field}`: allowed {range}, got {shown}"
+            );
+            let mut cfg = Config::default();
+            let by_p = cfg
+                .apply_override(&format!("sensors.{sensor}.{field}:={given}"))
+                .unwrap_err();
+            assert_eq!(by_p.to_string(), expected);
+            let yaml = format!(
+                "sff_twin:\n  ros__parameters:\n    sensors:\n      {sensor}:\n        {field}: {given}\n"
+            );
+            let by_file = Config::from_yaml(&yaml, "t").unwrap_err();
+            assert_eq!(by_file.to_string(), expected);
+            assert_eq!(
+                cfg,
+                Config::default(),
+                "a refused value leaves the configuration alone"
+            );
+        }
+        let e = Config::default()
+            .apply_override("sensors.seed:=-1")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("sensors.seed") && e.contains("got -1"), "{e}");
+    }
+
+    #[test]
+    fn the_table_and_the_sensor_model_refuse_the_same_values_in_the_same_words() {
+        // Each field at values on both sides of its range: the parameter table's rule and
+        // `SensorSpec::validate` (which `SensorSuite::new` applies) must give one verdict.
+        let probes = [
+            -1.0,
+            0.0,
+            1e-9,
+            1.0,
+            1.0 + 1e-9,
+            50.0,
+            f64::NAN,
+            f64::INFINITY,
+        ];
+        for sensor in Sensor::ALL {
+            for field in SENSOR_FIELDS {
+                for value in probes {
+                    let mut spec = Config::default().sensors.spec(sensor);
+                    match field {
+                        "noise_std" => spec.noise_std = value,
+                        "bias" => spec.bias = value,
+                        "resolution" => spec.resolution = value,
+                        "rate_hz" => spec.rate_hz = value,
+                        _ => spec.delay_s = value,
+                    }
+                    let name = format!("sensors.{}.{field}", sensor.name());
+                    let by_table = spec_of(&name).unwrap().check(ParamValue::Double(value));
+                    let by_model = spec.validate(sensor).map_err(ConfigError::from);
+                    assert_eq!(by_table.map(|_| ()), by_model, "{name} = {value}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn sensor_noise_is_live_and_its_sampling_is_not() {
+        let mut cfg = Config::default();
+        for field in ["noise_std", "bias", "resolution"] {
+            cfg.set_live(
+                &format!("sensors.tip_acceleration.{field}"),
+                ParamValue::Double(0.25),
+            )
+            .unwrap();
+        }
+        let tip = cfg.sensors.tip_acceleration;
+        assert_eq!(
+            (tip.noise_std, tip.bias, tip.resolution),
+            (0.25, 0.25, 0.25)
+        );
+        for name in [
+            "sensors.hub_angle.rate_hz",
+            "sensors.hub_angle.delay_s",
+            "sensors.seed",
+        ] {
+            let value = if name == "sensors.seed" {
+                ParamValue::Integer(3)
+            } else {
+                ParamValue::Double(0.5)
+            };
+            assert!(
+                matches!(cfg.set_live(name, value), Err(ConfigError::ReadOnly { .. })),
+                "{name}"
+            );
+        }
     }
 
     #[test]

@@ -68,6 +68,8 @@ impl ParamKind {
 pub enum Rule {
     /// Any boolean.
     AnyBool,
+    /// Any finite double.
+    Finite,
     /// A finite double `> 0`.
     Positive,
     /// A finite double `>= 0`.
@@ -87,7 +89,9 @@ impl Rule {
     pub fn kind(self) -> ParamKind {
         match self {
             Rule::AnyBool => ParamKind::Bool,
-            Rule::Positive | Rule::NonNegative | Rule::Within(..) => ParamKind::Double,
+            Rule::Finite | Rule::Positive | Rule::NonNegative | Rule::Within(..) => {
+                ParamKind::Double
+            }
             Rule::IntWithin(..) => ParamKind::Integer,
             Rule::OneOf(_) | Rule::Name => ParamKind::String,
         }
@@ -97,6 +101,7 @@ impl Rule {
     pub fn describe(self) -> String {
         match self {
             Rule::AnyBool => "true or false".into(),
+            Rule::Finite => "finite".into(),
             Rule::Positive => "finite, > 0".into(),
             Rule::NonNegative => "finite, >= 0".into(),
             Rule::Within(a, b) => format!("{} to {}", format_f64(a), format_f64(b)),
@@ -110,6 +115,7 @@ impl Rule {
     fn admits(self, value: &ParamValue) -> bool {
         match (self, value) {
             (Rule::AnyBool, ParamValue::Bool(_)) => true,
+            (Rule::Finite, ParamValue::Double(x)) => x.is_finite(),
             (Rule::Positive, ParamValue::Double(x)) => x.is_finite() && *x > 0.0,
             (Rule::NonNegative, ParamValue::Double(x)) => x.is_finite() && *x >= 0.0,
             (Rule::Within(a, b), ParamValue::Double(x)) => x.is_finite() && *x >= a && *x <= b,
@@ -142,6 +148,10 @@ pub enum Live {
     Limits,
     /// Real-time factor: handed to the loop's pacing.
     Pacing,
+    /// A sensor's noise, bias or resolution: handed to the simulated sensors, which go on
+    /// with their sample times, delay history and noise stream. (Their rates, delays and the
+    /// seed are read-only: they fix the sampling grid, the history kept and the stream.)
+    Sensors,
     /// Read where it is used (e.g. the frequency re-publication step); nothing to hand on.
     ReadWhereUsed,
 }

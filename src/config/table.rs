@@ -48,6 +48,25 @@ macro_rules! f64_param {
     };
 }
 
+/// Declares one field of a simulated sensor, `sensors.<sensor>.<field>`, stored at
+/// `sensors.<sensor>.<field>` of [`Config`] (the name and the place are the same words).
+macro_rules! sensor_param {
+    ($sensor:ident . $field:ident, $unit:literal, $rule:expr, $live:ident, $doc:literal) => {
+        ParamSpec {
+            name: concat!("sensors.", stringify!($sensor), ".", stringify!($field)),
+            unit: $unit,
+            rule: $rule,
+            live: Live::$live,
+            description: $doc,
+            get: |c| ParamValue::Double(c.sensors.$sensor.$field),
+            set: |c, v| c.sensors.$sensor.$field = double(v),
+        }
+    };
+}
+
+/// The allowed transport delay of a sensor ([`MAX_SENSOR_DELAY_S`](crate::model::MAX_SENSOR_DELAY_S)).
+const SENSOR_DELAY: Rule = Rule::Within(0.0, crate::model::MAX_SENSOR_DELAY_S);
+
 /// Every configurable value of the twin, in the order of `config/default.yaml`.
 pub static PARAMS: &[ParamSpec] = &[
     f64_param!(
@@ -378,6 +397,160 @@ pub static PARAMS: &[ParamSpec] = &[
         "--record: the file is synced to disk at least this often; a power cut loses at most this much more",
         record.sync_s
     ),
+    sensor_param!(
+        motor_angle.noise_std,
+        "rad",
+        Rule::NonNegative,
+        Sensors,
+        "motor encoder: standard deviation of the white noise on each reading"
+    ),
+    sensor_param!(
+        motor_angle.bias,
+        "rad",
+        Rule::Finite,
+        Sensors,
+        "motor encoder: constant offset added to every reading"
+    ),
+    sensor_param!(
+        motor_angle.resolution,
+        "rad",
+        Rule::NonNegative,
+        Sensors,
+        "motor encoder: quantization step, readings are multiples of it (0: none)"
+    ),
+    sensor_param!(
+        motor_angle.rate_hz,
+        "Hz",
+        Rule::Positive,
+        ReadOnly,
+        "motor encoder: sampling rate, each reading held until the next"
+    ),
+    sensor_param!(
+        motor_angle.delay_s,
+        "s",
+        SENSOR_DELAY,
+        ReadOnly,
+        "motor encoder: transport delay, a reading at t is the value at t - delay"
+    ),
+    sensor_param!(
+        hub_angle.noise_std,
+        "rad",
+        Rule::NonNegative,
+        Sensors,
+        "hub encoder: standard deviation of the white noise on each reading"
+    ),
+    sensor_param!(
+        hub_angle.bias,
+        "rad",
+        Rule::Finite,
+        Sensors,
+        "hub encoder: constant offset added to every reading"
+    ),
+    sensor_param!(
+        hub_angle.resolution,
+        "rad",
+        Rule::NonNegative,
+        Sensors,
+        "hub encoder: quantization step, readings are multiples of it (0: none)"
+    ),
+    sensor_param!(
+        hub_angle.rate_hz,
+        "Hz",
+        Rule::Positive,
+        ReadOnly,
+        "hub encoder: sampling rate, each reading held until the next"
+    ),
+    sensor_param!(
+        hub_angle.delay_s,
+        "s",
+        SENSOR_DELAY,
+        ReadOnly,
+        "hub encoder: transport delay, a reading at t is the value at t - delay"
+    ),
+    sensor_param!(
+        root_moment.noise_std,
+        "N·m",
+        Rule::NonNegative,
+        Sensors,
+        "root strain gauge (bending moment EI w''(0)): standard deviation of the white noise on each reading"
+    ),
+    sensor_param!(
+        root_moment.bias,
+        "N·m",
+        Rule::Finite,
+        Sensors,
+        "root strain gauge (bending moment EI w''(0)): constant offset added to every reading"
+    ),
+    sensor_param!(
+        root_moment.resolution,
+        "N·m",
+        Rule::NonNegative,
+        Sensors,
+        "root strain gauge (bending moment EI w''(0)): quantization step, readings are multiples of it (0: none)"
+    ),
+    sensor_param!(
+        root_moment.rate_hz,
+        "Hz",
+        Rule::Positive,
+        ReadOnly,
+        "root strain gauge (bending moment EI w''(0)): sampling rate, each reading held until the next"
+    ),
+    sensor_param!(
+        root_moment.delay_s,
+        "s",
+        SENSOR_DELAY,
+        ReadOnly,
+        "root strain gauge (bending moment EI w''(0)): transport delay, a reading at t is the value at t - delay"
+    ),
+    sensor_param!(
+        tip_acceleration.noise_std,
+        "m/s²",
+        Rule::NonNegative,
+        Sensors,
+        "tip accelerometer (both axes): standard deviation of the white noise on each reading"
+    ),
+    sensor_param!(
+        tip_acceleration.bias,
+        "m/s²",
+        Rule::Finite,
+        Sensors,
+        "tip accelerometer (both axes): constant offset added to every reading"
+    ),
+    sensor_param!(
+        tip_acceleration.resolution,
+        "m/s²",
+        Rule::NonNegative,
+        Sensors,
+        "tip accelerometer (both axes): quantization step, readings are multiples of it (0: none)"
+    ),
+    sensor_param!(
+        tip_acceleration.rate_hz,
+        "Hz",
+        Rule::Positive,
+        ReadOnly,
+        "tip accelerometer (both axes): sampling rate, each reading held until the next"
+    ),
+    sensor_param!(
+        tip_acceleration.delay_s,
+        "s",
+        SENSOR_DELAY,
+        ReadOnly,
+        "tip accelerometer (both axes): transport delay, a reading at t is the value at t - delay"
+    ),
+    ParamSpec {
+        name: "sensors.seed",
+        unit: "-",
+        rule: Rule::IntWithin(0, i64::MAX),
+        live: Live::ReadOnly,
+        description: "seed of the sensors' noise: the same seed repeats the noise bit for bit",
+        get: |c| ParamValue::Integer(i64::try_from(c.sensors.seed).unwrap_or(-1)),
+        set: |c, v| {
+            c.sensors.seed = match v {
+                ParamValue::Integer(i) => u64::try_from(i).unwrap_or(0),
+                other => unreachable!("checked integer parameter got {other:?}"),
+            }
+        },
+    },
 ];
 
 /// The parameter of that name.

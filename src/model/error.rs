@@ -1,5 +1,7 @@
 //! The physics core's error type.
 
+use crate::model::Sensor;
+
 /// What can go wrong inside the physics core. Every variant carries the numbers that
 /// explain the failure.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -10,6 +12,22 @@ pub enum ModelError {
     InvalidParameter {
         /// Configuration name of the parameter, e.g. `link.length`.
         name: &'static str,
+        /// The allowed range, in words.
+        range: &'static str,
+        /// The value given.
+        value: f64,
+    },
+    /// A sensor's specification is outside its allowed range; named as its parameter
+    /// `sensors.<sensor>.<field>`.
+    #[error(
+        "invalid parameter `sensors.{}.{field}`: allowed {range}, got {value}",
+        .sensor.name()
+    )]
+    InvalidSensor {
+        /// The sensor.
+        sensor: Sensor,
+        /// The field of its [`SensorSpec`](crate::model::SensorSpec), e.g. `noise_std`.
+        field: &'static str,
         /// The allowed range, in words.
         range: &'static str,
         /// The value given.

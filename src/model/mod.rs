@@ -30,7 +30,7 @@ pub use params::{
     ServoGains,
 };
 pub use reduced::{DampingForces, EvalWorkspace, ModalTensors, ReducedModel, TipState};
-pub use sensors::{Readings, Sensor, SensorSpec, SensorSuite};
+pub use sensors::{MAX_SENSOR_DELAY_S, Readings, Sensor, SensorSpec, SensorSuite};
 pub use servo::SpeedServo;
 pub use spectrum::{Method, Spectrum};
 pub use twin::{Balance, Command, Outputs, Twin, TwinSettings};

@@ -89,7 +89,8 @@ pub struct SensorSpec {
     pub resolution: f64,
     /// Sampling rate in Hz, > 0.
     pub rate_hz: f64,
-    /// Transport delay in s, ≥ 0: a reading at `t` is the value at `t − delay_s`.
+    /// Transport delay in s, `0 ..= MAX_SENSOR_DELAY_S`: a reading at `t` is the value at
+    /// `t − delay_s`.
     pub delay_s: f64,
 }
 
@@ -105,18 +106,13 @@ impl SensorSpec {
         }
     }
 
-    /// Checks every field, naming the first invalid one as `sensors.<sensor>.<field>`.
+    /// Checks every field; an invalid one is named as the parameter `sensors.<sensor>.<field>`.
     ///
     /// # Errors
-    /// [`ModelError::InvalidParameter`] for a negative or non-finite noise, resolution or
-    /// delay, a non-finite bias, or a rate that is not positive and finite.
+    /// [`ModelError::InvalidSensor`] for a negative or non-finite noise or resolution, a
+    /// non-finite bias, a rate that is not positive and finite, or a delay outside
+    /// `0 ..= MAX_SENSOR_DELAY_S`.
     pub fn validate(&self, sensor: Sensor) -> Result<(), ModelError> {
-        let name = |field: &str| -> &'static str {
-            SENSOR_FIELDS
-                .iter()
-                .find(|(s, f, _)| *s == sensor && *f == field)
-                .map_or("sensors", |(_, _, full)| full)
-        };
         let checks = [
             (
                 "noise_std",
@@ -132,12 +128,18 @@ impl SensorSpec {
                 "finite, >= 0",
             ),
             ("rate_hz", self.rate_hz, self.rate_hz > 0.0, "finite, > 0"),
-            ("delay_s", self.delay_s, self.delay_s >= 0.0, "finite, >= 0"),
+            (
+                "delay_s",
+                self.delay_s,
+                (0.0..=MAX_SENSOR_DELAY_S).contains(&self.delay_s),
+                DELAY_RANGE,
+            ),
         ];
         for (field, value, ok, range) in checks {
             if !(value.is_finite() && ok) {
-                return Err(ModelError::InvalidParameter {
-                    name: name(field),
+                return Err(ModelError::InvalidSensor {
+                    sensor,
+                    field,
                     range,
                     value,
                 });
@@ -147,69 +149,13 @@ impl SensorSpec {
     }
 }
 
-/// Every `sensors.<sensor>.<field>` parameter name, for error messages.
-const SENSOR_FIELDS: [(Sensor, &str, &str); 20] = [
-    (
-        Sensor::MotorAngle,
-        "noise_std",
-        "sensors.motor_angle.noise_std",
-    ),
-    (Sensor::MotorAngle, "bias", "sensors.motor_angle.bias"),
-    (
-        Sensor::MotorAngle,
-        "resolution",
-        "sensors.motor_angle.resolution",
-    ),
-    (Sensor::MotorAngle, "rate_hz", "sensors.motor_angle.rate_hz"),
-    (Sensor::MotorAngle, "delay_s", "sensors.motor_angle.delay_s"),
-    (Sensor::HubAngle, "noise_std", "sensors.hub_angle.noise_std"),
-    (Sensor::HubAngle, "bias", "sensors.hub_angle.bias"),
-    (
-        Sensor::HubAngle,
-        "resolution",
-        "sensors.hub_angle.resolution",
-    ),
-    (Sensor::HubAngle, "rate_hz", "sensors.hub_angle.rate_hz"),
-    (Sensor::HubAngle, "delay_s", "sensors.hub_angle.delay_s"),
-    (
-        Sensor::RootMoment,
-        "noise_std",
-        "sensors.root_moment.noise_std",
-    ),
-    (Sensor::RootMoment, "bias", "sensors.root_moment.bias"),
-    (
-        Sensor::RootMoment,
-        "resolution",
-        "sensors.root_moment.resolution",
-    ),
-    (Sensor::RootMoment, "rate_hz", "sensors.root_moment.rate_hz"),
-    (Sensor::RootMoment, "delay_s", "sensors.root_moment.delay_s"),
-    (
-        Sensor::TipAcceleration,
-        "noise_std",
-        "sensors.tip_acceleration.noise_std",
-    ),
-    (
-        Sensor::TipAcceleration,
-        "bias",
-        "sensors.tip_acceleration.bias",
-    ),
-    (
-        Sensor::TipAcceleration,
-        "resolution",
-        "sensors.tip_acceleration.resolution",
-    ),
-    (
-        Sensor::TipAcceleration,
-        "rate_hz",
-        "sensors.tip_acceleration.rate_hz",
-    ),
-    (
-        Sensor::TipAcceleration,
-        "delay_s",
-        "sensors.tip_acceleration.delay_s",
-    ),
-];
+/// The longest transport delay a sensor may have, in s. The suite keeps the exact readings
+/// of that long a past, so the bound is the bound of its memory (at a 1 kHz observation rate,
+/// a thousand readings).
+pub const MAX_SENSOR_DELAY_S: f64 = 1.0;
+
+/// [`MAX_SENSOR_DELAY_S`] as a range, in the words of every other range.
+const DELAY_RANGE: &str = "0.0 to 1.0";
 
 /// One sensor's sampling state.
 #[derive(Debug, Clone)]

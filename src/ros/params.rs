@@ -177,8 +177,9 @@ fn dispatch<M>(effect: Live, cfg: &Config, ctl: &SyncSender<Control<M>>, rebuild
         Live::Servo => Control::Servo(cfg.servo),
         Live::Limits => Control::Limits(CommandLimits::of(cfg)),
         Live::Pacing => Control::Pacing(Pacing::of(cfg)),
-        // Refused while running, or read where it is used.
-        Live::ReadOnly | Live::ReadWhereUsed => return,
+        // Refused while running, or read where it is used; the node publishes no sensor
+        // readings, so a sensor's noise has nowhere to go.
+        Live::ReadOnly | Live::ReadWhereUsed | Live::Sensors => return,
     };
     send_control(ctl, control);
 }
