@@ -673,6 +673,7 @@ fn simulate_plot_draws_every_sample_of_the_run() {
         speed: None,
         out: Some(csv.clone()),
         sample_rate: Some(100.0),
+        sensors: false,
         json: true,
         plot: Some(dir.file("run.gif")),
     };

@@ -13,6 +13,7 @@ fn args(duration: f64, torque: &str) -> SimulateArgs {
         speed: None,
         out: None,
         sample_rate: None,
+        sensors: false,
         json: true,
         plot: None,
     }
@@ -91,6 +92,7 @@ fn speed_command_reaches_the_setpoint() {
         speed: Some(SpeedProfile::parse("3@0.5").unwrap()),
         out: None,
         sample_rate: None,
+        sensors: false,
         json: false,
         plot: None,
     };

@@ -1,6 +1,11 @@
 //! `sff_twin simulate`: runs the twin offline, as fast as it computes, under a torque profile
 //! or a speed set-point, and writes the sampled outputs as CSV and/or a JSON summary.
 //!
+//! With `--sensors` each CSV row also carries what the simulated sensors (`sensors.*`,
+//! [`SensorSuite`]) report at that sample, read from the twin's exact [`Twin::readings`]:
+//! the columns [`SENSOR_COLUMNS`], after the modal coordinates. Without it the CSV is the same
+//! to the byte.
+//!
 //! The twin always integrates the exact in-plane kinematics (MODEL.md §5), so its vibration
 //! frequencies are the `stiffening+softening` ones whatever `model.softening` says (that flag
 //! selects the frequency answers only).
@@ -10,7 +15,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use crate::config::Config;
-use crate::model::{Command, Twin};
+use crate::model::{Command, Readings, SensorSuite, Twin};
 use crate::plot::HistoryPlot;
 use crate::profile::{SpeedProfile, TorqueProfile};
 use crate::{Error, Result};
@@ -34,6 +39,11 @@ pub struct SimulateArgs {
     /// CSV sample rate in Hz (default: `sim.publish_rate_hz`); at most the physics rate.
     #[arg(long, value_name = "HZ")]
     pub sample_rate: Option<f64>,
+    /// Add the simulated sensors' readings (`sensors.*`) to the CSV, as the columns
+    /// motor_angle_meas_rad, hub_angle_meas_rad, root_moment_meas_Nm,
+    /// tip_accel_tangential_meas_m_s2, tip_accel_normal_meas_m_s2.
+    #[arg(long, requires = "out")]
+    pub sensors: bool,
     /// Print a JSON summary on stdout.
     #[arg(long)]
     pub json: bool,
@@ -59,8 +69,19 @@ pub struct Summary {
     pub wall_time_s: f64,
 }
 
-/// CSV column header (names with units).
-fn header(modes: usize) -> String {
+/// The sensor columns of `--sensors`, in order: the motor and hub encoders (rad), the root
+/// strain gauge's bending moment (N·m) and the tip accelerometer's axes along and normal to
+/// the deformed link's tip (m/s²), each as the sensor reports it ([`Readings`]).
+pub const SENSOR_COLUMNS: [&str; 5] = [
+    "motor_angle_meas_rad",
+    "hub_angle_meas_rad",
+    "root_moment_meas_Nm",
+    "tip_accel_tangential_meas_m_s2",
+    "tip_accel_normal_meas_m_s2",
+];
+
+/// CSV column header (names with units), with the sensor columns when asked.
+fn header(modes: usize, sensors: bool) -> String {
     let mut h = String::from(
         "t_s,torque_Nm,motor_angle_rad,motor_speed_rad_s,hub_angle_rad,hub_speed_rad_s,\
          spring_torque_Nm,tip_deflection_m,tip_deflection_rate_m_s,tip_slope_rad,\
@@ -69,10 +90,16 @@ fn header(modes: usize) -> String {
     for i in 1..=modes {
         h.push_str(&format!(",z{i}_sqrtkg"));
     }
+    if sensors {
+        for c in SENSOR_COLUMNS {
+            h.push(',');
+            h.push_str(c);
+        }
+    }
     h
 }
 
-fn row(out: &mut impl Write, twin: &Twin) -> std::io::Result<()> {
+fn row(out: &mut impl Write, twin: &Twin, sensed: Option<&Readings>) -> std::io::Result<()> {
     let o = twin.outputs();
     write!(
         out,
@@ -94,6 +121,14 @@ fn row(out: &mut impl Write, twin: &Twin) -> std::io::Result<()> {
     )?;
     for z in &o.modal {
         write!(out, ",{z}")?;
+    }
+    if let Some(r) = sensed {
+        let [tangential, normal] = r.tip_acceleration;
+        write!(
+            out,
+            ",{},{},{},{tangential},{normal}",
+            r.motor_angle, r.hub_angle, r.root_moment
+        )?;
     }
     writeln!(out)
 }
@@ -138,9 +173,26 @@ pub fn simulate(cfg: &Config, args: &SimulateArgs) -> Result<Summary> {
         path: path.clone(),
         source,
     };
+    let mut sensors = if args.sensors && writer.is_some() {
+        Some(SensorSuite::new(cfg.sensor_specs(), cfg.sensors.seed)?)
+    } else {
+        None
+    };
+    // What the sensors report at the current sample (read only when asked for).
+    let mut sense = |twin: &mut Twin| -> Result<Option<Readings>> {
+        match sensors.as_mut() {
+            Some(suite) => {
+                let exact = twin.readings()?;
+                Ok(Some(suite.observe(twin.time(), &exact)))
+            }
+            None => Ok(None),
+        }
+    };
     if let Some((w, path)) = writer.as_mut() {
-        writeln!(w, "{}", header(twin.model().flexible_coordinates()))
-            .and_then(|_| row(w, &twin))
+        let sensed = sense(&mut twin)?;
+        let modes = twin.model().flexible_coordinates();
+        writeln!(w, "{}", header(modes, sensed.is_some()))
+            .and_then(|_| row(w, &twin, sensed.as_ref()))
             .map_err(|e| io_err(path, e))?;
     }
     let mut record = |twin: &Twin| {
@@ -179,7 +231,8 @@ pub fn simulate(cfg: &Config, args: &SimulateArgs) -> Result<Summary> {
         if (k + 1) % decimation == 0 {
             record(&twin);
             if let Some((w, path)) = writer.as_mut() {
-                row(w, &twin).map_err(|e| io_err(path, e))?;
+                let sensed = sense(&mut twin)?;
+                row(w, &twin, sensed.as_ref()).map_err(|e| io_err(path, e))?;
             }
         }
     }

@@ -29,7 +29,9 @@ pub use params::{
     ArmParams, Boundary, Centrifugal, Damping, MAX_ELEMENTS, MAX_HUB_SPEED_RAD_S, MAX_MODES,
     ServoGains,
 };
-pub use reduced::{DampingForces, EvalWorkspace, ModalTensors, ReducedModel, TipState};
+pub use reduced::{
+    AccelerationWorkspace, DampingForces, EvalWorkspace, ModalTensors, ReducedModel, TipState,
+};
 pub use sensors::{MAX_SENSOR_DELAY_S, Readings, Sensor, SensorSpec, SensorSuite};
 pub use servo::SpeedServo;
 pub use spectrum::{Method, Spectrum};

@@ -21,9 +21,9 @@
 //! [`Twin::set_damping`].
 
 use crate::model::integrator::{Integrator, StepReport};
-use crate::model::reduced::{DampingForces, EvalWorkspace, ReducedModel};
+use crate::model::reduced::{AccelerationWorkspace, DampingForces, EvalWorkspace, ReducedModel};
 use crate::model::servo::SpeedServo;
-use crate::model::{ArmParams, Damping, ModelError, ServoGains};
+use crate::model::{ArmParams, Damping, ModelError, Readings, ServoGains};
 
 /// Everything a [`Twin`] is built from.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -128,6 +128,9 @@ pub struct Twin {
     y_prev: Vec<f64>,
     qdot: Vec<f64>,
     work: EvalWorkspace,
+    /// `q̈` and its workspace, for the sensors' [`Twin::readings`].
+    qddot: Vec<f64>,
+    sensing: AccelerationWorkspace,
     base_time: f64,
     steps: u64,
     outputs: Outputs,
@@ -188,6 +191,7 @@ impl Twin {
         let d = model.dofs();
         let n = model.flexible_coordinates();
         let work = model.workspace();
+        let sensing = model.acceleration_workspace();
         let mut twin = Self {
             model,
             damping,
@@ -199,6 +203,8 @@ impl Twin {
             y_prev: vec![0.0; 2 * d],
             qdot: vec![0.0; d],
             work,
+            qddot: vec![0.0; d],
+            sensing,
             base_time: 0.0,
             steps: 0,
             outputs: Outputs {
@@ -269,6 +275,8 @@ impl Twin {
             return Err(ModelError::Diverged { t: self.time() });
         }
         self.work = model.workspace();
+        self.sensing = model.acceleration_workspace();
+        self.qddot = vec![0.0; d];
         self.model = model;
         self.forces = forces;
         self.integrator = integrator;
@@ -390,6 +398,28 @@ impl Twin {
     /// The outputs at the current time.
     pub fn outputs(&self) -> &Outputs {
         &self.outputs
+    }
+
+    /// What the rig's sensors read, exactly, in the current state (MODEL.md §7): the angles,
+    /// the root moment and the tip's specific force, the last from the accelerations of the
+    /// state under the torque of the step that ended in it ([`Outputs::torque`]: at a torque
+    /// change, the acceleration just before it). No allocation; feed the result to a
+    /// [`SensorSuite`](crate::model::SensorSuite) for what the sensors report.
+    ///
+    /// # Errors
+    /// [`ModelError::NotPositiveDefinite`] if the state is not finite.
+    pub fn readings(&mut self) -> Result<Readings, ModelError> {
+        let d = self.model.dofs();
+        let q = &self.y[..d];
+        self.model.accelerations_with(
+            q,
+            &self.qdot,
+            self.outputs.torque,
+            &self.forces,
+            &mut self.qddot,
+            &mut self.sensing,
+        )?;
+        Ok(self.model.readings(q, &self.qdot, &self.qddot))
     }
 
     /// Simulation time in s.

@@ -5,7 +5,6 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::*;
-use crate::model::linalg::first_bad_pivot;
 
 impl ReducedModel {
     /// Fills `R_ijk = Σ_l Q4_ijkl z_l` and `Sz_kj = Σ_m S_kjm z_m`, then the arm mass matrix
@@ -192,14 +191,8 @@ impl ReducedModel {
         w: &'w mut EvalWorkspace,
     ) -> (f64, &'w [f64]) {
         let n = self.n;
-        let n1 = n + 1;
         let z = &q[2..2 + n];
-        self.fill_mass_n::<0>(z, w);
-        let arm_v = &qdot[1..2 + n];
-        p[0] = self.arm.motor_inertia * qdot[0];
-        for (pi, row) in p[1..2 + n].iter_mut().zip(w.m.chunks_exact(n1)) {
-            *pi = dot(row, arm_v);
-        }
+        self.momenta_with(q, qdot, p, w);
         let thm_dot = qdot[0];
         let th_dot = qdot[1];
         let zd = &qdot[2..2 + n];
@@ -244,6 +237,25 @@ impl ReducedModel {
             }
         }
         (dissipated, &w.m)
+    }
+
+    /// Momenta `p = M(q) q̇` on `w` (no allocation), leaving in `w` the arm mass matrix
+    /// `M(z)` (row-major `(n+1)²`, index 0 = θ) and the contractions of `z` it is made of.
+    #[inline(always)]
+    pub(super) fn momenta_with(
+        &self,
+        q: &[f64],
+        qdot: &[f64],
+        p: &mut [f64],
+        w: &mut EvalWorkspace,
+    ) {
+        let n = self.n;
+        self.fill_mass_n::<0>(&q[2..2 + n], w);
+        let arm_v = &qdot[1..2 + n];
+        p[0] = self.arm.motor_inertia * qdot[0];
+        for (pi, row) in p[1..2 + n].iter_mut().zip(w.m.chunks_exact(n + 1)) {
+            *pi = dot(row, arm_v);
+        }
     }
 
     /// [`ReducedModel::derivatives`] with the size known at compile time (`0`: runtime).
@@ -454,53 +466,5 @@ impl ReducedModel {
             }
         }
         (m, k)
-    }
-
-    /// Generalised accelerations `q̈` in the state `(q, q̇)` under `torque` (N·m, on `θm`) and
-    /// the dissipative `forces`: `M(q) q̈ = ṗ − Ṁ q̇`, with `ṗ` the equations of motion's and
-    /// `Ṁ q̇ = ∂(M(q) v)/∂q · q̇ |_{v = q̇}` by a central difference along `q̇` (relative error
-    /// ~1e-10). Allocates; meant for sensor models and tests, not for the stepping loop.
-    ///
-    /// # Errors
-    /// [`ModelError::NotPositiveDefinite`] if the state is not finite.
-    pub fn accelerations(
-        &self,
-        q: &[f64],
-        qdot: &[f64],
-        torque: f64,
-        forces: &DampingForces,
-    ) -> Result<Vec<f64>, ModelError> {
-        let d = self.dofs();
-        let mut work = self.workspace();
-        let (mut p, mut pdot) = (vec![0.0; d], vec![0.0; d]);
-        self.momenta_forces(q, qdot, torque, forces, &mut p, &mut pdot, &mut work);
-        let speed = qdot.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
-        let mut rhs = DVector::from_column_slice(&pdot);
-        if speed > 0.0 {
-            let eps = 1e-5 / speed;
-            let shifted = |sign: f64| -> Vec<f64> {
-                let qs: Vec<f64> = q
-                    .iter()
-                    .zip(qdot)
-                    .map(|(a, v)| a + sign * eps * v)
-                    .collect();
-                let mut ps = vec![0.0; d];
-                self.momenta(&qs, qdot, &mut ps);
-                ps
-            };
-            let (plus, minus) = (shifted(1.0), shifted(-1.0));
-            for i in 0..d {
-                rhs[i] -= (plus[i] - minus[i]) / (2.0 * eps);
-            }
-        }
-        let m = self.mass_matrix(q);
-        let chol = m
-            .clone()
-            .cholesky()
-            .ok_or(ModelError::NotPositiveDefinite {
-                what: "mass matrix of the sensed state",
-                pivot: first_bad_pivot(&m),
-            })?;
-        Ok(chol.solve(&rhs).as_slice().to_vec())
     }
 }

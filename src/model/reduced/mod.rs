@@ -67,7 +67,8 @@
 //!   velocities, the linearisation);
 //! - `fixed`: the same equations on fixed-size arrays for the compiled sizes, the real-time
 //!   fast path;
-//! - `outputs`: the link shape, the tip kinematics and field projections.
+//! - `outputs`: the link shape, the tip kinematics and field projections;
+//! - `accelerations`: the generalised accelerations of a state, on a caller-held workspace.
 
 use faer::Mat;
 use nalgebra::{DMatrix, DVector};
@@ -81,6 +82,9 @@ use crate::model::{
     ArmParams, Boundary, Centrifugal, Damping, FemModel, HermiteElement, ModelError,
 };
 
+pub use accelerations::AccelerationWorkspace;
+
+mod accelerations;
 mod eom;
 mod fixed;
 mod outputs;

@@ -117,16 +117,15 @@ impl ReducedModel {
     pub fn tip_specific_force(&self, q: &[f64], qdot: &[f64], qddot: &[f64]) -> [f64; 2] {
         let n = self.n;
         let (z, zd, zdd) = (&q[2..2 + n], &qdot[2..2 + n], &qddot[2..2 + n]);
-        // u(L) = ½ zᵀA z, u̇ = zᵀA ż, ü = żᵀA ż + zᵀA z̈ (A = A(L) symmetric).
-        let a_times = |v: &[f64]| -> Vec<f64> {
-            (0..n)
-                .map(|i| dot(&self.tip_a[i * n..(i + 1) * n], v))
-                .collect()
-        };
-        let (az, azd) = (a_times(z), a_times(zd));
-        let u = 0.5 * dot(z, &az);
-        let u_dot = dot(&az, zd);
-        let u_ddot = dot(zd, &azd) + dot(&az, zdd);
+        // u(L) = ½ zᵀA z, u̇ = zᵀA ż, ü = żᵀA ż + zᵀA z̈ (A = A(L) symmetric), row by row
+        // (no allocation: the sensors are read on the real-time loop).
+        let (mut u, mut u_dot, mut u_ddot) = (0.0, 0.0, 0.0);
+        for (i, row) in self.tip_a.chunks_exact(n).enumerate() {
+            let (az, azd) = (dot(row, z), dot(row, zd));
+            u += 0.5 * z[i] * az;
+            u_dot += az * zd[i];
+            u_ddot += zd[i] * azd + az * zdd[i];
+        }
         let arm = &self.arm;
         let x = arm.hub_radius + arm.link_length - u;
         let (xd, xdd) = (-u_dot, -u_ddot);
