@@ -110,7 +110,7 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use sff_twin::config::Config;
 use sff_twin::model::{Command, Twin, TwinSettings};
-use sff_twin::ros::rt::protocol::{Plant, build_twin};
+use sff_twin::ros::rt::protocol::{Plant, build_sensors, build_twin};
 use sff_twin::ros::state::StateFrames;
 
 /// The bench state: `modes` retained, 2 s at 3 N·m then 0.5 s free. Prints the iterations
@@ -155,12 +155,15 @@ fn bench_step(c: &mut Criterion) {
 
 /// The node's per-tick work at the default 1 kHz physics and publish rates, without the
 /// transport: one physics step of the default twin (4 modes) as the loop drives it, its
-/// outputs read in place as the loop reads them, the three state messages built and
+/// outputs read in place as the loop reads them, the sensors read (the state's accelerations
+/// on the twin's workspace, the readings, and the sensors' noise, quantization and hold, as the
+/// loop's `SensorSuite` does at each publish instant), the four state messages built and
 /// serialized to CDR (what the middleware's `write` does next on the loop thread, before the
 /// send buffer).
 fn bench_node_tick(c: &mut Criterion) {
     let cfg = Config::load(None, &[]).expect("the embedded default configuration");
     let mut plant = build_twin(&cfg).expect("the default twin");
+    let mut sensors = build_sensors(&cfg).expect("the default sensors");
     for _ in 0..2000 {
         Plant::step(&mut plant, Command::Torque(3.0)).expect("finite");
     }
@@ -170,13 +173,17 @@ fn bench_node_tick(c: &mut Criterion) {
     group.bench_function("step_and_messages", |b| {
         b.iter(|| {
             Plant::step(&mut plant, Command::Torque(0.0)).expect("finite");
-            let m = frames.messages(Plant::outputs(&plant));
+            let exact = Plant::readings(&mut plant).expect("finite");
+            let sensed = sensors.observe(Plant::time(&plant), &exact);
+            let m = frames.messages(Plant::outputs(&plant), &sensed);
             bytes.clear();
             cdr_encoding::to_writer::<_, byteorder::LittleEndian, _>(&mut bytes, &m.joint_states)
                 .expect("cdr");
             cdr_encoding::to_writer::<_, byteorder::LittleEndian, _>(&mut bytes, &m.tip_deflection)
                 .expect("cdr");
             cdr_encoding::to_writer::<_, byteorder::LittleEndian, _>(&mut bytes, &m.tip_position)
+                .expect("cdr");
+            cdr_encoding::to_writer::<_, byteorder::LittleEndian, _>(&mut bytes, &m.sensors)
                 .expect("cdr");
             std::hint::black_box(bytes.len())
         })

@@ -185,7 +185,7 @@ import rclpy, rclpy.qos, std_msgs.msg, sensor_msgs.msg, std_srvs.srv, geometry_m
 import diagnostic_msgs.msg, rosgraph_msgs.msg, rcl_interfaces.srv
 import numpy, matplotlib, mcap.reader, mcap_ros2.decoder
 import cyclonedds.domain, cyclonedds.idl, cyclonedds.builtin
-from sff_twin_msgs.msg import TipDeflection, NaturalFrequencies
+from sff_twin_msgs.msg import TipDeflection, NaturalFrequencies, Sensors
 from sff_twin_msgs.srv import GetNaturalFrequencies, SetTorque, Step
 assert GetNaturalFrequencies.Request.BOUNDARY_LOCKED_HUB == 2
 ' || die "the provisioned rclpy does not import"

@@ -88,6 +88,7 @@ fn run_record_writes_every_topic_readable_as_ros2_mcap() {
         ),
         ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray"),
         ("/clock", "rosgraph_msgs/msg/Clock"),
+        ("/sensors", "sff_twin_msgs/msg/Sensors"),
     ];
     let summary_topics: Vec<&str> = r["summary_channels"]
         .as_array()
@@ -115,12 +116,13 @@ fn run_record_writes_every_topic_readable_as_ros2_mcap() {
         "/tip_deflection",
         "/diagnostics",
         "/natural_frequencies",
+        "/sensors",
     ] {
         assert_eq!(ch[topic]["definition_has_dependencies"], true, "{topic}");
     }
 
     // Counts: the publish rate times the recorded span of simulation time, for every state
-    // topic (all three are published at each publish instant, and /clock with them).
+    // topic (all four are published at each publish instant, and /clock with them).
     let js = &ch["/joint_states"];
     let span = (num(&js["last_ns"]) - num(&js["first_ns"])) * 1e-9;
     let n = num(&js["count"]);
@@ -132,7 +134,7 @@ fn run_record_writes_every_topic_readable_as_ros2_mcap() {
         span > 1.5 && span < wall + 0.5,
         "recorded span {span} s, node ran {wall} s"
     );
-    for topic in ["/tip_deflection", "/tip_position"] {
+    for topic in ["/tip_deflection", "/tip_position", "/sensors"] {
         assert_eq!(num(&ch[topic]["count"]), n, "{topic}");
     }
     assert!(num(&ch["/clock"]["count"]) >= n, "/clock: {}", ch["/clock"]);

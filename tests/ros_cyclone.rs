@@ -98,6 +98,7 @@ fn dds_contract() -> Vec<(bool, String, String)> {
         ("joint_states", "sensor_msgs/msg/JointState"),
         ("tip_deflection", "sff_twin_msgs/msg/TipDeflection"),
         ("tip_position", "geometry_msgs/msg/PointStamped"),
+        ("sensors", "sff_twin_msgs/msg/Sensors"),
         (
             "natural_frequencies",
             "sff_twin_msgs/msg/NaturalFrequencies",

@@ -67,6 +67,12 @@ const CONTRACT: &[(Kind, &str, &str, bool)] = &[
     ),
     (
         Kind::Publisher,
+        "sensors",
+        "sff_twin_msgs/msg/Sensors",
+        false,
+    ),
+    (
+        Kind::Publisher,
         "natural_frequencies",
         "sff_twin_msgs/msg/NaturalFrequencies",
         false,

@@ -13,6 +13,7 @@ find_package(geometry_msgs REQUIRED)
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/TipDeflection.msg"
   "msg/NaturalFrequencies.msg"
+  "msg/Sensors.msg"
   "srv/GetNaturalFrequencies.srv"
   "srv/SetTorque.srv"
   "srv/Step.srv"

@@ -4,8 +4,9 @@
   <version>0.1.0</version>
   <description>
     Messages and services of the sff_twin digital twin of a single flexible-link,
-    flexible-joint manipulator: tip deflection, natural frequencies, and the
-    natural-frequency, one-shot torque and single-step services.
+    flexible-joint manipulator: tip deflection, natural frequencies, the readings
+    of its simulated sensors, and the natural-frequency, one-shot torque and
+    single-step services.
   </description>
   <maintainer email="maintainers@sff-twin.invalid">sff_twin maintainers</maintainer>
   <license>Apache-2.0</license>

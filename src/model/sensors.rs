@@ -212,6 +212,38 @@ impl SensorSuite {
         })
     }
 
+    /// Makes room for the history the delays need when the suite is observed at up to
+    /// `observation_rate_hz`, so that [`SensorSuite::observe`] at that rate never allocates
+    /// (the real-time loop's case). Without it the history grows on its first observations.
+    pub fn reserve(&mut self, observation_rate_hz: f64) {
+        // Kept: every reading of the last `max_delay`, one before them, and the new one.
+        let span = (self.max_delay * observation_rate_hz).ceil();
+        if span.is_finite() && span >= 0.0 {
+            let needed = span as usize + 4;
+            self.history
+                .reserve(needed.saturating_sub(self.history.len()));
+        }
+    }
+
+    /// Replaces the noise, bias and resolution of every sensor by those of `specs` (in
+    /// [`Sensor::ALL`] order). The rates and delays stay as built (they fix the sample times
+    /// and the history kept), and the sample times, the history and the noise stream go on.
+    ///
+    /// # Errors
+    /// The first invalid field of `specs`, as [`SensorSpec::validate`]; the suite is then
+    /// unchanged.
+    pub fn set_measurement_errors(&mut self, specs: &[SensorSpec; 4]) -> Result<(), ModelError> {
+        for (spec, sensor) in specs.iter().zip(Sensor::ALL) {
+            spec.validate(sensor)?;
+        }
+        for (c, s) in self.channels.iter_mut().zip(specs) {
+            c.spec.noise_std = s.noise_std;
+            c.spec.bias = s.bias;
+            c.spec.resolution = s.resolution;
+        }
+        Ok(())
+    }
+
     /// Records the exact readings at time `t` (s, not before the previous call's) and returns
     /// what the sensors report at `t`: every sensor whose sample time has come takes a new
     /// sample, the others hold theirs.
@@ -468,6 +500,57 @@ mod tests {
             mean.abs() < 0.004 && (std / 0.1 - 1.0).abs() < 0.02,
             "{mean} {std}"
         );
+    }
+
+    #[test]
+    fn a_reserved_history_does_not_grow_at_its_rate() {
+        let spec = SensorSpec {
+            delay_s: 0.25,
+            ..SensorSpec::exact(1000.0)
+        };
+        let mut suite = SensorSuite::new([spec; 4], 0).unwrap();
+        suite.reserve(1000.0);
+        let capacity = suite.history.capacity();
+        assert!(capacity >= 254, "{capacity}");
+        for k in 0..5000 {
+            suite.observe(k as f64 * 1e-3, &Readings::default());
+        }
+        assert_eq!(suite.history.capacity(), capacity);
+    }
+
+    #[test]
+    fn new_measurement_errors_apply_from_the_next_sample_on_the_same_grid() {
+        let mut suite = SensorSuite::new([SensorSpec::exact(100.0); 4], 5).unwrap();
+        let ramp = |t: f64| Readings {
+            hub_angle: t,
+            ..Readings::default()
+        };
+        for k in 0..=4 {
+            let t = k as f64 * 1e-3;
+            assert_eq!(suite.observe(t, &ramp(t)).hub_angle, 0.0, "held from t = 0");
+        }
+        let biased = SensorSpec {
+            bias: 2.0,
+            ..SensorSpec::exact(1.0)
+        };
+        suite.set_measurement_errors(&[biased; 4]).unwrap();
+        // Still held until the 100 Hz grid's next sample at 10 ms, then biased.
+        assert_eq!(suite.observe(0.009, &ramp(0.009)).hub_angle, 0.0);
+        let got = suite.observe(0.010, &ramp(0.010)).hub_angle;
+        assert!((got - 2.01).abs() < 1e-12, "{got}");
+        let bad = SensorSpec {
+            noise_std: -1.0,
+            ..biased
+        };
+        let err = suite.set_measurement_errors(&[biased, bad, biased, biased]);
+        assert!(
+            err.unwrap_err()
+                .to_string()
+                .contains("sensors.hub_angle.noise_std"),
+            "named"
+        );
+        let got = suite.observe(0.020, &ramp(0.020)).hub_angle;
+        assert!((got - 2.02).abs() < 1e-12, "unchanged: {got}");
     }
 
     #[test]

@@ -245,6 +245,27 @@ pub struct NaturalFrequencies {
 }
 impl Message for NaturalFrequencies {}
 
+/// `sff_twin_msgs/msg/Sensors` (`msg_defs/sff_twin_msgs/msg/Sensors.msg`): what the
+/// simulated sensors report ([`Readings`](crate::model::Readings) as the sensors' model
+/// leaves them).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Sensors {
+    /// Stamp: simulation time of the sample; frame: the link (hub) frame.
+    pub header: Header,
+    /// Motor encoder θm \[rad\].
+    pub motor_angle: f64,
+    /// Hub encoder θ \[rad\].
+    pub hub_angle: f64,
+    /// Root strain gauge: bending moment `EI w''(0)` [N·m], positive when the tip bends
+    /// towards `+w`.
+    pub root_moment: f64,
+    /// Tip accelerometer along the deformed link at the tip, outwards [m/s²].
+    pub tip_acceleration_tangential: f64,
+    /// Tip accelerometer normal to the link at the tip, towards `+w` [m/s²].
+    pub tip_acceleration_normal: f64,
+}
+impl Message for Sensors {}
+
 /// `sff_twin_msgs/srv/GetNaturalFrequencies` request
 /// (`msg_defs/sff_twin_msgs/srv/GetNaturalFrequencies.srv`).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -641,6 +662,14 @@ mod tests {
         assert_eq!(
             layout_of(&v),
             parse_section(&msg_file("msg/TipDeflection.msg"))
+        );
+    }
+
+    #[test]
+    fn sensors_matches_its_msg_file() {
+        assert_eq!(
+            layout_of(&Sensors::default()),
+            parse_section(&msg_file("msg/Sensors.msg"))
         );
     }
 

@@ -3,7 +3,7 @@
 //! services of ROS_INTERFACE.md (`topics::Endpoints`), and then runs:
 //!
 //! - the real-time loop ([`RtLoop`]) on a thread of its own, publishing `joint_states`,
-//!   `tip_deflection`, `tip_position` (and `/clock`) at each publish instant;
+//!   `tip_deflection`, `tip_position`, `sensors` (and `/clock`) at each publish instant;
 //! - on a small tokio runtime: the spinner (discovery, parameter services), one task per
 //!   command subscription ([`commands`]) and per service, each request handed to its handler
 //!   in [`services`], `/diagnostics` at 1 Hz ([`diagnostics`]) and `natural_frequencies`
@@ -35,7 +35,7 @@ use crate::ros::rt::os::{
     IO_PRIORITY, TRANSPORT_PRIORITY, pin_threads, request_fifo, request_fifo_for_threads,
 };
 use crate::ros::rt::protocol::{
-    CommandLimits, Control, Pacing, Plant, Sink, Stats, Timing, build_twin,
+    CommandLimits, Control, Pacing, Plant, Sink, Stats, Timing, build_sensors, build_twin,
 };
 use crate::ros::services::{self, Frequencies, Solver};
 use crate::ros::state::{RosSink, StateFrames};
@@ -249,6 +249,7 @@ async fn serve_node<P: Plant + 'static>(
         joint_states,
         tip_deflection,
         tip_position,
+        sensors,
         clock,
         natural_frequencies,
         diagnostics,
@@ -258,6 +259,7 @@ async fn serve_node<P: Plant + 'static>(
         joint_states,
         tip_deflection,
         tip_position,
+        sensors,
         clock,
         frames: StateFrames::of(&cfg),
         stats: stats.clone(),
@@ -276,6 +278,7 @@ async fn serve_node<P: Plant + 'static>(
     let rt_loop = RtLoop::new(
         plant,
         sink,
+        build_sensors(&cfg)?,
         ctl_rx,
         stats.clone(),
         Timing::of(&cfg),

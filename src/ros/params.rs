@@ -177,9 +177,9 @@ fn dispatch<M>(effect: Live, cfg: &Config, ctl: &SyncSender<Control<M>>, rebuild
         Live::Servo => Control::Servo(cfg.servo),
         Live::Limits => Control::Limits(CommandLimits::of(cfg)),
         Live::Pacing => Control::Pacing(Pacing::of(cfg)),
-        // Refused while running, or read where it is used; the node publishes no sensor
-        // readings, so a sensor's noise has nowhere to go.
-        Live::ReadOnly | Live::ReadWhereUsed | Live::Sensors => return,
+        Live::Sensors => Control::Sensors(cfg.sensor_specs()),
+        // Refused while running, or read where it is used.
+        Live::ReadOnly | Live::ReadWhereUsed => return,
     };
     send_control(ctl, control);
 }
@@ -362,6 +362,8 @@ mod tests {
         assert_eq!(live("servo.kp"), Live::Servo);
         assert_eq!(live("command.timeout_s"), Live::Limits);
         assert_eq!(live("sim.real_time_factor"), Live::Pacing);
+        assert_eq!(live("sensors.tip_acceleration.noise_std"), Live::Sensors);
+        assert_eq!(live("sensors.hub_angle.rate_hz"), Live::ReadOnly);
         assert_eq!(live("frequencies.republish_step"), Live::ReadWhereUsed);
         assert_eq!(live("link.length"), Live::ReadOnly);
     }

@@ -75,7 +75,12 @@ pub enum Stream {
     Diagnostics,
     /// `/clock` (`rosgraph_msgs/msg/Clock`).
     Clock,
+    /// `sensors` (`sff_twin_msgs/msg/Sensors`).
+    Sensors,
 }
+
+/// How many streams there are ([`Stream::ALL`]).
+const STREAMS: usize = 7;
 
 // Message definitions of the standard types (their `.msg` files without comments).
 const TIME: &str = "int32 sec\nuint32 nanosec\n";
@@ -94,16 +99,18 @@ const CLOCK: &str = "builtin_interfaces/Time clock\n";
 const TIP_DEFLECTION: &str = include_str!("../../msg_defs/sff_twin_msgs/msg/TipDeflection.msg");
 const NATURAL_FREQUENCIES: &str =
     include_str!("../../msg_defs/sff_twin_msgs/msg/NaturalFrequencies.msg");
+const SENSORS: &str = include_str!("../../msg_defs/sff_twin_msgs/msg/Sensors.msg");
 
 impl Stream {
     /// Every stream, in channel order.
-    pub const ALL: [Stream; 6] = [
+    pub const ALL: [Stream; STREAMS] = [
         Stream::JointStates,
         Stream::TipDeflection,
         Stream::TipPosition,
         Stream::NaturalFrequencies,
         Stream::Diagnostics,
         Stream::Clock,
+        Stream::Sensors,
     ];
 
     /// The topic name: relative to the node's namespace, or absolute (`/diagnostics`,
@@ -116,6 +123,7 @@ impl Stream {
             Stream::NaturalFrequencies => "natural_frequencies",
             Stream::Diagnostics => "/diagnostics",
             Stream::Clock => "/clock",
+            Stream::Sensors => "sensors",
         }
     }
 
@@ -140,6 +148,7 @@ impl Stream {
             Stream::NaturalFrequencies => "sff_twin_msgs/msg/NaturalFrequencies",
             Stream::Diagnostics => "diagnostic_msgs/msg/DiagnosticArray",
             Stream::Clock => "rosgraph_msgs/msg/Clock",
+            Stream::Sensors => "sff_twin_msgs/msg/Sensors",
         }
     }
 
@@ -187,6 +196,13 @@ impl Stream {
                 ],
             ),
             Stream::Clock => (CLOCK, &[("builtin_interfaces/Time", TIME)]),
+            Stream::Sensors => (
+                SENSORS,
+                &[
+                    ("std_msgs/Header", HEADER),
+                    ("builtin_interfaces/Time", TIME),
+                ],
+            ),
         };
         let mut text = own.trim_end().to_string();
         for (name, body) in deps {
@@ -442,7 +458,7 @@ pub struct RecordSummary {
     /// The file written.
     pub path: PathBuf,
     /// Messages written, per stream in [`Stream::ALL`] order.
-    pub messages: [u64; 6],
+    pub messages: [u64; STREAMS],
     /// Messages the publish side dropped because the writer fell behind.
     pub dropped: u64,
     /// Size of the file.
@@ -532,7 +548,7 @@ struct OpenChunk {
     first_ns: u64,
     last_ns: u64,
     bytes: u64,
-    messages: [u64; 6],
+    messages: [u64; STREAMS],
 }
 
 /// The writer thread's side: the MCAP writer and the bookkeeping of complete chunks.
@@ -542,10 +558,10 @@ struct FileWriter {
     file: File,
     len: Arc<AtomicU64>,
     health: Arc<Health>,
-    channels: [u16; 6],
-    sequence: [u32; 6],
+    channels: [u16; STREAMS],
+    sequence: [u32; STREAMS],
     /// Messages in complete chunks, per stream.
-    counts: [u64; 6],
+    counts: [u64; STREAMS],
     open: Option<OpenChunk>,
     chunk_ns: u64,
     chunk_wall: Duration,
@@ -577,7 +593,7 @@ impl FileWriter {
             .chunk_size(None)
             .create(sink)
             .map_err(|e| io(io_error(e)))?;
-        let mut channels = [0_u16; 6];
+        let mut channels = [0_u16; STREAMS];
         for s in Stream::ALL {
             let schema = writer
                 .add_schema(s.type_name(), "ros2msg", s.definition().as_bytes())
@@ -601,8 +617,8 @@ impl FileWriter {
             len,
             health,
             channels,
-            sequence: [0; 6],
-            counts: [0; 6],
+            sequence: [0; STREAMS],
+            counts: [0; STREAMS],
             open: None,
             chunk_ns: (settings.chunk_s * 1e9).round() as u64,
             chunk_wall: Duration::from_secs_f64(settings.chunk_s),
@@ -645,7 +661,7 @@ impl FileWriter {
             first_ns: time_ns,
             last_ns: time_ns,
             bytes: 0,
-            messages: [0; 6],
+            messages: [0; STREAMS],
         });
         c.first_ns = c.first_ns.min(time_ns);
         c.last_ns = c.last_ns.max(time_ns);
@@ -722,7 +738,7 @@ impl FileWriter {
 /// The writer thread: writes each queued message, closing chunks by time and size, until
 /// [`Entry::Finish`] or until every sender is gone, then finishes the file. On a write error
 /// the recording stops (the publish side is told through [`Health`]) and the thread ends.
-fn write_loop(mut w: FileWriter, rx: Receiver<Entry>) -> Result<[u64; 6]> {
+fn write_loop(mut w: FileWriter, rx: Receiver<Entry>) -> Result<[u64; STREAMS]> {
     let outcome = loop {
         if w.health.stopped() {
             break Err(std::io::Error::other("stopped"));
@@ -815,7 +831,7 @@ fn sync_loop(file: File, health: Arc<Health>, every: Duration, stop: Receiver<()
 pub struct Recorder {
     tap: Tap,
     path: PathBuf,
-    thread: Option<JoinHandle<Result<[u64; 6]>>>,
+    thread: Option<JoinHandle<Result<[u64; STREAMS]>>>,
     sync_stop: Option<SyncSender<()>>,
     sync_thread: Option<JoinHandle<()>>,
 }

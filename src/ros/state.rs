@@ -1,9 +1,11 @@
 //! The state topics: what the loop's outputs become on the wire at each publish instant
-//! (`joint_states`, `tip_deflection`, `tip_position`, and `/clock`), and `RosSink`, the
-//! loop's [`Sink`] that publishes them (and hands each to the recording, when there is one).
+//! (`joint_states`, `tip_deflection`, `tip_position`, `sensors`, and `/clock`), and
+//! `RosSink`, the loop's [`Sink`] that publishes them (and hands each to the recording, when
+//! there is one).
 //!
-//! The messages are built on the loop thread from the model's [`Outputs`] read in place; a
-//! publication the middleware refuses (its send window full) is counted, never waited for.
+//! The messages are built on the loop thread from the model's [`Outputs`] read in place and
+//! the [`Readings`] the simulated sensors report at the same instant; a publication the
+//! middleware refuses (its send window full) is counted, never waited for.
 
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -11,8 +13,10 @@ use std::sync::atomic::Ordering;
 use ros2_client::Publisher;
 
 use crate::config::Config;
-use crate::model::Outputs;
-use crate::ros::msgs::{Clock, Header, JointState, Point, PointStamped, Time, TipDeflection};
+use crate::model::{Outputs, Readings};
+use crate::ros::msgs::{
+    Clock, Header, JointState, Point, PointStamped, Sensors, Time, TipDeflection,
+};
 use crate::ros::record::{Stream, Tap};
 use crate::ros::rt::protocol::{Sink, Stats};
 
@@ -28,7 +32,7 @@ pub struct StateFrames {
     pub joint_names: Vec<String>,
     /// Frame of `tip_position`.
     pub base_frame: String,
-    /// Frame of `tip_deflection`.
+    /// Frame of `tip_deflection` and `sensors`.
     pub link_frame: String,
 }
 
@@ -41,6 +45,8 @@ pub struct StateMessages {
     pub tip_deflection: TipDeflection,
     /// `tip_position`.
     pub tip_position: PointStamped,
+    /// `sensors`.
+    pub sensors: Sensors,
 }
 
 impl StateFrames {
@@ -53,8 +59,9 @@ impl StateFrames {
         }
     }
 
-    /// The messages the node publishes for `o`, stamped with its simulation time.
-    pub fn messages(&self, o: &Outputs) -> StateMessages {
+    /// The messages the node publishes for `o` and the sensors' readings `sensed` at the
+    /// same instant, stamped with its simulation time.
+    pub fn messages(&self, o: &Outputs, sensed: &Readings) -> StateMessages {
         let stamp = stamp_of(o.time);
         let header = |frame: &str| Header {
             stamp,
@@ -85,13 +92,21 @@ impl StateFrames {
                 header: header(&self.base_frame),
                 point: tip,
             },
+            sensors: Sensors {
+                header: header(&self.link_frame),
+                motor_angle: sensed.motor_angle,
+                hub_angle: sensed.hub_angle,
+                root_moment: sensed.root_moment,
+                tip_acceleration_tangential: sensed.tip_acceleration[0],
+                tip_acceleration_normal: sensed.tip_acceleration[1],
+            },
         }
     }
 }
 
 impl Sink for RosSink {
-    fn publish(&mut self, o: &Outputs, clock: bool) {
-        let m = self.frames.messages(o);
+    fn publish(&mut self, o: &Outputs, sensed: &Readings, clock: bool) {
+        let m = self.frames.messages(o, sensed);
         let stamp = m.joint_states.header.stamp;
         self.tee(Stream::JointStates, stamp, &m.joint_states);
         let r = self.joint_states.publish(m.joint_states);
@@ -101,6 +116,9 @@ impl Sink for RosSink {
         self.count(r);
         self.tee(Stream::TipPosition, stamp, &m.tip_position);
         let r = self.tip_position.publish(m.tip_position);
+        self.count(r);
+        self.tee(Stream::Sensors, stamp, &m.sensors);
+        let r = self.sensors.publish(m.sensors);
         self.count(r);
         if clock {
             self.publish_clock(o.time);
@@ -120,6 +138,7 @@ pub(crate) struct RosSink {
     pub joint_states: Publisher<JointState>,
     pub tip_deflection: Publisher<TipDeflection>,
     pub tip_position: Publisher<PointStamped>,
+    pub sensors: Publisher<Sensors>,
     pub clock: Publisher<Clock>,
     pub frames: StateFrames,
     pub stats: Arc<Stats>,

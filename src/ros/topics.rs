@@ -14,9 +14,9 @@ use serde::Serialize;
 use crate::config::Config;
 use crate::ros::msgs::{
     Clock, DiagnosticArray, Float64, Float64MultiArray, GetNaturalFrequenciesRequest,
-    GetNaturalFrequenciesResponse, JointState, NaturalFrequencies, PointStamped, SetBoolRequest,
-    SetBoolResponse, SetTorqueRequest, SetTorqueResponse, StepRequest, StepResponse, TipDeflection,
-    TriggerRequest, TriggerResponse,
+    GetNaturalFrequenciesResponse, JointState, NaturalFrequencies, PointStamped, Sensors,
+    SetBoolRequest, SetBoolResponse, SetTorqueRequest, SetTorqueResponse, StepRequest,
+    StepResponse, TipDeflection, TriggerRequest, TriggerResponse,
 };
 use crate::ros::ros_err;
 use crate::{Error, Result};
@@ -158,6 +158,8 @@ pub(crate) struct Endpoints {
     pub tip_deflection: Publisher<TipDeflection>,
     /// `tip_position`.
     pub tip_position: Publisher<PointStamped>,
+    /// `sensors`.
+    pub sensors: Publisher<Sensors>,
     /// `/clock`.
     pub clock: Publisher<Clock>,
     /// `natural_frequencies`.
@@ -217,6 +219,12 @@ impl Endpoints {
                 node,
                 &n.rel("tip_position")?,
                 ("geometry_msgs", "PointStamped"),
+                &q.state,
+            )?,
+            sensors: publisher(
+                node,
+                &n.rel("sensors")?,
+                ("sff_twin_msgs", "Sensors"),
                 &q.state,
             )?,
             clock: publisher(node, &n.abs("clock")?, ("rosgraph_msgs", "Clock"), &q.clock)?,

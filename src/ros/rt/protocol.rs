@@ -1,6 +1,7 @@
 //! What crosses between the real-time loop and the node: the [`Plant`] the loop advances, the
-//! [`Sink`] its outputs go to, the [`Control`] requests it drains once per tick, its
-//! [`Timing`] and [`CommandLimits`], and the [`Stats`] it shares with the node.
+//! [`Sink`] its outputs and the sensors' readings go to, the [`Control`] requests it drains
+//! once per tick, its [`Timing`] and [`CommandLimits`], and the [`Stats`] it shares with the
+//! node.
 //!
 //! Commands reach the loop already validated ([`check_torque`](crate::ros::commands::check_torque),
 //! [`check_speed`](crate::ros::commands::check_speed)): a NaN, ±inf or wrong-length command
@@ -11,7 +12,10 @@ use std::sync::atomic::{AtomicBool, AtomicI64, AtomicU64, Ordering};
 use std::sync::mpsc::SyncSender;
 
 use crate::config::{ClockMode, Config};
-use crate::model::{Command, Damping, ModelError, Outputs, ReducedModel, ServoGains, Twin};
+use crate::model::{
+    Command, Damping, ModelError, Outputs, Readings, ReducedModel, SensorSpec, SensorSuite,
+    ServoGains, Twin,
+};
 
 /// The physics the loop advances: the twin, seen through what the node needs of it.
 pub trait Plant: Send {
@@ -29,6 +33,13 @@ pub trait Plant: Send {
     /// The outputs of the current state (MODEL.md §5, "Outputs"), read in place at each
     /// publish instant: the loop copies nothing on its way to the [`Sink`].
     fn outputs(&self) -> &Outputs;
+    /// What the rig's sensors read, exactly, in the current state (MODEL.md §7), at each
+    /// publish instant; the loop's [`SensorSuite`] turns it into what they report. No
+    /// allocation.
+    ///
+    /// # Errors
+    /// The model's refusal of a state that is not finite.
+    fn readings(&mut self) -> Result<Readings, ModelError>;
     /// Back to rest (angles, rates, modal state and servo integrator zero); time keeps running.
     fn reset(&mut self);
     /// Replaces the model, carrying the physical state over.
@@ -57,9 +68,9 @@ pub trait Plant: Send {
 
 /// Where the loop's outputs go (the node's publishers, or a recorder in tests).
 pub trait Sink: Send {
-    /// One publish instant: `outputs` at simulation time `outputs.time`; `clock` asks for a
-    /// `/clock` message too.
-    fn publish(&mut self, outputs: &Outputs, clock: bool);
+    /// One publish instant: `outputs` at simulation time `outputs.time` and what the
+    /// simulated sensors report then (`sensed`); `clock` asks for a `/clock` message too.
+    fn publish(&mut self, outputs: &Outputs, sensed: &Readings, clock: bool);
     /// Only `/clock` (while paused), at simulation time `t` \[s\].
     fn publish_clock(&mut self, t: f64);
 }
@@ -191,6 +202,9 @@ pub enum Control<M> {
     Pacing(Pacing),
     /// New command handling.
     Limits(CommandLimits),
+    /// New noise, bias or resolution of the simulated sensors (in
+    /// [`Sensor::ALL`](crate::model::Sensor::ALL) order; their rates and delays stay).
+    Sensors([SensorSpec; 4]),
     /// Ends the loop.
     Shutdown,
 }
@@ -319,6 +333,31 @@ pub fn outputs_are_finite(o: &Outputs) -> bool {
     .all(|v| v.is_finite())
 }
 
+/// Whether every reading of `r` is finite (what may be published).
+pub fn readings_are_finite(r: &Readings) -> bool {
+    [
+        r.motor_angle,
+        r.hub_angle,
+        r.root_moment,
+        r.tip_acceleration[0],
+        r.tip_acceleration[1],
+    ]
+    .iter()
+    .all(|v| v.is_finite())
+}
+
+/// The simulated sensors the loop reads at each publish instant (`sensors.*`), with room for
+/// the delay history at the physics rate (the most publish instants there can be: lock-step
+/// `step` calls publish after as little as one step), so that reading them never allocates.
+///
+/// # Errors
+/// The model's refusal of a sensor's specification, naming it.
+pub fn build_sensors(cfg: &Config) -> Result<SensorSuite, ModelError> {
+    let mut suite = SensorSuite::new(cfg.sensor_specs(), cfg.sensors.seed)?;
+    suite.reserve(cfg.sim.physics_rate_hz);
+    Ok(suite)
+}
+
 /// Builds the twin the node runs for `cfg`, at rest at `t = 0`.
 ///
 /// # Errors
@@ -341,6 +380,10 @@ impl Plant for Twin {
 
     fn outputs(&self) -> &Outputs {
         Twin::outputs(self)
+    }
+
+    fn readings(&mut self) -> Result<Readings, ModelError> {
+        Twin::readings(self)
     }
 
     fn reset(&mut self) {

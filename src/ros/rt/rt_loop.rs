@@ -1,5 +1,10 @@
 //! The real-time loop: one thread that advances the twin on absolute deadlines and hands each
-//! publish instant's outputs to a [`Sink`].
+//! publish instant's outputs, with what the simulated sensors report then, to a [`Sink`].
+//!
+//! The sensors ([`SensorSuite`]) are read at the publish instants: the plant's exact
+//! [`Readings`] of that state, turned into what the sensors report (noise, bias,
+//! quantization, their rate and delay on the publish instants). A sensor faster than the
+//! publish rate reports at every instant; its noise is that of one sample.
 //!
 //! Physics runs at `sim.physics_rate_hz` (step `h`), outputs go out at `sim.publish_rate_hz`
 //! of simulation time. In `realtime` mode step `n` is due at wall time `t0 + n·h`; in `fast`
@@ -17,10 +22,11 @@
 //!
 //! Numerical faults: a step whose state would turn non-finite
 //! ([`ModelError::Diverged`](crate::model::ModelError::Diverged)), or a publish instant whose
-//! outputs are not all finite ([`outputs_are_finite`]), is counted
+//! outputs or sensor readings are not all finite ([`outputs_are_finite`],
+//! [`readings_are_finite`]), is counted
 //! (`Stats::divergences`, `Stats::withheld_samples`), recorded with its simulation time as the
 //! last error (`/diagnostics` then reports ERROR), and the twin goes back to rest with zero
-//! torque; non-finite outputs are never handed to the [`Sink`].
+//! torque; non-finite outputs or readings are never handed to the [`Sink`].
 
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -32,8 +38,9 @@ use super::os::{
 };
 use super::protocol::{
     CommandLimits, Control, Hold, Pacing, Plant, Sink, Stats, Timing, outputs_are_finite,
+    readings_are_finite,
 };
-use crate::model::Command;
+use crate::model::{Command, Readings, SensorSuite};
 
 /// The loop falls this far behind its deadlines before it stops catching up and re-anchors
 /// (a stalled machine must not make the twin race through the backlog) [ns].
@@ -55,6 +62,9 @@ struct Commanded {
 pub struct RtLoop<P: Plant, S: Sink> {
     plant: P,
     sink: S,
+    sensors: SensorSuite,
+    /// What the sensors reported at the last publish instant.
+    sensed: Readings,
     rx: Receiver<Control<P::Model>>,
     stats: Arc<Stats>,
     timing: Timing,
@@ -70,10 +80,12 @@ pub struct RtLoop<P: Plant, S: Sink> {
 }
 
 impl<P: Plant, S: Sink> RtLoop<P, S> {
-    /// A loop over `plant`, publishing into `sink`, controlled through `rx`.
+    /// A loop over `plant`, publishing into `sink` with what `sensors` report, controlled
+    /// through `rx`.
     pub fn new(
         plant: P,
         sink: S,
+        sensors: SensorSuite,
         rx: Receiver<Control<P::Model>>,
         stats: Arc<Stats>,
         timing: Timing,
@@ -82,6 +94,8 @@ impl<P: Plant, S: Sink> RtLoop<P, S> {
         Self {
             plant,
             sink,
+            sensors,
+            sensed: Readings::default(),
             rx,
             stats,
             timing,
@@ -316,6 +330,11 @@ impl<P: Plant, S: Sink> RtLoop<P, S> {
                 self.anchor(monotonic_ns());
             }
             Control::Limits(l) => self.limits = l,
+            Control::Sensors(specs) => {
+                if let Err(e) = self.sensors.set_measurement_errors(&specs) {
+                    self.note_error(&format!("sensor change refused: {e}"));
+                }
+            }
             Control::Shutdown => return false,
         }
         true
@@ -394,12 +413,27 @@ impl<P: Plant, S: Sink> RtLoop<P, S> {
             .store((t * 1e9).round() as i64, Ordering::Relaxed);
     }
 
-    fn publish_now(&mut self) {
+    /// Reads the sensors in the current state into `sensed`; whether the outputs and the
+    /// readings are all finite (nothing is read from a state that is not).
+    fn sample(&mut self) -> bool {
         if !outputs_are_finite(self.plant.outputs()) {
+            return false;
+        }
+        match self.plant.readings() {
+            Ok(exact) if readings_are_finite(&exact) => {
+                self.sensed = self.sensors.observe(self.plant.time(), &exact);
+                readings_are_finite(&self.sensed)
+            }
+            _ => false,
+        }
+    }
+
+    fn publish_now(&mut self) {
+        if !self.sample() {
             self.stats.withheld_samples.fetch_add(1, Ordering::Relaxed);
             let t = self.plant.outputs().time;
             self.recover_from_non_finite(&format!("non-finite output at t = {t} s withheld"));
-            if !outputs_are_finite(self.plant.outputs()) {
+            if !self.sample() {
                 // Not even the rest state is finite: publish nothing rather than NaN.
                 return;
             }
@@ -416,7 +450,7 @@ impl<P: Plant, S: Sink> RtLoop<P, S> {
             .store(o.torque.to_bits(), Ordering::Relaxed);
         self.stats.publishes.fetch_add(1, Ordering::Relaxed);
         let clock = self.clock_wanted() || self.paused;
-        self.sink.publish(o, clock);
+        self.sink.publish(o, &self.sensed, clock);
     }
 }
 
@@ -424,7 +458,7 @@ impl<P: Plant, S: Sink> RtLoop<P, S> {
 mod tests {
     use super::*;
     use crate::config::Config;
-    use crate::model::{Damping, ModelError, Outputs, ServoGains};
+    use crate::model::{Damping, ModelError, Outputs, SensorSpec, ServoGains};
     use std::sync::Mutex;
     use std::sync::mpsc::{SyncSender, sync_channel};
 
@@ -513,6 +547,14 @@ mod tests {
         fn outputs(&self) -> &Outputs {
             &self.out
         }
+        fn readings(&mut self) -> Result<Readings, ModelError> {
+            Ok(Readings {
+                motor_angle: self.x[0],
+                hub_angle: self.x[2],
+                root_moment: self.stiffness * (self.x[0] - self.x[2]),
+                tip_acceleration: [0.0, self.x[3]],
+            })
+        }
         fn reset(&mut self) {
             self.x = [0.0; 4];
             self.tau = 0.0;
@@ -535,10 +577,11 @@ mod tests {
     }
 
     #[derive(Debug, Clone, Default)]
-    struct Recorder(Arc<Mutex<Vec<(Outputs, bool)>>>);
+    struct Recorder(Arc<Mutex<Vec<(Outputs, bool)>>>, Arc<Mutex<Vec<Readings>>>);
     impl Sink for Recorder {
-        fn publish(&mut self, s: &Outputs, clock: bool) {
+        fn publish(&mut self, s: &Outputs, sensed: &Readings, clock: bool) {
             self.0.lock().unwrap().push((s.clone(), clock));
+            self.1.lock().unwrap().push(*sensed);
         }
         fn publish_clock(&mut self, _t: f64) {}
     }
@@ -552,6 +595,11 @@ mod tests {
             realtime_priority: false,
             cpu: None,
         }
+    }
+
+    /// Sensors that report the plant's readings unchanged at every publish instant.
+    fn exact_sensors() -> SensorSuite {
+        SensorSuite::new([SensorSpec::exact(1000.0); 4], 0).unwrap()
     }
 
     const LIMITS: CommandLimits = CommandLimits {
@@ -576,6 +624,7 @@ mod tests {
         let lp = RtLoop::new(
             TwoMass::new(1e-3),
             rec.clone(),
+            exact_sensors(),
             rx,
             stats.clone(),
             timing(pacing),
@@ -626,6 +675,50 @@ mod tests {
         assert!(step(&h, 1).unwrap_err().contains("not paused"));
         h.tx.send(Control::Shutdown).unwrap();
         h.handle.join().unwrap();
+    }
+
+    #[test]
+    fn each_publish_carries_the_sensors_of_its_state_and_a_noise_change_reaches_them() {
+        let h = start(Pacing::Realtime, LIMITS, true);
+        wait_paused(&h);
+        h.tx.send(Control::Command {
+            command: Command::Torque(0.5),
+            hold: Hold::UntilNext,
+        })
+        .unwrap();
+        for _ in 0..3 {
+            step(&h, 7).unwrap();
+        }
+        let biased = SensorSpec {
+            bias: 0.25,
+            ..SensorSpec::exact(1.0)
+        };
+        h.tx.send(Control::Sensors([biased; 4])).unwrap();
+        step(&h, 7).unwrap();
+        // A refused change is reported and changes nothing.
+        let bad = SensorSpec {
+            resolution: f64::NAN,
+            ..biased
+        };
+        h.tx.send(Control::Sensors([biased, biased, bad, biased]))
+            .unwrap();
+        step(&h, 7).unwrap();
+        h.tx.send(Control::Shutdown).unwrap();
+        h.handle.join().unwrap();
+        let outputs = h.rec.0.lock().unwrap();
+        let sensed = h.rec.1.lock().unwrap();
+        assert_eq!(outputs.len(), sensed.len());
+        let n = outputs.len();
+        assert!(n >= 6, "{n} publications");
+        for (k, ((o, _), r)) in outputs.iter().zip(sensed.iter()).enumerate() {
+            let bias = if k + 2 >= n { 0.25 } else { 0.0 };
+            assert_eq!(r.motor_angle, o.motor_angle + bias, "publication {k}");
+            assert_eq!(r.hub_angle, o.hub_angle + bias, "publication {k}");
+        }
+        assert!(outputs[n - 1].0.motor_angle > 0.0, "the arm moved");
+        assert_eq!(h.stats.model_errors.load(Ordering::Relaxed), 1);
+        let err = h.stats.last_error.lock().unwrap().clone().unwrap();
+        assert!(err.contains("sensors.root_moment.resolution"), "{err}");
     }
 
     #[test]
@@ -814,6 +907,9 @@ mod tests {
         fn outputs(&self) -> &Outputs {
             &self.out
         }
+        fn readings(&mut self) -> Result<Readings, ModelError> {
+            self.inner.readings()
+        }
         fn reset(&mut self) {
             self.inner.reset();
             self.poisoned = false;
@@ -849,6 +945,7 @@ mod tests {
         let lp = RtLoop::new(
             plant,
             rec.clone(),
+            exact_sensors(),
             rx,
             stats.clone(),
             timing(Pacing::Fast { factor: 0.0 }),
