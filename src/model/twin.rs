@@ -97,6 +97,49 @@ pub struct Outputs {
     pub modal_rates: Vec<f64>,
 }
 
+impl Outputs {
+    /// All outputs zero, for a model of `modes` flexible coordinates.
+    pub fn zeros(modes: usize) -> Self {
+        Self {
+            time: 0.0,
+            motor_angle: 0.0,
+            motor_speed: 0.0,
+            hub_angle: 0.0,
+            hub_speed: 0.0,
+            torque: 0.0,
+            spring_torque: 0.0,
+            tip_deflection: 0.0,
+            tip_deflection_rate: 0.0,
+            tip_slope: 0.0,
+            tip_foreshortening: 0.0,
+            tip_position: [0.0; 2],
+            modal: vec![0.0; modes],
+            modal_rates: vec![0.0; modes],
+        }
+    }
+
+    /// Fills every output from the state `(q, q̇)` of `model` at `time` (s), with `torque`
+    /// (N·m) applied over the last step; no allocation (`modal` and `modal_rates` must have
+    /// the model's length).
+    pub fn fill(&mut self, model: &ReducedModel, time: f64, torque: f64, q: &[f64], qdot: &[f64]) {
+        let tip = model.tip(q, qdot);
+        self.time = time;
+        self.motor_angle = q[0];
+        self.motor_speed = qdot[0];
+        self.hub_angle = q[1];
+        self.hub_speed = qdot[1];
+        self.torque = torque;
+        self.spring_torque = model.arm().joint_stiffness * (q[0] - q[1]);
+        self.tip_deflection = tip.deflection;
+        self.tip_deflection_rate = tip.deflection_rate;
+        self.tip_slope = tip.slope;
+        self.tip_foreshortening = tip.foreshortening;
+        self.tip_position = tip.position;
+        self.modal.copy_from_slice(&q[2..]);
+        self.modal_rates.copy_from_slice(&qdot[2..]);
+    }
+}
+
 /// Running energy and momentum balances since the last restart (see the module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Balance {
@@ -201,22 +244,7 @@ impl Twin {
             work,
             base_time: 0.0,
             steps: 0,
-            outputs: Outputs {
-                time: 0.0,
-                motor_angle: 0.0,
-                motor_speed: 0.0,
-                hub_angle: 0.0,
-                hub_speed: 0.0,
-                torque: 0.0,
-                spring_torque: 0.0,
-                tip_deflection: 0.0,
-                tip_deflection_rate: 0.0,
-                tip_slope: 0.0,
-                tip_foreshortening: 0.0,
-                tip_position: [0.0; 2],
-                modal: vec![0.0; n],
-                modal_rates: vec![0.0; n],
-            },
+            outputs: Outputs::zeros(n),
             balance: Balance::default(),
             last_report: StepReport::default(),
         };
@@ -360,23 +388,9 @@ impl Twin {
 
     fn refresh_outputs(&mut self, torque: f64) {
         let d = self.model.dofs();
-        let q = &self.y[..d];
-        let tip = self.model.tip(q, &self.qdot);
-        let o = &mut self.outputs;
-        o.time = self.base_time + self.steps as f64 * self.step;
-        o.motor_angle = q[0];
-        o.motor_speed = self.qdot[0];
-        o.hub_angle = q[1];
-        o.hub_speed = self.qdot[1];
-        o.torque = torque;
-        o.spring_torque = self.model.arm().joint_stiffness * (q[0] - q[1]);
-        o.tip_deflection = tip.deflection;
-        o.tip_deflection_rate = tip.deflection_rate;
-        o.tip_slope = tip.slope;
-        o.tip_foreshortening = tip.foreshortening;
-        o.tip_position = tip.position;
-        o.modal.copy_from_slice(&q[2..]);
-        o.modal_rates.copy_from_slice(&self.qdot[2..]);
+        let time = self.base_time + self.steps as f64 * self.step;
+        self.outputs
+            .fill(&self.model, time, torque, &self.y[..d], &self.qdot);
     }
 
     fn restart_balance(&mut self) {
