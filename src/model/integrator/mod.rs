@@ -188,6 +188,8 @@ pub struct Integrator {
     /// (cleared by the first sub-step that uses it).
     end_v: Vec<f64>,
     end_v_valid: bool,
+    /// `[q, p]` of a state given as `[q, q̇]` ([`Integrator::advance_state`]), `2d`.
+    state_y: Vec<f64>,
     /// Buffers of the dynamic-size path.
     dynamic: DynamicWork,
 }
@@ -237,6 +239,7 @@ impl Integrator {
             prev2_valid: false,
             end_v: vec![0.0; d],
             end_v_valid: false,
+            state_y: vec![0.0; 2 * d],
             dynamic: DynamicWork::new(d),
         };
         me.rebuild(model, forces)?;
@@ -380,6 +383,54 @@ impl Integrator {
         self.predictor_valid = false;
         self.end_v_valid = false;
         Err(ModelError::Diverged { t })
+    }
+
+    /// Advances a given state `x = [q, q̇]` (velocities, not momenta) by one physics step with
+    /// `torque` (N·m) held, and writes the state reached into `x`: the transition map
+    /// `x⁺ = Φ(x, τ)` of the twin's step from any state, e.g. for an estimator's prediction.
+    ///
+    /// The stage predictor and the iteration matrix of a recent state are forgotten first, so
+    /// the result is a function of `x` and `torque` alone (the same state gives the same bits
+    /// whatever was stepped before), as a finite-difference Jacobian of `Φ` needs; it agrees
+    /// with [`Integrator::advance`] from the same state to the stage solve's round-off. An
+    /// integrator that steps the twin is not disturbed by a clone of it that does this.
+    /// No allocation.
+    ///
+    /// # Errors
+    /// As [`Integrator::advance`]; also [`ModelError::Diverged`] if the velocities at the new
+    /// state cannot be formed. On error `x` is left unchanged.
+    pub fn advance_state(
+        &mut self,
+        model: &ReducedModel,
+        forces: &DampingForces,
+        x: &mut [f64],
+        torque: f64,
+        t: f64,
+    ) -> Result<StepReport, ModelError> {
+        let d = self.dofs;
+        assert_eq!(x.len(), 2 * d, "x = [q, q̇] of the integrator's model");
+        let mut y = std::mem::take(&mut self.state_y);
+        {
+            let (q, qdot) = x.split_at(d);
+            let (yq, yp) = y.split_at_mut(d);
+            yq.copy_from_slice(q);
+            // `end_v` is scratch here: the step below forms it anew.
+            model.momenta_forces(q, qdot, 0.0, forces, yp, &mut self.end_v, &mut self.work);
+        }
+        self.invalidate_predictor();
+        self.live_valid = false;
+        let result = self.advance(model, forces, &mut y, torque, t);
+        let result = match (result, self.end_velocities()) {
+            (Ok(report), Some(v)) => {
+                x[..d].copy_from_slice(&y[..d]);
+                x[d..].copy_from_slice(v);
+                Ok(report)
+            }
+            (Ok(_), None) => Err(ModelError::Diverged { t }),
+            (Err(e), _) => Err(e),
+        };
+        self.state_y = y;
+        result
     }
 
     /// One sub-step at retry `level`, on the fixed-size path for the compiled sizes (AVX2
