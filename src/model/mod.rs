@@ -3,6 +3,7 @@
 //! wall clock in here: time comes in as arguments.
 
 mod error;
+pub mod estimator;
 mod exact;
 pub mod fem;
 mod frequencies;
