@@ -13,6 +13,7 @@ use crate::model::ModelError;
 
 pub mod campbell;
 pub mod drive;
+pub mod estimate;
 pub mod frequencies;
 pub mod hz;
 pub mod identify;
@@ -76,6 +77,9 @@ enum Command {
     Hz(hz::HzArgs),
     /// Fit physical parameters to a recording of the arm (CSV or MCAP), with standard errors.
     Identify(identify::IdentifyArgs),
+    /// Estimate the arm's state and outputs, with standard deviations, from a recording of its
+    /// torque and sensors (CSV or MCAP), with an extended Kalman filter on the twin's model.
+    Estimate(estimate::EstimateArgs),
     /// Play a torque profile into a running twin's torque_cmd at a fixed rate, from a
     /// real-time publisher (up to 100 kHz).
     Drive(drive::DriveArgs),
@@ -165,5 +169,6 @@ fn run(cli: Cli) -> crate::Result<()> {
         Some(Command::Drive(args)) => drive::run(&args),
         Some(Command::Recover(args)) => recover::run(&args),
         Some(Command::Identify(args)) => identify::run(&cfg, &args),
+        Some(Command::Estimate(args)) => estimate::run(&cfg, &args),
     }
 }

@@ -1,0 +1,514 @@
+//! `sff_twin estimate`: runs the state estimator (MODEL.md §7) over a recording of the arm
+//! (CSV or MCAP) and writes the estimated outputs with their standard deviations, the
+//! innovations and the NIS as CSV; optionally a JSON summary of the filter's health and a plot.
+//!
+//! Input: the torque and the angles `identify` reads (the angles count as the encoders), and
+//! in a CSV the sensor columns `motor_angle_meas_rad`, `hub_angle_meas_rad`,
+//! `root_moment_meas_nm`, `tip_accel_tangential_meas_mps2`, `tip_accel_normal_meas_mps2`
+//! (a `*_meas_*` angle column is used before the plain one). Each reading is used at its row's
+//! time; the torque of a row is held until the next.
+//!
+//! Exit status: 0 when the filter ran, 2 for unusable data or arguments (nothing written), 1
+//! for a prediction that diverged.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use crate::config::Config;
+use crate::identify::IdentifyError;
+use crate::identify::data::{McapOptions, read_csv, read_mcap};
+use crate::identify::record::check_series;
+use crate::identify::{Output, Record, Series};
+use crate::model::estimator::{
+    CHANNELS, Channel, Estimator, EstimatorSettings, Measurement, NisStats,
+};
+use crate::model::{Sensor, Twin};
+use crate::plot::HistoryPlot;
+use crate::{Error, Result};
+
+/// Arguments of `sff_twin estimate`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct EstimateArgs {
+    /// The recording: a CSV file (the columns `identify` reads, plus the sensor columns) or an
+    /// MCAP recording (`.mcap`: `joint_states`).
+    #[arg(long, value_name = "FILE")]
+    pub data: PathBuf,
+    /// The sensors to use, comma-separated: motor_angle, hub_angle, root_moment,
+    /// tip_acceleration (default: every one the data has).
+    #[arg(long, value_name = "SENSOR[,SENSOR…]", value_delimiter = ',')]
+    pub sensors: Vec<String>,
+    /// Write the estimates to this CSV file.
+    #[arg(long, value_name = "EST.csv")]
+    pub out: PathBuf,
+    /// Plot the estimated hub angle and tip deflection with the torque to this file: .svg or
+    /// .png.
+    #[arg(long, value_name = "FILE")]
+    pub plot: Option<PathBuf>,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+    /// MCAP: the torque topic (`std_msgs/msg/Float64`, relative to `--namespace`); default
+    /// `effort[0]` of `joint_states`.
+    #[arg(long, value_name = "TOPIC")]
+    pub torque_topic: Option<String>,
+    /// MCAP: the namespace of the arm's topics (e.g. `/arm1`).
+    #[arg(long, value_name = "NS", default_value = "/")]
+    pub namespace: String,
+}
+
+/// The CSV column of each channel's reading.
+pub const MEASURED_COLUMNS: [(Channel, &str); CHANNELS] = [
+    (Channel::MotorAngle, "motor_angle_meas_rad"),
+    (Channel::HubAngle, "hub_angle_meas_rad"),
+    (Channel::RootMoment, "root_moment_meas_nm"),
+    (
+        Channel::TipAccelerationTangential,
+        "tip_accel_tangential_meas_mps2",
+    ),
+    (Channel::TipAccelerationNormal, "tip_accel_normal_meas_mps2"),
+];
+
+/// The JSON summary of a run.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Summary {
+    /// The sensors used.
+    pub sensors: Vec<String>,
+    /// Rows written (one per distinct time of the record).
+    pub samples: usize,
+    /// Measurements the filter used (one per time with readings).
+    pub samples_used: usize,
+    /// Measurements it refused.
+    pub samples_refused: usize,
+    /// Mean NIS over the updates.
+    pub nis_mean: f64,
+    /// Mean number of readings per update (the NIS's mean for a right model).
+    pub nis_degrees_of_freedom: f64,
+    /// The 95 % band of the mean NIS for a right model.
+    pub nis_band_95: [f64; 2],
+    /// Share of the innovations inside their 95 % bounds (`|ν| ≤ 1.96 √S`).
+    pub inside_95_share: f64,
+    /// Wall-clock time of the filter, in s.
+    pub wall_time_s: f64,
+}
+
+/// Parses `--sensors` (empty: `None`, every sensor the data has).
+fn parse_sensors(items: &[String]) -> Result<Option<Vec<Sensor>>> {
+    if items.is_empty() {
+        return Ok(None);
+    }
+    let allowed = || Sensor::ALL.map(Sensor::name).join(", ");
+    let mut out = Vec::new();
+    for item in items {
+        let name = item.trim();
+        let sensor = Sensor::ALL
+            .into_iter()
+            .find(|s| s.name() == name)
+            .ok_or_else(|| {
+                Error::Usage(format!(
+                    "--sensors: unknown sensor `{name}`; allowed: {}",
+                    allowed()
+                ))
+            })?;
+        if out.contains(&sensor) {
+            return Err(Error::Usage(format!("--sensors: `{name}` named twice")));
+        }
+        out.push(sensor);
+    }
+    Ok(Some(out))
+}
+
+/// The sensor columns present in a CSV text, as series on its `t_s` (`None` where absent), in
+/// [`Channel::ALL`] order. The file has passed [`read_csv`], so its rows are complete.
+fn read_sensor_columns(
+    text: &str,
+    source: &str,
+) -> std::result::Result<Vec<Option<Series>>, IdentifyError> {
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty());
+    let names: Vec<&str> = lines
+        .next()
+        .map(|(_, h)| h.split(',').map(str::trim).collect())
+        .unwrap_or_default();
+    let find = |name: &str| names.iter().position(|n| *n == name);
+    let t_col = find("t_s").unwrap_or(0);
+    let cols: Vec<Option<usize>> = MEASURED_COLUMNS.iter().map(|(_, c)| find(c)).collect();
+    let mut series: Vec<Option<Series>> =
+        cols.iter().map(|c| c.map(|_| Series::default())).collect();
+    let mut rows = Vec::new();
+    for (index, line) in lines {
+        let row = index + 1;
+        let cells: Vec<&str> = line.split(',').map(str::trim).collect();
+        let cell = |col: usize| -> std::result::Result<f64, IdentifyError> {
+            let text = cells.get(col).copied().unwrap_or("");
+            text.parse::<f64>().map_err(|_| {
+                IdentifyError::data(
+                    names[col],
+                    format!("{source}, row {row}"),
+                    format!("not a number: `{text}`"),
+                )
+            })
+        };
+        let t = cell(t_col)?;
+        for (s, col) in series.iter_mut().zip(&cols) {
+            if let (Some(s), Some(col)) = (s.as_mut(), col) {
+                s.time.push(t);
+                s.value.push(cell(*col)?);
+            }
+        }
+        rows.push(row);
+    }
+    let locate = |k: usize, _t: f64| format!("{source}, row {}", rows.get(k).copied().unwrap_or(1));
+    for (s, (_, column)) in series.iter().zip(MEASURED_COLUMNS) {
+        if let Some(s) = s {
+            check_series(column, s, &locate)?;
+        }
+    }
+    Ok(series)
+}
+
+/// The readings of each channel of `sensors` (every sensor with data when `None`): a sensor
+/// column, or for the encoders the record's angle. Errors are located `at`, with `hint`.
+fn channel_series(
+    record: &Record,
+    columns: &[Option<Series>],
+    sensors: Option<&[Sensor]>,
+    at: &str,
+    hint: &str,
+) -> std::result::Result<Vec<(Channel, Series)>, IdentifyError> {
+    let of = |channel: Channel| -> Option<Series> {
+        columns[channel.index()].clone().or_else(|| match channel {
+            Channel::MotorAngle => record.output(Output::MotorAngle).cloned(),
+            Channel::HubAngle => record.output(Output::HubAngle).cloned(),
+            _ => None,
+        })
+    };
+    let mut out = Vec::new();
+    for sensor in Sensor::ALL {
+        let wanted = sensors.is_none_or(|list| list.contains(&sensor));
+        if !wanted {
+            continue;
+        }
+        let found: Vec<(Channel, Option<Series>)> = Channel::of_sensor(sensor)
+            .iter()
+            .map(|&c| (c, of(c)))
+            .collect();
+        let missing = found.iter().find(|(_, s)| s.is_none()).map(|(c, _)| *c);
+        match (sensors, missing) {
+            (None, Some(_)) => continue,
+            (Some(_), Some(channel)) => {
+                let column = MEASURED_COLUMNS[channel.index()].1;
+                let also = match channel {
+                    Channel::MotorAngle => " or motor_angle_rad",
+                    Channel::HubAngle => " or hub_angle_rad",
+                    _ => "",
+                };
+                return Err(IdentifyError::data(
+                    column,
+                    at.to_string(),
+                    format!(
+                        "missing column{also}: --sensors names {}{hint}",
+                        sensor.name()
+                    ),
+                ));
+            }
+            _ => out.extend(found.into_iter().filter_map(|(c, s)| s.map(|s| (c, s)))),
+        }
+    }
+    if out.is_empty() {
+        return Err(IdentifyError::data(
+            "motor_angle_rad, hub_angle_rad",
+            at.to_string(),
+            "no sensor reading: at least one angle or sensor column is needed".into(),
+        ));
+    }
+    Ok(out)
+}
+
+/// Reads the record and the channels to use.
+fn read_data(cfg: &Config, args: &EstimateArgs) -> Result<(Record, Vec<(Channel, Series)>)> {
+    let sensors = parse_sensors(&args.sensors)?;
+    let is_mcap = args
+        .data
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
+    let source = args.data.display().to_string();
+    let (record, columns, at, hint) = if is_mcap {
+        let record = read_mcap(
+            &args.data,
+            &McapOptions {
+                namespace: args.namespace.clone(),
+                torque_topic: args.torque_topic.clone(),
+                motor_joint: cfg.names.motor_joint.clone(),
+                hub_joint: cfg.names.hub_joint.clone(),
+            },
+        )?;
+        let hint = " (a recording gives only the encoders, from joint_states)";
+        (record, vec![None; CHANNELS], source, hint)
+    } else {
+        let record = read_csv(&args.data)?;
+        let text = std::fs::read_to_string(&args.data).map_err(|e| Error::Io {
+            path: args.data.clone(),
+            source: e,
+        })?;
+        let columns = read_sensor_columns(&text, &source)?;
+        (record, columns, format!("{source}, row 1"), "")
+    };
+    let channels = channel_series(&record, &columns, sensors.as_deref(), &at, hint)?;
+    Ok((record, channels))
+}
+
+/// One estimated quantity of the CSV: its name and unit, as `simulate` writes them.
+struct Column {
+    quantity: String,
+    unit: &'static str,
+}
+
+impl Column {
+    fn new(quantity: &str, unit: &'static str) -> Self {
+        Self {
+            quantity: quantity.to_string(),
+            unit,
+        }
+    }
+}
+
+/// The estimated quantities, in `simulate`'s column order, then the modal rates.
+fn columns(modes: usize) -> Vec<Column> {
+    let mut c = vec![
+        Column::new("motor_angle", "rad"),
+        Column::new("motor_speed", "rad_s"),
+        Column::new("hub_angle", "rad"),
+        Column::new("hub_speed", "rad_s"),
+        Column::new("spring_torque", "Nm"),
+        Column::new("tip_deflection", "m"),
+        Column::new("tip_deflection_rate", "m_s"),
+        Column::new("tip_slope", "rad"),
+        Column::new("tip_x", "m"),
+        Column::new("tip_y", "m"),
+        Column::new("energy", "J"),
+        Column::new("angular_momentum", "Nms"),
+    ];
+    for i in 1..=modes {
+        c.push(Column::new(&format!("z{i}"), "sqrtkg"));
+    }
+    for i in 1..=modes {
+        c.push(Column::new(&format!("z{i}_rate"), "sqrtkg_s"));
+    }
+    c
+}
+
+/// The CSV header: time and torque, the estimates, their standard deviations, the NIS and the
+/// innovation of each channel used.
+fn header(modes: usize, channels: &[Channel]) -> String {
+    let cols = columns(modes);
+    let mut h = String::from("t_s,torque_Nm");
+    for c in &cols {
+        h.push_str(&format!(",{}_{}", c.quantity, c.unit));
+    }
+    for c in &cols {
+        h.push_str(&format!(",{}_std_{}", c.quantity, c.unit));
+    }
+    h.push_str(",nis");
+    for c in channels {
+        h.push_str(&format!(",{}_innovation", c.name()));
+    }
+    h
+}
+
+/// The estimates and their standard deviations of one row, in [`columns`] order.
+fn row_values(ekf: &mut Estimator, model: &crate::model::ReducedModel) -> (Vec<f64>, Vec<f64>) {
+    let s = ekf.state().len();
+    let d = s / 2;
+    let energy =
+        |x: &[f64]| model.kinetic_energy(&x[..d], &x[d..]) + model.potential_energy(&x[..d]);
+    let momentum = |x: &[f64]| {
+        let mut p = vec![0.0; d];
+        model.momenta(&x[..d], &x[d..], &mut p);
+        p[0] + p[1]
+    };
+    let x = ekf.state().to_vec();
+    let (e_value, p_value) = (energy(&x), momentum(&x));
+    let e_std = ekf.std_of(energy);
+    let p_std = ekf.std_of(momentum);
+    let state_std = ekf.state_std().to_vec();
+    let (o, sd) = ekf.outputs();
+    let mut values = vec![
+        o.motor_angle,
+        o.motor_speed,
+        o.hub_angle,
+        o.hub_speed,
+        o.spring_torque,
+        o.tip_deflection,
+        o.tip_deflection_rate,
+        o.tip_slope,
+        o.tip_position[0],
+        o.tip_position[1],
+        e_value,
+        p_value,
+    ];
+    let mut stds = vec![
+        sd.motor_angle,
+        sd.motor_speed,
+        sd.hub_angle,
+        sd.hub_speed,
+        sd.spring_torque,
+        sd.tip_deflection,
+        sd.tip_deflection_rate,
+        sd.tip_slope,
+        sd.tip_position[0],
+        sd.tip_position[1],
+        e_std,
+        p_std,
+    ];
+    values.extend_from_slice(&x[2..d]);
+    values.extend_from_slice(&x[d + 2..]);
+    stds.extend_from_slice(&state_std[2..d]);
+    stds.extend_from_slice(&state_std[d + 2..]);
+    (values, stds)
+}
+
+/// Runs the filter over the data and writes the CSV; returns the summary.
+///
+/// # Errors
+/// [`Error::Usage`] for bad data or arguments (nothing written); [`Error::Model`] for a
+/// prediction that diverged; [`Error::Io`] if a file cannot be read or written.
+pub fn estimate(cfg: &Config, args: &EstimateArgs) -> Result<Summary> {
+    let mut plot = args.plot.as_deref().map(HistoryPlot::new).transpose()?;
+    let (record, channels) = read_data(cfg, args)?;
+    let twin = Twin::new(&cfg.twin_settings())?;
+    let settings = EstimatorSettings::default();
+    let start_time = record.start_time();
+    let mut ekf = Estimator::new(
+        twin.model().clone(),
+        &twin.damping(),
+        twin.step_size(),
+        &settings,
+        start_time,
+    )?;
+    let model = twin.model().clone();
+    let used: Vec<Channel> = channels.iter().map(|(c, _)| *c).collect();
+    let mut times: Vec<f64> = channels
+        .iter()
+        .flat_map(|(_, s)| s.time.iter().copied())
+        .chain(record.torque.time.iter().copied())
+        .collect();
+    times.sort_by(f64::total_cmp);
+    times.dedup();
+    let file = std::fs::File::create(&args.out).map_err(|source| Error::Io {
+        path: args.out.clone(),
+        source,
+    })?;
+    let mut out = std::io::BufWriter::new(file);
+    let io_err = |path: &Path, source| Error::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    writeln!(out, "{}", header(model.flexible_coordinates(), &used))
+        .map_err(|e| io_err(&args.out, e))?;
+    let mut next = vec![0usize; channels.len()];
+    let mut next_torque = 0usize;
+    let mut torque = 0.0;
+    let mut stats = NisStats::default();
+    let started = Instant::now();
+    for &t in &times {
+        let mut m = Measurement::new(t);
+        for ((channel, series), k) in channels.iter().zip(next.iter_mut()) {
+            if series.time.get(*k) == Some(&t) {
+                m = m.with(*channel, series.value[*k]);
+                *k += 1;
+            }
+        }
+        let mut innovation = None;
+        if !m.is_empty() {
+            // A refusal is counted by the filter and reported in the summary.
+            if let Ok(i) = ekf.measure(&m) {
+                stats.push(&i);
+                innovation = Some(i);
+            }
+        }
+        ekf.advance_to(t)?;
+        if record.torque.time.get(next_torque) == Some(&t) {
+            torque = record.torque.value[next_torque];
+            next_torque += 1;
+            ekf.input(t, torque)?;
+        }
+        let (values, stds) = row_values(&mut ekf, &model);
+        let mut line = format!("{t},{torque}");
+        for v in values.iter().chain(&stds) {
+            line.push_str(&format!(",{v}"));
+        }
+        match &innovation {
+            Some(i) => {
+                line.push_str(&format!(",{}", i.nis));
+                for c in &used {
+                    match i.channels[..i.len].iter().position(|x| x == c) {
+                        Some(k) => line.push_str(&format!(",{}", i.values[k])),
+                        None => line.push(','),
+                    }
+                }
+            }
+            None => line.push_str(&",".repeat(1 + used.len())),
+        }
+        writeln!(out, "{line}").map_err(|e| io_err(&args.out, e))?;
+        if let Some(p) = plot.as_mut() {
+            p.push(t, values[2], values[5], torque);
+        }
+    }
+    let wall = started.elapsed().as_secs_f64();
+    out.flush().map_err(|e| io_err(&args.out, e))?;
+    if let Some(p) = &plot {
+        p.write()?;
+    }
+    let counts = ekf.counts();
+    Ok(Summary {
+        sensors: Sensor::ALL
+            .into_iter()
+            .filter(|s| used.iter().any(|c| c.sensor() == *s))
+            .map(|s| s.name().to_string())
+            .collect(),
+        samples: times.len(),
+        samples_used: counts.used,
+        samples_refused: counts.refused(),
+        nis_mean: stats.mean(),
+        nis_degrees_of_freedom: if stats.updates > 0 {
+            stats.degrees_of_freedom as f64 / stats.updates as f64
+        } else {
+            0.0
+        },
+        nis_band_95: stats.band_95(),
+        inside_95_share: stats.share_inside_95(),
+        wall_time_s: wall,
+    })
+}
+
+/// `sff_twin estimate` (see the module docs).
+///
+/// # Errors
+/// As [`estimate`].
+pub fn run(cfg: &Config, args: &EstimateArgs) -> Result<()> {
+    let summary = estimate(cfg, args)?;
+    if args.json {
+        let text = serde_json::to_string_pretty(&summary)
+            .map_err(|e| Error::Usage(format!("JSON summary: {e}")))?;
+        println!("{text}");
+    } else {
+        println!(
+            "{} rows, {} measurements used, {} refused; mean NIS {:.3} (95 % band {:.3}..{:.3} \
+             for {:.2} readings per update), {:.1} % of innovations inside their 95 % bounds; \
+             wall time {:.3} s",
+            summary.samples,
+            summary.samples_used,
+            summary.samples_refused,
+            summary.nis_mean,
+            summary.nis_band_95[0],
+            summary.nis_band_95[1],
+            summary.nis_degrees_of_freedom,
+            100.0 * summary.inside_95_share,
+            summary.wall_time_s
+        );
+    }
+    Ok(())
+}

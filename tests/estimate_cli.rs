@@ -1,0 +1,232 @@
+//! `sff_twin estimate` end to end: a CSV of a twin's torque, noisy encoder angles and a noisy
+//! root strain gauge (written here from the library) goes through the binary; the estimate
+//! file has `simulate`'s columns, a `_std` column for each, the NIS and the innovations, one
+//! row per record time, and its tip deflection follows the twin's; the JSON summary has the
+//! filter's health. Bad input (a non-finite reading, a missing sensor column, an unknown
+//! sensor) is refused with one line naming it and exit status 2, as `identify` does, and
+//! nothing is written.
+
+mod identify_common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output as ProcOutput, Stdio};
+
+use identify_common::{Gauss, pulses};
+use serde_json::Value;
+use sff_twin::model::{Command as TwinCommand, Twin, TwinSettings};
+
+const TWIN: &str = env!("CARGO_BIN_EXE_sff_twin");
+const RATE: f64 = 200.0;
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("estimate_cli");
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join(format!("{}_{name}", std::process::id()));
+    let _ = std::fs::remove_file(&p);
+    p
+}
+
+/// A 3 s record of the default twin under the identification pulses: the CSV text and the
+/// true tip deflection at each row.
+fn record() -> (String, Vec<f64>) {
+    let mut twin = Twin::new(&TwinSettings::default()).unwrap();
+    let per_sample = (1.0 / (RATE * twin.step_size())).round() as usize;
+    let mut gauss = Gauss::new(3);
+    let mut text =
+        String::from("t_s,torque_Nm,motor_angle_rad,hub_angle_rad,root_moment_meas_nm\n");
+    let mut tip = Vec::new();
+    for k in 0..=(3.0 * RATE) as usize {
+        let t = k as f64 / RATE;
+        let tau = pulses(t);
+        let q = twin.coordinates();
+        let moment = twin.model().root_moment(&q[2..]);
+        text.push_str(&format!(
+            "{t},{tau},{},{},{}\n",
+            q[0] + 2e-4 * gauss.normal(),
+            q[1] + 2e-4 * gauss.normal(),
+            moment + 5e-3 * gauss.normal()
+        ));
+        tip.push(twin.outputs().tip_deflection);
+        for _ in 0..per_sample {
+            twin.step(TwinCommand::Torque(tau)).unwrap();
+        }
+    }
+    (text, tip)
+}
+
+/// `sff_twin estimate` on the test's arm (the record's 10-element mesh).
+fn estimate(args: &[&str]) -> ProcOutput {
+    Command::new(TWIN)
+        .arg("estimate")
+        .args(["-p", "model.elements:=10"])
+        .args(args)
+        .stdin(Stdio::null())
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn a_record_round_trips_through_estimate() {
+    let (text, tip) = record();
+    let csv = scratch("rec.csv");
+    std::fs::write(&csv, &text).unwrap();
+    let est = scratch("est.csv");
+    let plot = scratch("est.svg");
+    let out = estimate(&[
+        "--data",
+        csv.to_str().unwrap(),
+        "--out",
+        est.to_str().unwrap(),
+        "--plot",
+        plot.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let json: Value = serde_json::from_slice(&out.stdout).unwrap();
+    eprintln!("{json:#}");
+    for field in [
+        "nis_mean",
+        "nis_band_95",
+        "inside_95_share",
+        "samples_used",
+        "samples_refused",
+        "wall_time_s",
+    ] {
+        assert!(json.get(field).is_some(), "no `{field}` in {json}");
+    }
+    assert_eq!(
+        json["sensors"],
+        serde_json::json!(["motor_angle", "hub_angle", "root_moment"])
+    );
+    assert_eq!(json["samples_used"], tip.len());
+    assert_eq!(json["samples_refused"], 0);
+    let share = json["inside_95_share"].as_f64().unwrap();
+    assert!((0.9..=1.0).contains(&share), "inside 95 %: {share}");
+    assert!(plot.exists());
+
+    let written = std::fs::read_to_string(&est).unwrap();
+    let mut lines = written.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    for column in [
+        "t_s",
+        "torque_Nm",
+        "motor_angle_rad",
+        "motor_angle_std_rad",
+        "hub_speed_rad_s",
+        "hub_speed_std_rad_s",
+        "tip_deflection_m",
+        "tip_deflection_std_m",
+        "tip_x_std_m",
+        "energy_std_J",
+        "z4_std_sqrtkg",
+        "z4_rate_std_sqrtkg_s",
+        "nis",
+        "root_moment_innovation",
+    ] {
+        assert!(header.contains(&column), "no `{column}` in {header:?}");
+    }
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|c| c.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), tip.len());
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (t_col, tip_col, std_col) = (
+        col("t_s"),
+        col("tip_deflection_m"),
+        col("tip_deflection_std_m"),
+    );
+    let mut err2 = 0.0;
+    let mut ref2 = 0.0;
+    for (row, truth) in rows.iter().zip(&tip) {
+        assert!(row.iter().all(|v| v.is_finite()), "{row:?}");
+        assert!(row[std_col] > 0.0);
+        if row[t_col] >= 1.0 {
+            err2 += (row[tip_col] - truth).powi(2);
+            ref2 += truth * truth;
+        }
+    }
+    let ratio = (err2 / ref2).sqrt();
+    eprintln!(
+        "estimated tip deflection: RMS error {:.2} % of the true RMS after 1 s",
+        100.0 * ratio
+    );
+    assert!(ratio < 0.1, "{ratio}");
+
+    // A subset of the sensors: no strain-gauge innovation column.
+    let out = estimate(&[
+        "--data",
+        csv.to_str().unwrap(),
+        "--sensors",
+        "motor_angle,hub_angle",
+        "--out",
+        est.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let written = std::fs::read_to_string(&est).unwrap();
+    let header = written.lines().next().unwrap();
+    assert!(header.contains("hub_angle_innovation") && !header.contains("root_moment_innovation"));
+}
+
+#[test]
+fn bad_input_is_refused_with_one_line_and_exit_status_2() {
+    let (text, _) = record();
+    let good = scratch("good.csv");
+    std::fs::write(&good, &text).unwrap();
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    let cells: Vec<&str> = lines[5].split(',').collect();
+    lines[5] = format!("{},{},{},{},NaN", cells[0], cells[1], cells[2], cells[3]);
+    let nan = lines.join("\n") + "\n";
+    let no_gauge: String = text
+        .lines()
+        .map(|l| l.rsplit_once(',').unwrap().0.to_string() + "\n")
+        .collect();
+    let cases: [(&str, String, Vec<&str>, Vec<&str>); 3] = [
+        (
+            "a NaN reading",
+            nan,
+            vec![],
+            vec!["root_moment_meas_nm", "row 6", "finite"],
+        ),
+        (
+            "a missing sensor column",
+            no_gauge,
+            vec!["--sensors", "hub_angle,root_moment"],
+            vec!["root_moment_meas_nm", "missing column"],
+        ),
+        (
+            "an unknown sensor",
+            text.clone(),
+            vec!["--sensors", "hub_angle,strain"],
+            vec!["--sensors", "`strain`", "root_moment"],
+        ),
+    ];
+    for (what, data, extra, needles) in cases {
+        let csv = scratch("bad.csv");
+        std::fs::write(&csv, data).unwrap();
+        let est = scratch("bad_est.csv");
+        let mut args = vec![
+            "--data",
+            csv.to_str().unwrap(),
+            "--out",
+            est.to_str().unwrap(),
+        ];
+        args.extend(extra);
+        let out = estimate(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{what}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{what}: {err}");
+        for n in needles {
+            assert!(err.contains(n), "{what}: `{n}` not in {err}");
+        }
+        assert!(out.stdout.is_empty(), "{what}: printed");
+        assert!(!est.exists(), "{what}: wrote {}", est.display());
+    }
+}
