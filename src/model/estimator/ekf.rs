@@ -236,7 +236,9 @@ impl Estimator {
         p[(d, d)] = w * w;
         p[(d + 1, d + 1)] = w * w;
         for i in 0..n {
-            let z = settings.initial_tip_deflection_std / tip[i].abs().max(1e-3 * tip_max);
+            // A static load deflects mode i in proportion to 1/ωᵢ² (unit-mass modes): the
+            // first mode gets the configured tip deflection, the others less.
+            let z = settings.initial_tip_deflection_std / tip_max * (omega[0] / omega[i]).powi(2);
             p[(2 + i, 2 + i)] = z * z;
             p[(d + 2 + i, d + 2 + i)] = (z * omega[i]).powi(2);
         }

@@ -87,16 +87,19 @@ pub struct EstimatorSettings {
     /// Density of a white acceleration error on `θm` and `θ`, in rad/s²/√Hz (default
     /// `[0.01, 0.01]`): unmodelled friction and disturbances of the rigid motion.
     pub rigid_acceleration_noise: [f64; 2],
-    /// Density of a white acceleration error on each retained mode, as the tip acceleration it
-    /// gives, in m/s²/√Hz (default `[0.05]`): the modal truncation and model errors. One value
-    /// for every mode, or one per mode.
+    /// Density of a white acceleration error on each retained mode's coordinate (unit link
+    /// mass, so a distributed random force drives every mode alike), given as the tip
+    /// acceleration it gives on the mode that moves the tip most, in m/s²/√Hz (default
+    /// `[0.01]`): the modal truncation and model errors. One value for every mode, or one per
+    /// mode.
     pub modal_acceleration_noise: Vec<f64>,
     /// Initial standard deviation of both angles, rad (default `0.01`).
     pub initial_angle_std: f64,
     /// Initial standard deviation of both angular rates, rad/s (default `0.1`).
     pub initial_speed_std: f64,
-    /// Initial standard deviation of each mode's tip deflection, m (default `0.05`); of its
-    /// rate, this times the mode's circular frequency.
+    /// Initial standard deviation of the first mode's tip deflection, m (default `0.05`);
+    /// mode `i`'s coordinate gets that of the first times `(ω₁/ωᵢ)²` (how a static load
+    /// shares among the modes), its rate the coordinate's times `ωᵢ`.
     pub initial_tip_deflection_std: f64,
     /// How far back a late measurement is still used at its stamp, s (default `0.1`).
     pub history_s: f64,
@@ -214,7 +217,7 @@ impl Default for EstimatorSettings {
             sensors: Self::DEFAULT_SENSORS,
             torque_noise: 1e-3,
             rigid_acceleration_noise: [0.01, 0.01],
-            modal_acceleration_noise: vec![0.05],
+            modal_acceleration_noise: vec![0.01],
             initial_angle_std: 0.01,
             initial_speed_std: 0.1,
             initial_tip_deflection_std: 0.05,

@@ -489,3 +489,31 @@ fn the_covariance_stays_symmetric_and_positive_and_the_outputs_match_it() {
         var.sqrt()
     );
 }
+
+#[test]
+fn the_filter_runs_at_every_mode_count() {
+    // The initial uncertainty and the process noise are shared among the modes as a static
+    // load and a distributed force share among unit-mass modes. Given per mode as a tip
+    // deflection instead, the high modes of a 6- or 8-mode filter (little tip motion, large
+    // curvature) started far out, and encoder readings that disagree with rest (here the hub
+    // 0.03 rad off, as when a deflected link is released) sent them into states whose
+    // predictions diverged.
+    let data = readings_of_a_pulse();
+    for modes in [1, 2, 3, 6, 8] {
+        let model = ReducedModel::new(&ArmParams::default(), modes, 10).unwrap();
+        let settings = EstimatorSettings::default();
+        let mut ekf = Estimator::new(model, &Damping::default(), 1e-3, &settings, 0.0).unwrap();
+        for (angles, _, tau) in &data {
+            let hub = angles.values[Channel::HubAngle.index()].unwrap();
+            let shifted = angles.with(Channel::HubAngle, hub - 0.03);
+            ekf.measure(&shifted).unwrap();
+            ekf.input(angles.stamp, *tau).unwrap();
+        }
+        let (estimate, sd) = ekf.outputs();
+        assert!(
+            estimate.tip_deflection.is_finite() && sd.tip_deflection.is_finite(),
+            "{modes} modes"
+        );
+        assert_eq!(ekf.counts().refused(), 0, "{modes} modes");
+    }
+}

@@ -83,7 +83,10 @@ impl Transition {
             let per_tip = 1.0 / tip[i].abs().max(1e-3 * tip_max);
             scale[2 + i] = 1e-3 * per_tip;
             scale[d + 2 + i] = 1e-3 * per_tip * omega[i];
-            acceleration_noise[2 + i] = settings.modal_noise(i) * per_tip;
+            // The modes are scaled to unit link mass, so a distributed random force drives
+            // each with the same modal acceleration: the density is given as the tip
+            // acceleration of the mode that moves the tip most.
+            acceleration_noise[2 + i] = settings.modal_noise(i) / tip_max;
         }
         Ok(Self {
             model,
