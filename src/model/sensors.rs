@@ -89,7 +89,8 @@ pub struct SensorSpec {
     pub resolution: f64,
     /// Sampling rate in Hz, > 0.
     pub rate_hz: f64,
-    /// Transport delay in s, ≥ 0: a reading at `t` is the value at `t − delay_s`.
+    /// Transport delay in s, `0 ..= MAX_SENSOR_DELAY_S`: a reading at `t` is the value at
+    /// `t − delay_s`.
     pub delay_s: f64,
 }
 
@@ -105,18 +106,13 @@ impl SensorSpec {
         }
     }
 
-    /// Checks every field, naming the first invalid one as `sensors.<sensor>.<field>`.
+    /// Checks every field; an invalid one is named as the parameter `sensors.<sensor>.<field>`.
     ///
     /// # Errors
-    /// [`ModelError::InvalidParameter`] for a negative or non-finite noise, resolution or
-    /// delay, a non-finite bias, or a rate that is not positive and finite.
+    /// [`ModelError::InvalidSensor`] for a negative or non-finite noise or resolution, a
+    /// non-finite bias, a rate that is not positive and finite, or a delay outside
+    /// `0 ..= MAX_SENSOR_DELAY_S`.
     pub fn validate(&self, sensor: Sensor) -> Result<(), ModelError> {
-        let name = |field: &str| -> &'static str {
-            SENSOR_FIELDS
-                .iter()
-                .find(|(s, f, _)| *s == sensor && *f == field)
-                .map_or("sensors", |(_, _, full)| full)
-        };
         let checks = [
             (
                 "noise_std",
@@ -132,12 +128,18 @@ impl SensorSpec {
                 "finite, >= 0",
             ),
             ("rate_hz", self.rate_hz, self.rate_hz > 0.0, "finite, > 0"),
-            ("delay_s", self.delay_s, self.delay_s >= 0.0, "finite, >= 0"),
+            (
+                "delay_s",
+                self.delay_s,
+                (0.0..=MAX_SENSOR_DELAY_S).contains(&self.delay_s),
+                DELAY_RANGE,
+            ),
         ];
         for (field, value, ok, range) in checks {
             if !(value.is_finite() && ok) {
-                return Err(ModelError::InvalidParameter {
-                    name: name(field),
+                return Err(ModelError::InvalidSensor {
+                    sensor,
+                    field,
                     range,
                     value,
                 });
@@ -147,69 +149,13 @@ impl SensorSpec {
     }
 }
 
-/// Every `sensors.<sensor>.<field>` parameter name, for error messages.
-const SENSOR_FIELDS: [(Sensor, &str, &str); 20] = [
-    (
-        Sensor::MotorAngle,
-        "noise_std",
-        "sensors.motor_angle.noise_std",
-    ),
-    (Sensor::MotorAngle, "bias", "sensors.motor_angle.bias"),
-    (
-        Sensor::MotorAngle,
-        "resolution",
-        "sensors.motor_angle.resolution",
-    ),
-    (Sensor::MotorAngle, "rate_hz", "sensors.motor_angle.rate_hz"),
-    (Sensor::MotorAngle, "delay_s", "sensors.motor_angle.delay_s"),
-    (Sensor::HubAngle, "noise_std", "sensors.hub_angle.noise_std"),
-    (Sensor::HubAngle, "bias", "sensors.hub_angle.bias"),
-    (
-        Sensor::HubAngle,
-        "resolution",
-        "sensors.hub_angle.resolution",
-    ),
-    (Sensor::HubAngle, "rate_hz", "sensors.hub_angle.rate_hz"),
-    (Sensor::HubAngle, "delay_s", "sensors.hub_angle.delay_s"),
-    (
-        Sensor::RootMoment,
-        "noise_std",
-        "sensors.root_moment.noise_std",
-    ),
-    (Sensor::RootMoment, "bias", "sensors.root_moment.bias"),
-    (
-        Sensor::RootMoment,
-        "resolution",
-        "sensors.root_moment.resolution",
-    ),
-    (Sensor::RootMoment, "rate_hz", "sensors.root_moment.rate_hz"),
-    (Sensor::RootMoment, "delay_s", "sensors.root_moment.delay_s"),
-    (
-        Sensor::TipAcceleration,
-        "noise_std",
-        "sensors.tip_acceleration.noise_std",
-    ),
-    (
-        Sensor::TipAcceleration,
-        "bias",
-        "sensors.tip_acceleration.bias",
-    ),
-    (
-        Sensor::TipAcceleration,
-        "resolution",
-        "sensors.tip_acceleration.resolution",
-    ),
-    (
-        Sensor::TipAcceleration,
-        "rate_hz",
-        "sensors.tip_acceleration.rate_hz",
-    ),
-    (
-        Sensor::TipAcceleration,
-        "delay_s",
-        "sensors.tip_acceleration.delay_s",
-    ),
-];
+/// The longest transport delay a sensor may have, in s. The suite keeps the exact readings
+/// of that long a past, so the bound is the bound of its memory (at a 1 kHz observation rate,
+/// a thousand readings).
+pub const MAX_SENSOR_DELAY_S: f64 = 1.0;
+
+/// [`MAX_SENSOR_DELAY_S`] as a range, in the words of every other range.
+const DELAY_RANGE: &str = "0.0 to 1.0";
 
 /// One sensor's sampling state.
 #[derive(Debug, Clone)]
@@ -264,6 +210,38 @@ impl SensorSuite {
             max_delay: specs.iter().fold(0.0, |m, s| s.delay_s.max(m)),
             first_time: 0.0,
         })
+    }
+
+    /// Makes room for the history the delays need when the suite is observed at up to
+    /// `observation_rate_hz`, so that [`SensorSuite::observe`] at that rate never allocates
+    /// (the real-time loop's case). Without it the history grows on its first observations.
+    pub fn reserve(&mut self, observation_rate_hz: f64) {
+        // Kept: every reading of the last `max_delay`, one before them, and the new one.
+        let span = (self.max_delay * observation_rate_hz).ceil();
+        if span.is_finite() && span >= 0.0 {
+            let needed = span as usize + 4;
+            self.history
+                .reserve(needed.saturating_sub(self.history.len()));
+        }
+    }
+
+    /// Replaces the noise, bias and resolution of every sensor by those of `specs` (in
+    /// [`Sensor::ALL`] order). The rates and delays stay as built (they fix the sample times
+    /// and the history kept), and the sample times, the history and the noise stream go on.
+    ///
+    /// # Errors
+    /// The first invalid field of `specs`, as [`SensorSpec::validate`]; the suite is then
+    /// unchanged.
+    pub fn set_measurement_errors(&mut self, specs: &[SensorSpec; 4]) -> Result<(), ModelError> {
+        for (spec, sensor) in specs.iter().zip(Sensor::ALL) {
+            spec.validate(sensor)?;
+        }
+        for (c, s) in self.channels.iter_mut().zip(specs) {
+            c.spec.noise_std = s.noise_std;
+            c.spec.bias = s.bias;
+            c.spec.resolution = s.resolution;
+        }
+        Ok(())
     }
 
     /// Records the exact readings at time `t` (s, not before the previous call's) and returns
@@ -522,6 +500,57 @@ mod tests {
             mean.abs() < 0.004 && (std / 0.1 - 1.0).abs() < 0.02,
             "{mean} {std}"
         );
+    }
+
+    #[test]
+    fn a_reserved_history_does_not_grow_at_its_rate() {
+        let spec = SensorSpec {
+            delay_s: 0.25,
+            ..SensorSpec::exact(1000.0)
+        };
+        let mut suite = SensorSuite::new([spec; 4], 0).unwrap();
+        suite.reserve(1000.0);
+        let capacity = suite.history.capacity();
+        assert!(capacity >= 254, "{capacity}");
+        for k in 0..5000 {
+            suite.observe(k as f64 * 1e-3, &Readings::default());
+        }
+        assert_eq!(suite.history.capacity(), capacity);
+    }
+
+    #[test]
+    fn new_measurement_errors_apply_from_the_next_sample_on_the_same_grid() {
+        let mut suite = SensorSuite::new([SensorSpec::exact(100.0); 4], 5).unwrap();
+        let ramp = |t: f64| Readings {
+            hub_angle: t,
+            ..Readings::default()
+        };
+        for k in 0..=4 {
+            let t = k as f64 * 1e-3;
+            assert_eq!(suite.observe(t, &ramp(t)).hub_angle, 0.0, "held from t = 0");
+        }
+        let biased = SensorSpec {
+            bias: 2.0,
+            ..SensorSpec::exact(1.0)
+        };
+        suite.set_measurement_errors(&[biased; 4]).unwrap();
+        // Still held until the 100 Hz grid's next sample at 10 ms, then biased.
+        assert_eq!(suite.observe(0.009, &ramp(0.009)).hub_angle, 0.0);
+        let got = suite.observe(0.010, &ramp(0.010)).hub_angle;
+        assert!((got - 2.01).abs() < 1e-12, "{got}");
+        let bad = SensorSpec {
+            noise_std: -1.0,
+            ..biased
+        };
+        let err = suite.set_measurement_errors(&[biased, bad, biased, biased]);
+        assert!(
+            err.unwrap_err()
+                .to_string()
+                .contains("sensors.hub_angle.noise_std"),
+            "named"
+        );
+        let got = suite.observe(0.020, &ramp(0.020)).hub_angle;
+        assert!((got - 2.02).abs() < 1e-12, "unchanged: {got}");
     }
 
     #[test]
