@@ -5,14 +5,13 @@
 //! `EI ψ''(0)ᵀz`): their rows of `H` are formed once, from `readings` of the unit states, and
 //! `h = H x` is then exact and costs no model evaluation. The accelerometer reads the tip's
 //! specific force, which needs the accelerations `q̈(x, τ)` (with the torque applied over the
-//! step that ends at the stamp): its `h` is `readings` with [`ReducedModel::accelerations`],
-//! its rows of `H` central differences of it with the transition's coordinate steps. Those
-//! model functions allocate, so an update with the accelerometer allocates; updates with the
-//! other channels do not.
+//! step that ends at the stamp): its `h` is `readings` with
+//! [`ReducedModel::accelerations_with`], its rows of `H` central differences of it with the
+//! transition's coordinate steps (`4d` more evaluations). No update allocates.
 
 use nalgebra::DMatrix;
 
-use crate::model::reduced::{DampingForces, ReducedModel};
+use crate::model::reduced::{AccelerationWorkspace, DampingForces, ReducedModel};
 use crate::model::{ModelError, Readings};
 
 use super::settings::{CHANNELS, Channel};
@@ -88,8 +87,9 @@ pub(super) struct MeasurementModel {
     /// Rows of `H` of every channel, `CHANNELS × 2d` (the accelerometer's rows are rewritten
     /// at each use).
     rows: DMatrix<f64>,
-    q: Vec<f64>,
-    qdot: Vec<f64>,
+    work: AccelerationWorkspace,
+    qddot: Vec<f64>,
+    shifted: Vec<f64>,
 }
 
 impl MeasurementModel {
@@ -109,15 +109,16 @@ impl MeasurementModel {
         }
         Self {
             rows,
-            q,
-            qdot: zero,
+            work: model.acceleration_workspace(),
+            qddot: zero,
+            shifted: vec![0.0; 2 * d],
         }
     }
 
     /// The exact readings in `x = [q, q̇]` under `torque` (N·m).
     ///
     /// # Errors
-    /// As [`ReducedModel::accelerations`].
+    /// As [`ReducedModel::accelerations_with`].
     fn readings(
         &mut self,
         model: &ReducedModel,
@@ -126,10 +127,9 @@ impl MeasurementModel {
         torque: f64,
     ) -> Result<Readings, ModelError> {
         let d = model.dofs();
-        self.q.copy_from_slice(&x[..d]);
-        self.qdot.copy_from_slice(&x[d..]);
-        let qddot = model.accelerations(&self.q, &self.qdot, torque, forces)?;
-        Ok(model.readings(&self.q, &self.qdot, &qddot))
+        let (q, qdot) = x.split_at(d);
+        model.accelerations_with(q, qdot, torque, forces, &mut self.qddot, &mut self.work)?;
+        Ok(model.readings(q, qdot, &self.qddot))
     }
 
     /// Writes `h(x)` of `channels` into `h` and their rows of `H` into the first rows of
@@ -170,14 +170,22 @@ impl MeasurementModel {
         if !nonlinear {
             return Ok(());
         }
-        let mut shifted = x.to_vec();
+        let mut shifted = std::mem::take(&mut self.shifted);
+        shifted.copy_from_slice(x);
         for j in 0..s {
             let eps = RELATIVE_STEP * x[j].abs().max(scale[j]);
             shifted[j] = x[j] + eps;
-            let plus = self.readings(model, forces, &shifted, torque)?;
+            let plus = self.readings(model, forces, &shifted, torque);
             shifted[j] = x[j] - eps;
-            let minus = self.readings(model, forces, &shifted, torque)?;
+            let minus = self.readings(model, forces, &shifted, torque);
             shifted[j] = x[j];
+            let (plus, minus) = match (plus, minus) {
+                (Ok(p), Ok(m)) => (p, m),
+                (Err(e), _) | (_, Err(e)) => {
+                    self.shifted = shifted;
+                    return Err(e);
+                }
+            };
             for (r, &c) in channels.iter().enumerate() {
                 if !is_linear(c) {
                     jac[(r, j)] =
@@ -185,6 +193,7 @@ impl MeasurementModel {
                 }
             }
         }
+        self.shifted = shifted;
         Ok(())
     }
 }

@@ -28,10 +28,10 @@
 //!   outputs and their standard deviations.
 //!
 //! # Cost
-//! At 4 modes (`2d = 12`) a prediction is 27 integrator steps and two `12³` products; updates
-//! with the encoders and the strain gauge do not allocate, and nothing in the prediction does
-//! once the filter is built (an update with the accelerometer allocates inside the model's
-//! acceleration function).
+//! At 4 modes (`2d = 12`) a prediction is 27 integrator steps and two `12³` products, an
+//! update with the accelerometer 49 evaluations of the accelerations; nothing allocates once
+//! the filter is built, except a step to a stamp between grid points of a length none of the
+//! last three such steps had (it builds an integrator for it).
 //!
 //! # Layout
 //! - `settings`: the channels and the tuning ([`EstimatorSettings`]);
