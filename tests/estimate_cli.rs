@@ -1,5 +1,6 @@
-//! `sff_twin estimate` end to end: a CSV of a twin's torque, noisy encoder angles and a noisy
-//! root strain gauge (written here from the library) goes through the binary; the estimate
+//! `sff_twin estimate` end to end: a CSV of a twin's torque and what the default sensors
+//! (`sensors.*`: encoders and root strain gauge) report (written here from the library, as
+//! `simulate --sensors` writes them) goes through the binary; the estimate
 //! file has `simulate`'s columns, a `_std` column for each, the NIS and the innovations, one
 //! row per record time, and its tip deflection follows the twin's; the JSON summary has the
 //! filter's health. Bad input (a non-finite reading, a missing sensor column, an unknown
@@ -11,9 +12,10 @@ mod identify_common;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output as ProcOutput, Stdio};
 
-use identify_common::{Gauss, pulses};
+use identify_common::pulses;
 use serde_json::Value;
-use sff_twin::model::{Command as TwinCommand, Twin, TwinSettings};
+use sff_twin::config::Config;
+use sff_twin::model::{Command as TwinCommand, SensorSuite, Twin, TwinSettings};
 
 const TWIN: &str = env!("CARGO_BIN_EXE_sff_twin");
 const RATE: f64 = 200.0;
@@ -26,27 +28,29 @@ fn scratch(name: &str) -> PathBuf {
     p
 }
 
-/// A 3 s record of the default twin under the identification pulses: the CSV text and the
-/// true tip deflection at each row.
+/// A 3 s record of the default twin under the identification pulses, read by the default
+/// `sensors.*` (their noise and quantization, `SensorSuite`): the CSV text, with the true tip
+/// deflection as `identify`'s column, and the true tip deflection at each row.
 fn record() -> (String, Vec<f64>) {
     let mut twin = Twin::new(&TwinSettings::default()).unwrap();
     let per_sample = (1.0 / (RATE * twin.step_size())).round() as usize;
-    let mut gauss = Gauss::new(3);
-    let mut text =
-        String::from("t_s,torque_Nm,motor_angle_rad,hub_angle_rad,root_moment_meas_nm\n");
+    let specs = Config::load(None, &[]).unwrap().sensor_specs();
+    let mut sensors = SensorSuite::new(specs, 3).unwrap();
+    let mut text = String::from(
+        "t_s,torque_Nm,tip_deflection_m,motor_angle_meas_rad,hub_angle_meas_rad,root_moment_meas_Nm\n",
+    );
     let mut tip = Vec::new();
     for k in 0..=(3.0 * RATE) as usize {
         let t = k as f64 / RATE;
         let tau = pulses(t);
-        let q = twin.coordinates();
-        let moment = twin.model().root_moment(&q[2..]);
+        let exact = twin.readings().unwrap();
+        let r = sensors.observe(t, &exact);
+        let w = twin.outputs().tip_deflection;
         text.push_str(&format!(
-            "{t},{tau},{},{},{}\n",
-            q[0] + 2e-4 * gauss.normal(),
-            q[1] + 2e-4 * gauss.normal(),
-            moment + 5e-3 * gauss.normal()
+            "{t},{tau},{w},{},{},{}\n",
+            r.motor_angle, r.hub_angle, r.root_moment
         ));
-        tip.push(twin.outputs().tip_deflection);
+        tip.push(w);
         for _ in 0..per_sample {
             twin.step(TwinCommand::Torque(tau)).unwrap();
         }
@@ -182,7 +186,7 @@ fn bad_input_is_refused_with_one_line_and_exit_status_2() {
     std::fs::write(&good, &text).unwrap();
     let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
     let cells: Vec<&str> = lines[5].split(',').collect();
-    lines[5] = format!("{},{},{},{},NaN", cells[0], cells[1], cells[2], cells[3]);
+    lines[5] = format!("{},NaN", cells[..5].join(","));
     let nan = lines.join("\n") + "\n";
     let no_gauge: String = text
         .lines()
@@ -193,13 +197,13 @@ fn bad_input_is_refused_with_one_line_and_exit_status_2() {
             "a NaN reading",
             nan,
             vec![],
-            vec!["root_moment_meas_nm", "row 6", "finite"],
+            vec!["root_moment_meas_Nm", "row 6", "finite"],
         ),
         (
             "a missing sensor column",
             no_gauge,
             vec!["--sensors", "hub_angle,root_moment"],
-            vec!["root_moment_meas_nm", "missing column"],
+            vec!["root_moment_meas_Nm", "missing column"],
         ),
         (
             "an unknown sensor",

@@ -3,10 +3,12 @@
 //! innovations and the NIS as CSV; optionally a JSON summary of the filter's health and a plot.
 //!
 //! Input: the torque and the angles `identify` reads (the angles count as the encoders), and
-//! in a CSV the sensor columns `motor_angle_meas_rad`, `hub_angle_meas_rad`,
-//! `root_moment_meas_nm`, `tip_accel_tangential_meas_mps2`, `tip_accel_normal_meas_mps2`
-//! (a `*_meas_*` angle column is used before the plain one). Each reading is used at its row's
-//! time; the torque of a row is held until the next.
+//! in a CSV the sensor columns `simulate --sensors` writes ([`SENSOR_COLUMNS`]:
+//! `motor_angle_meas_rad`, `hub_angle_meas_rad`, `root_moment_meas_Nm`,
+//! `tip_accel_tangential_meas_m_s2`, `tip_accel_normal_meas_m_s2`; a `*_meas_*` angle column is
+//! used before the plain one). Each reading is used at its row's time; the torque of a row is
+//! held until the next. The sensors' noise, quantization and bias are the `sensors.*`
+//! parameters.
 //!
 //! Exit status: 0 when the filter ran, 2 for unusable data or arguments (nothing written), 1
 //! for a prediction that diverged.
@@ -15,6 +17,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use crate::cli::simulate::SENSOR_COLUMNS;
 use crate::config::Config;
 use crate::identify::IdentifyError;
 use crate::identify::data::{McapOptions, read_csv, read_mcap};
@@ -57,16 +60,14 @@ pub struct EstimateArgs {
     pub namespace: String,
 }
 
-/// The CSV column of each channel's reading.
+/// The CSV column of each channel's reading ([`Channel::ALL`] order, `simulate --sensors`'
+/// names).
 pub const MEASURED_COLUMNS: [(Channel, &str); CHANNELS] = [
-    (Channel::MotorAngle, "motor_angle_meas_rad"),
-    (Channel::HubAngle, "hub_angle_meas_rad"),
-    (Channel::RootMoment, "root_moment_meas_nm"),
-    (
-        Channel::TipAccelerationTangential,
-        "tip_accel_tangential_meas_mps2",
-    ),
-    (Channel::TipAccelerationNormal, "tip_accel_normal_meas_mps2"),
+    (Channel::MotorAngle, SENSOR_COLUMNS[0]),
+    (Channel::HubAngle, SENSOR_COLUMNS[1]),
+    (Channel::RootMoment, SENSOR_COLUMNS[2]),
+    (Channel::TipAccelerationTangential, SENSOR_COLUMNS[3]),
+    (Channel::TipAccelerationNormal, SENSOR_COLUMNS[4]),
 ];
 
 /// The JSON summary of a run.
@@ -379,7 +380,10 @@ pub fn estimate(cfg: &Config, args: &EstimateArgs) -> Result<Summary> {
     let mut plot = args.plot.as_deref().map(HistoryPlot::new).transpose()?;
     let (record, channels) = read_data(cfg, args)?;
     let twin = Twin::new(&cfg.twin_settings())?;
-    let settings = EstimatorSettings::default();
+    let settings = EstimatorSettings {
+        sensors: cfg.sensor_specs(),
+        ..EstimatorSettings::default()
+    };
     let start_time = record.start_time();
     let mut ekf = Estimator::new(
         twin.model().clone(),
