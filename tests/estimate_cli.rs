@@ -234,3 +234,92 @@ fn bad_input_is_refused_with_one_line_and_exit_status_2() {
         assert!(!est.exists(), "{what}: wrote {}", est.display());
     }
 }
+
+/// The `col` column of a CSV text.
+fn column(text: &str, col: &str) -> Vec<f64> {
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let k = header.iter().position(|h| *h == col).unwrap();
+    lines
+        .map(|l| l.split(',').nth(k).unwrap().parse().unwrap())
+        .collect()
+}
+
+#[test]
+fn what_simulate_sensors_writes_estimate_reads_with_every_sensor() {
+    // The twin's own record with every simulated sensor (`sensors.*` defaults: quantized
+    // encoders, strain gauge and accelerometer): the filter runs the same model with the same
+    // sensor specifications, so its NIS must lie in its χ² band over the 5 readings. (The
+    // twin's rows carry the torque of the step that ended at each stamp, one sample late for
+    // the filter, which holds a row's torque from it on: at this record's two torque changes
+    // that costs less than the band's width.)
+    let sim = scratch("sim.csv");
+    let out = Command::new(TWIN)
+        .args([
+            "simulate",
+            "--duration",
+            "3",
+            "--torque",
+            "pulse:0.5:0.2",
+            "--sensors",
+        ])
+        .arg("--out")
+        .arg(&sim)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let est = scratch("sim_est.csv");
+    let out = Command::new(TWIN)
+        .args(["estimate", "--data"])
+        .arg(&sim)
+        .arg("--out")
+        .arg(&est)
+        .arg("--json")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let json: Value = serde_json::from_slice(&out.stdout).unwrap();
+    eprintln!("{json:#}");
+    assert_eq!(
+        json["sensors"],
+        serde_json::json!([
+            "motor_angle",
+            "hub_angle",
+            "root_moment",
+            "tip_acceleration"
+        ])
+    );
+    assert_eq!(json["samples_refused"], 0);
+    assert_eq!(json["nis_degrees_of_freedom"], 5.0);
+    let nis = json["nis_mean"].as_f64().unwrap();
+    let band = [
+        json["nis_band_95"][0].as_f64().unwrap(),
+        json["nis_band_95"][1].as_f64().unwrap(),
+    ];
+    assert!(
+        (band[0]..=band[1]).contains(&nis),
+        "mean NIS {nis} outside {band:?}"
+    );
+    let truth = column(&std::fs::read_to_string(&sim).unwrap(), "tip_deflection_m");
+    let estimate = column(&std::fs::read_to_string(&est).unwrap(), "tip_deflection_m");
+    let t = column(&std::fs::read_to_string(&est).unwrap(), "t_s");
+    let (mut err2, mut ref2) = (0.0, 0.0);
+    for k in (0..t.len()).filter(|&k| t[k] >= 1.0) {
+        err2 += (estimate[k] - truth[k]).powi(2);
+        ref2 += truth[k] * truth[k];
+    }
+    let ratio = (err2 / ref2).sqrt();
+    eprintln!(
+        "tip deflection from every sensor: RMS error {:.3} % after 1 s",
+        100.0 * ratio
+    );
+    assert!(ratio < 0.1, "{ratio}");
+}
