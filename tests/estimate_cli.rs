@@ -323,3 +323,65 @@ fn what_simulate_sensors_writes_estimate_reads_with_every_sensor() {
     );
     assert!(ratio < 0.1, "{ratio}");
 }
+
+/// `simulate --sensors` then `estimate` of it, both with `params`, and `estimate`'s summary.
+fn simulate_then_estimate(name: &str, simulate: &[&str], estimate: &[&str]) -> Value {
+    let sim = scratch(&format!("{name}.csv"));
+    let out = Command::new(TWIN)
+        .args(simulate)
+        .args([
+            "simulate",
+            "--duration",
+            "3",
+            "--torque",
+            "pulse:0.5:0.2",
+            "--sensors",
+        ])
+        .arg("--out")
+        .arg(&sim)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = Command::new(TWIN)
+        .args(estimate)
+        .args(["estimate", "--json", "--data"])
+        .arg(&sim)
+        .arg("--out")
+        .arg(scratch(&format!("{name}_est.csv")))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn a_delayed_sensor_is_used_at_its_stamp_and_an_unknown_delay_shows_in_the_nis() {
+    // The hub encoder reads 20 ms late (`sensors.hub_angle.delay_s`). Told so, the filter uses
+    // each hub reading at its stamp, 20 ms before its row (late, over its history): the NIS
+    // stays in its band, and only the first four rows' hub readings, stamped before the
+    // record starts, are refused. Not told, the filter sees the arm 20 ms late: the NIS is
+    // far above its band, the mismatch signal.
+    let delay = ["-p", "sensors.hub_angle.delay_s:=0.02"];
+    let known = simulate_then_estimate("delay_known", &delay, &delay);
+    let unknown = simulate_then_estimate("delay_unknown", &delay, &[]);
+    eprintln!("told: {known:#}\nnot told: {unknown:#}");
+    let nis = |j: &Value| j["nis_mean"].as_f64().unwrap();
+    let band = |j: &Value| {
+        [
+            j["nis_band_95"][0].as_f64().unwrap(),
+            j["nis_band_95"][1].as_f64().unwrap(),
+        ]
+    };
+    let [lo, hi] = band(&known);
+    assert!((lo..=hi).contains(&nis(&known)), "{known}");
+    assert_eq!(known["samples_refused"], 4);
+    assert!(nis(&unknown) > 10.0 * band(&unknown)[1], "{unknown}");
+}

@@ -6,9 +6,10 @@
 //! in a CSV the sensor columns `simulate --sensors` writes ([`SENSOR_COLUMNS`]:
 //! `motor_angle_meas_rad`, `hub_angle_meas_rad`, `root_moment_meas_Nm`,
 //! `tip_accel_tangential_meas_m_s2`, `tip_accel_normal_meas_m_s2`; a `*_meas_*` angle column is
-//! used before the plain one). Each reading is used at its row's time; the torque of a row is
-//! held until the next. The sensors' noise, quantization and bias are the `sensors.*`
-//! parameters.
+//! used before the plain one). Each reading is used at its stamp, the row's time less its
+//! sensor's `sensors.<name>.delay_s` (late, when the filter has passed it); the torque of a row
+//! is held until the next. The sensors' noise, quantization, bias and delay are the
+//! `sensors.*` parameters. A row's `nis` is the sum over its updates (one per distinct delay).
 //!
 //! Exit status: 0 when the filter ran, 2 for unusable data or arguments (nothing written), 1
 //! for a prediction that diverged.
@@ -77,7 +78,7 @@ pub struct Summary {
     pub sensors: Vec<String>,
     /// Rows written (one per distinct time of the record).
     pub samples: usize,
-    /// Measurements the filter used (one per time with readings).
+    /// Measurements the filter used (one per row and distinct sensor delay).
     pub samples_used: usize,
     /// Measurements it refused.
     pub samples_refused: usize,
@@ -418,19 +419,27 @@ pub fn estimate(cfg: &Config, args: &EstimateArgs) -> Result<Summary> {
     let mut stats = NisStats::default();
     let started = Instant::now();
     for &t in &times {
-        let mut m = Measurement::new(t);
+        // The row's readings, one measurement per sensor delay, stamped when they were taken
+        // (`t − delay_s`: a delayed reading is used late, at its stamp), the earliest first.
+        let mut groups: Vec<Measurement> = Vec::new();
         for ((channel, series), k) in channels.iter().zip(next.iter_mut()) {
             if series.time.get(*k) == Some(&t) {
-                m = m.with(*channel, series.value[*k]);
+                let stamp = t - settings.spec(*channel).delay_s;
+                let value = series.value[*k];
                 *k += 1;
+                match groups.iter_mut().find(|m| m.stamp == stamp) {
+                    Some(m) => *m = m.with(*channel, value),
+                    None => groups.push(Measurement::new(stamp).with(*channel, value)),
+                }
             }
         }
-        let mut innovation = None;
-        if !m.is_empty() {
+        groups.sort_by(|a, b| a.stamp.total_cmp(&b.stamp));
+        let mut innovations = Vec::new();
+        for m in &groups {
             // A refusal is counted by the filter and reported in the summary.
-            if let Ok(i) = ekf.measure(&m) {
+            if let Ok(i) = ekf.measure(m) {
                 stats.push(&i);
-                innovation = Some(i);
+                innovations.push(i);
             }
         }
         ekf.advance_to(t)?;
@@ -444,17 +453,23 @@ pub fn estimate(cfg: &Config, args: &EstimateArgs) -> Result<Summary> {
         for v in values.iter().chain(&stds) {
             line.push_str(&format!(",{v}"));
         }
-        match &innovation {
-            Some(i) => {
-                line.push_str(&format!(",{}", i.nis));
-                for c in &used {
-                    match i.channels[..i.len].iter().position(|x| x == c) {
-                        Some(k) => line.push_str(&format!(",{}", i.values[k])),
-                        None => line.push(','),
-                    }
-                }
+        if innovations.is_empty() {
+            line.push(',');
+        } else {
+            let nis: f64 = innovations.iter().map(|i| i.nis).sum();
+            line.push_str(&format!(",{nis}"));
+        }
+        for c in &used {
+            let value = innovations.iter().find_map(|i| {
+                i.channels[..i.len]
+                    .iter()
+                    .position(|x| x == c)
+                    .map(|k| i.values[k])
+            });
+            match value {
+                Some(v) => line.push_str(&format!(",{v}")),
+                None => line.push(','),
             }
-            None => line.push_str(&",".repeat(1 + used.len())),
         }
         writeln!(out, "{line}").map_err(|e| io_err(&args.out, e))?;
         if let Some(p) = plot.as_mut() {
