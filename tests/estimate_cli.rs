@@ -1,0 +1,387 @@
+//! `sff_twin estimate` end to end: a CSV of a twin's torque and what the default sensors
+//! (`sensors.*`: encoders and root strain gauge) report (written here from the library, as
+//! `simulate --sensors` writes them) goes through the binary; the estimate
+//! file has `simulate`'s columns, a `_std` column for each, the NIS and the innovations, one
+//! row per record time, and its tip deflection follows the twin's; the JSON summary has the
+//! filter's health. Bad input (a non-finite reading, a missing sensor column, an unknown
+//! sensor) is refused with one line naming it and exit status 2, as `identify` does, and
+//! nothing is written.
+
+mod identify_common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output as ProcOutput, Stdio};
+
+use identify_common::pulses;
+use serde_json::Value;
+use sff_twin::config::Config;
+use sff_twin::model::{Command as TwinCommand, SensorSuite, Twin, TwinSettings};
+
+const TWIN: &str = env!("CARGO_BIN_EXE_sff_twin");
+const RATE: f64 = 200.0;
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("estimate_cli");
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join(format!("{}_{name}", std::process::id()));
+    let _ = std::fs::remove_file(&p);
+    p
+}
+
+/// A 3 s record of the default twin under the identification pulses, read by the default
+/// `sensors.*` (their noise and quantization, `SensorSuite`): the CSV text, with the true tip
+/// deflection as `identify`'s column, and the true tip deflection at each row.
+fn record() -> (String, Vec<f64>) {
+    let mut twin = Twin::new(&TwinSettings::default()).unwrap();
+    let per_sample = (1.0 / (RATE * twin.step_size())).round() as usize;
+    let specs = Config::load(None, &[]).unwrap().sensor_specs();
+    let mut sensors = SensorSuite::new(specs, 3).unwrap();
+    let mut text = String::from(
+        "t_s,torque_Nm,tip_deflection_m,motor_angle_meas_rad,hub_angle_meas_rad,root_moment_meas_Nm\n",
+    );
+    let mut tip = Vec::new();
+    for k in 0..=(3.0 * RATE) as usize {
+        let t = k as f64 / RATE;
+        let tau = pulses(t);
+        let exact = twin.readings().unwrap();
+        let r = sensors.observe(t, &exact);
+        let w = twin.outputs().tip_deflection;
+        text.push_str(&format!(
+            "{t},{tau},{w},{},{},{}\n",
+            r.motor_angle, r.hub_angle, r.root_moment
+        ));
+        tip.push(w);
+        for _ in 0..per_sample {
+            twin.step(TwinCommand::Torque(tau)).unwrap();
+        }
+    }
+    (text, tip)
+}
+
+/// `sff_twin estimate` on the test's arm (the record's 10-element mesh).
+fn estimate(args: &[&str]) -> ProcOutput {
+    Command::new(TWIN)
+        .arg("estimate")
+        .args(["-p", "model.elements:=10"])
+        .args(args)
+        .stdin(Stdio::null())
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn a_record_round_trips_through_estimate() {
+    let (text, tip) = record();
+    let csv = scratch("rec.csv");
+    std::fs::write(&csv, &text).unwrap();
+    let est = scratch("est.csv");
+    let plot = scratch("est.svg");
+    let out = estimate(&[
+        "--data",
+        csv.to_str().unwrap(),
+        "--out",
+        est.to_str().unwrap(),
+        "--plot",
+        plot.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let json: Value = serde_json::from_slice(&out.stdout).unwrap();
+    eprintln!("{json:#}");
+    for field in [
+        "nis_mean",
+        "nis_band_95",
+        "inside_95_share",
+        "samples_used",
+        "samples_refused",
+        "wall_time_s",
+    ] {
+        assert!(json.get(field).is_some(), "no `{field}` in {json}");
+    }
+    assert_eq!(
+        json["sensors"],
+        serde_json::json!(["motor_angle", "hub_angle", "root_moment"])
+    );
+    assert_eq!(json["samples_used"], tip.len());
+    assert_eq!(json["samples_refused"], 0);
+    let share = json["inside_95_share"].as_f64().unwrap();
+    assert!((0.9..=1.0).contains(&share), "inside 95 %: {share}");
+    assert!(plot.exists());
+
+    let written = std::fs::read_to_string(&est).unwrap();
+    let mut lines = written.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    for column in [
+        "t_s",
+        "torque_Nm",
+        "motor_angle_rad",
+        "motor_angle_std_rad",
+        "hub_speed_rad_s",
+        "hub_speed_std_rad_s",
+        "tip_deflection_m",
+        "tip_deflection_std_m",
+        "tip_x_std_m",
+        "energy_std_J",
+        "z4_std_sqrtkg",
+        "z4_rate_std_sqrtkg_s",
+        "nis",
+        "root_moment_innovation",
+    ] {
+        assert!(header.contains(&column), "no `{column}` in {header:?}");
+    }
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|c| c.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), tip.len());
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (t_col, tip_col, std_col) = (
+        col("t_s"),
+        col("tip_deflection_m"),
+        col("tip_deflection_std_m"),
+    );
+    let mut err2 = 0.0;
+    let mut ref2 = 0.0;
+    for (row, truth) in rows.iter().zip(&tip) {
+        assert!(row.iter().all(|v| v.is_finite()), "{row:?}");
+        assert!(row[std_col] > 0.0);
+        if row[t_col] >= 1.0 {
+            err2 += (row[tip_col] - truth).powi(2);
+            ref2 += truth * truth;
+        }
+    }
+    let ratio = (err2 / ref2).sqrt();
+    eprintln!(
+        "estimated tip deflection: RMS error {:.2} % of the true RMS after 1 s",
+        100.0 * ratio
+    );
+    assert!(ratio < 0.1, "{ratio}");
+
+    // A subset of the sensors: no strain-gauge innovation column.
+    let out = estimate(&[
+        "--data",
+        csv.to_str().unwrap(),
+        "--sensors",
+        "motor_angle,hub_angle",
+        "--out",
+        est.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let written = std::fs::read_to_string(&est).unwrap();
+    let header = written.lines().next().unwrap();
+    assert!(header.contains("hub_angle_innovation") && !header.contains("root_moment_innovation"));
+}
+
+#[test]
+fn bad_input_is_refused_with_one_line_and_exit_status_2() {
+    let (text, _) = record();
+    let good = scratch("good.csv");
+    std::fs::write(&good, &text).unwrap();
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    let cells: Vec<&str> = lines[5].split(',').collect();
+    lines[5] = format!("{},NaN", cells[..5].join(","));
+    let nan = lines.join("\n") + "\n";
+    let no_gauge: String = text
+        .lines()
+        .map(|l| l.rsplit_once(',').unwrap().0.to_string() + "\n")
+        .collect();
+    let cases: [(&str, String, Vec<&str>, Vec<&str>); 3] = [
+        (
+            "a NaN reading",
+            nan,
+            vec![],
+            vec!["root_moment_meas_Nm", "row 6", "finite"],
+        ),
+        (
+            "a missing sensor column",
+            no_gauge,
+            vec!["--sensors", "hub_angle,root_moment"],
+            vec!["root_moment_meas_Nm", "missing column"],
+        ),
+        (
+            "an unknown sensor",
+            text.clone(),
+            vec!["--sensors", "hub_angle,strain"],
+            vec!["--sensors", "`strain`", "root_moment"],
+        ),
+    ];
+    for (what, data, extra, needles) in cases {
+        let csv = scratch("bad.csv");
+        std::fs::write(&csv, data).unwrap();
+        let est = scratch("bad_est.csv");
+        let mut args = vec![
+            "--data",
+            csv.to_str().unwrap(),
+            "--out",
+            est.to_str().unwrap(),
+        ];
+        args.extend(extra);
+        let out = estimate(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{what}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{what}: {err}");
+        for n in needles {
+            assert!(err.contains(n), "{what}: `{n}` not in {err}");
+        }
+        assert!(out.stdout.is_empty(), "{what}: printed");
+        assert!(!est.exists(), "{what}: wrote {}", est.display());
+    }
+}
+
+/// The `col` column of a CSV text.
+fn column(text: &str, col: &str) -> Vec<f64> {
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let k = header.iter().position(|h| *h == col).unwrap();
+    lines
+        .map(|l| l.split(',').nth(k).unwrap().parse().unwrap())
+        .collect()
+}
+
+#[test]
+fn what_simulate_sensors_writes_estimate_reads_with_every_sensor() {
+    // The twin's own record with every simulated sensor (`sensors.*` defaults: quantized
+    // encoders, strain gauge and accelerometer): the filter runs the same model with the same
+    // sensor specifications, so its NIS must lie in its χ² band over the 5 readings. (The
+    // twin's rows carry the torque of the step that ended at each stamp, one sample late for
+    // the filter, which holds a row's torque from it on: at this record's two torque changes
+    // that costs less than the band's width.)
+    let sim = scratch("sim.csv");
+    let out = Command::new(TWIN)
+        .args([
+            "simulate",
+            "--duration",
+            "3",
+            "--torque",
+            "pulse:0.5:0.2",
+            "--sensors",
+        ])
+        .arg("--out")
+        .arg(&sim)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let est = scratch("sim_est.csv");
+    let out = Command::new(TWIN)
+        .args(["estimate", "--data"])
+        .arg(&sim)
+        .arg("--out")
+        .arg(&est)
+        .arg("--json")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let json: Value = serde_json::from_slice(&out.stdout).unwrap();
+    eprintln!("{json:#}");
+    assert_eq!(
+        json["sensors"],
+        serde_json::json!([
+            "motor_angle",
+            "hub_angle",
+            "root_moment",
+            "tip_acceleration"
+        ])
+    );
+    assert_eq!(json["samples_refused"], 0);
+    assert_eq!(json["nis_degrees_of_freedom"], 5.0);
+    let nis = json["nis_mean"].as_f64().unwrap();
+    let band = [
+        json["nis_band_95"][0].as_f64().unwrap(),
+        json["nis_band_95"][1].as_f64().unwrap(),
+    ];
+    assert!(
+        (band[0]..=band[1]).contains(&nis),
+        "mean NIS {nis} outside {band:?}"
+    );
+    let truth = column(&std::fs::read_to_string(&sim).unwrap(), "tip_deflection_m");
+    let estimate = column(&std::fs::read_to_string(&est).unwrap(), "tip_deflection_m");
+    let t = column(&std::fs::read_to_string(&est).unwrap(), "t_s");
+    let (mut err2, mut ref2) = (0.0, 0.0);
+    for k in (0..t.len()).filter(|&k| t[k] >= 1.0) {
+        err2 += (estimate[k] - truth[k]).powi(2);
+        ref2 += truth[k] * truth[k];
+    }
+    let ratio = (err2 / ref2).sqrt();
+    eprintln!(
+        "tip deflection from every sensor: RMS error {:.3} % after 1 s",
+        100.0 * ratio
+    );
+    assert!(ratio < 0.1, "{ratio}");
+}
+
+/// `simulate --sensors` then `estimate` of it, both with `params`, and `estimate`'s summary.
+fn simulate_then_estimate(name: &str, simulate: &[&str], estimate: &[&str]) -> Value {
+    let sim = scratch(&format!("{name}.csv"));
+    let out = Command::new(TWIN)
+        .args(simulate)
+        .args([
+            "simulate",
+            "--duration",
+            "3",
+            "--torque",
+            "pulse:0.5:0.2",
+            "--sensors",
+        ])
+        .arg("--out")
+        .arg(&sim)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = Command::new(TWIN)
+        .args(estimate)
+        .args(["estimate", "--json", "--data"])
+        .arg(&sim)
+        .arg("--out")
+        .arg(scratch(&format!("{name}_est.csv")))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn a_delayed_sensor_is_used_at_its_stamp_and_an_unknown_delay_shows_in_the_nis() {
+    // The hub encoder reads 20 ms late (`sensors.hub_angle.delay_s`). Told so, the filter uses
+    // each hub reading at its stamp, 20 ms before its row (late, over its history): the NIS
+    // stays in its band, and only the first four rows' hub readings, stamped before the
+    // record starts, are refused. Not told, the filter sees the arm 20 ms late: the NIS is
+    // far above its band, the mismatch signal.
+    let delay = ["-p", "sensors.hub_angle.delay_s:=0.02"];
+    let known = simulate_then_estimate("delay_known", &delay, &delay);
+    let unknown = simulate_then_estimate("delay_unknown", &delay, &[]);
+    eprintln!("told: {known:#}\nnot told: {unknown:#}");
+    let nis = |j: &Value| j["nis_mean"].as_f64().unwrap();
+    let band = |j: &Value| {
+        [
+            j["nis_band_95"][0].as_f64().unwrap(),
+            j["nis_band_95"][1].as_f64().unwrap(),
+        ]
+    };
+    let [lo, hi] = band(&known);
+    assert!((lo..=hi).contains(&nis(&known)), "{known}");
+    assert_eq!(known["samples_refused"], 4);
+    assert!(nis(&unknown) > 10.0 * band(&unknown)[1], "{unknown}");
+}
