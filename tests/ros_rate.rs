@@ -211,9 +211,6 @@ fn joint_states_at_200_hz() {
 }
 
 #[test]
-#[ignore = "fails in 2 of 10 idle runs (2026-12-22): 3.0-3.9 ms receive gaps at sff_twin hz \
-            without a machine stall, while the wire (scripts/wire_gaps, 1020 s) shows no such \
-            gap; run with --ignored"]
 fn joint_states_at_1_khz() {
     let Some((stats, report)) =
         measure(1000.0, WINDOW_1_KHZ_S, &["-p", "sim.publish_rate_hz:=1000"])

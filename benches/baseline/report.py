@@ -164,7 +164,7 @@ def main():
         p("")
         p("Floor: a minimal C loop on absolute `clock_nanosleep` deadlines, same run, period jitter `|Δt − 1 ms|`. "
           "Wire: tcpdump on `lo` inside the namespace, RTPS DATA of the joint_states writer, one time per sequence number. "
-          "Rust subscriber: `sff_twin hz` under SCHED_FIFO 40, with a SCHED_FIFO 99 sleeper per CPU; a machine stall is a sleeper "
+          "Rust subscriber: `sff_twin hz` under SCHED_FIFO 45, with a SCHED_FIFO 99 sleeper per CPU; a machine stall is a sleeper "
           "waking over 0.5 ms late, and a gap is the machine's when the stalls cover all of it but 3 ms.")
         p("")
     p("## Targets")

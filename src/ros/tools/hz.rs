@@ -34,9 +34,12 @@ use crate::ros::rt::os::{pin_thread, request_fifo};
 use crate::ros::tools::tool_node;
 use crate::{Error, Result};
 
-/// `SCHED_FIFO` priority of the subscriber: below the twin's threads (48–50) and above
-/// ordinary work.
-pub const PROBE_PRIORITY: i32 = 40;
+/// `SCHED_FIFO` priority of the subscriber: below the twin's threads (48–50), above the
+/// rclpy peers the tests and `scripts/wire_gaps` run beside it under `SCHED_FIFO` 40 and above
+/// ordinary work. At the peers' own priority, a peer's thread that keeps a CPU for a few ms
+/// (`SCHED_FIFO` does not preempt at equal priority) would delay the subscriber while the
+/// sleepers, at 99, see no stall.
+pub const PROBE_PRIORITY: i32 = 45;
 /// `SCHED_FIFO` priority of the per-CPU sleepers that detect machine stalls.
 pub const SLEEPER_PRIORITY: i32 = 99;
 /// A sleeper wake-up later than this is a stall of the machine (s).
