@@ -67,7 +67,7 @@ pub struct HzOptions {
     /// Reader history depth.
     pub depth: usize,
     /// Report the machine's stalls as wall-clock windows
-    /// ([`HzReport::machine_stall_windows_unix_s`]), to judge a packet capture's gaps by.
+    /// ([`HzReport::wall_clock`]), to judge a packet capture's gaps by.
     pub stall_windows: bool,
 }
 
