@@ -96,7 +96,7 @@ pub struct SensorSpec {
 
 impl SensorSpec {
     /// An exact sensor sampled at `rate_hz`: no noise, bias, quantization or delay.
-    pub fn exact(rate_hz: f64) -> Self {
+    pub const fn exact(rate_hz: f64) -> Self {
         Self {
             noise_std: 0.0,
             bias: 0.0,

@@ -110,35 +110,19 @@ impl EstimatorSettings {
     /// aluminium strip 2.8 mm thick with the default `EI` (`M = 2 EI ε / t` ≈ 5e-3 N·m); a
     /// MEMS accelerometer of 150 µg/√Hz over 500 Hz (≈ 0.03 m/s²). No bias, no quantization.
     pub const DEFAULT_SENSORS: [SensorSpec; 4] = [
-        SensorSpec {
-            noise_std: 2e-4,
-            bias: 0.0,
-            resolution: 0.0,
-            rate_hz: 1000.0,
-            delay_s: 0.0,
-        },
-        SensorSpec {
-            noise_std: 2e-4,
-            bias: 0.0,
-            resolution: 0.0,
-            rate_hz: 1000.0,
-            delay_s: 0.0,
-        },
-        SensorSpec {
-            noise_std: 5e-3,
-            bias: 0.0,
-            resolution: 0.0,
-            rate_hz: 1000.0,
-            delay_s: 0.0,
-        },
-        SensorSpec {
-            noise_std: 0.03,
-            bias: 0.0,
-            resolution: 0.0,
-            rate_hz: 1000.0,
-            delay_s: 0.0,
-        },
+        Self::sensor(2e-4),
+        Self::sensor(2e-4),
+        Self::sensor(5e-3),
+        Self::sensor(0.03),
     ];
+
+    /// A sensor of noise `noise_std` read at 1 kHz, with no bias, quantization or delay.
+    const fn sensor(noise_std: f64) -> SensorSpec {
+        SensorSpec {
+            noise_std,
+            ..SensorSpec::exact(1000.0)
+        }
+    }
 
     /// The spec of the sensor that reads `channel`.
     pub fn spec(&self, channel: Channel) -> &SensorSpec {

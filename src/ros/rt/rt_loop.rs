@@ -466,22 +466,7 @@ mod tests {
     /// J θ̈ = k(θm − θ)), semi-implicit Euler; enough to check the loop's bookkeeping.
     /// The outputs at rest at `t = 0`.
     fn at_rest() -> Outputs {
-        Outputs {
-            time: 0.0,
-            motor_angle: 0.0,
-            motor_speed: 0.0,
-            hub_angle: 0.0,
-            hub_speed: 0.0,
-            torque: 0.0,
-            spring_torque: 0.0,
-            tip_deflection: 0.0,
-            tip_deflection_rate: 0.0,
-            tip_slope: 0.0,
-            tip_foreshortening: 0.0,
-            tip_position: [0.0; 2],
-            modal: Vec::new(),
-            modal_rates: Vec::new(),
-        }
+        Outputs::zeros(0)
     }
 
     #[derive(Debug)]
