@@ -98,3 +98,23 @@ sff_twin:
         rate_hz: 500.0                    # [Hz], > 0
         delay_s: 0.0                      # [s], 0..1
       seed: 0                             # noise seed, integer >= 0: the same seed, the same noise
+    # What the twin is: simulate (the arm itself) or shadow (beside a real arm: a state estimator
+    # on the reduced model, fed by measured/joint_states, measured/sensors and the commanded
+    # torque; the sensors.* noise above is then the real sensors' noise it assumes).
+    twin:
+      mode: simulate                      # simulate | shadow
+    shadow:
+      sensors: motor_angle,hub_angle      # sensors used: motor_angle, hub_angle, root_moment, tip_acceleration
+      nis_window_s: 0.25                  # NIS summed over this much filter time [s], 0.01..10
+      mismatch_window_s: 0.3              # NIS over its bound this long: mismatch (ERROR) [s], 0..60
+      measurement_timeout_s: 0.1          # no measurement this long: missing (WARN) [s], 0.001..60
+    # The estimator's tuning (shadow mode and sff_twin estimate): white-noise densities of the
+    # process noise and the initial uncertainty of a filter started with the arm at rest.
+    estimator:
+      torque_noise: 0.001                 # torque error [N m/sqrt(Hz)], >= 0
+      rigid_acceleration_noise: 0.01      # on both angles [rad/s^2/sqrt(Hz)], >= 0
+      modal_acceleration_noise: 0.01      # on every mode, as tip acceleration [m/s^2/sqrt(Hz)], >= 0
+      initial_angle_std: 0.01             # [rad], >= 0
+      initial_speed_std: 0.1              # [rad/s], >= 0
+      initial_tip_deflection_std: 0.05    # first mode's tip deflection [m], >= 0
+      history_s: 0.1                      # late measurements used back to this far [s], 0.001..10

@@ -24,9 +24,7 @@ use crate::identify::IdentifyError;
 use crate::identify::data::{McapOptions, read_csv, read_mcap};
 use crate::identify::record::check_series;
 use crate::identify::{Output, Record, Series};
-use crate::model::estimator::{
-    CHANNELS, Channel, Estimator, EstimatorSettings, Measurement, NisStats,
-};
+use crate::model::estimator::{CHANNELS, Channel, Estimator, Measurement, NisStats};
 use crate::model::{Sensor, Twin};
 use crate::plot::HistoryPlot;
 use crate::{Error, Result};
@@ -381,10 +379,7 @@ pub fn estimate(cfg: &Config, args: &EstimateArgs) -> Result<Summary> {
     let mut plot = args.plot.as_deref().map(HistoryPlot::new).transpose()?;
     let (record, channels) = read_data(cfg, args)?;
     let twin = Twin::new(&cfg.twin_settings())?;
-    let settings = EstimatorSettings {
-        sensors: cfg.sensor_specs(),
-        ..EstimatorSettings::default()
-    };
+    let settings = cfg.estimator_settings();
     let start_time = record.start_time();
     let mut ekf = Estimator::new(
         twin.model().clone(),

@@ -16,9 +16,10 @@ mod param;
 mod table;
 
 pub use error::ConfigError;
-pub use param::{Live, ParamKind, ParamSpec, ParamValue, Rule};
+pub use param::{Live, ParamKind, ParamSpec, ParamValue, Rule, parse_sensor_list};
 pub use table::{PARAMS, markdown_table, spec};
 
+use crate::model::estimator::EstimatorSettings;
 use crate::model::{ArmParams, Damping, Sensor, SensorSpec, ServoGains, TwinSettings};
 use param::format_f64;
 
@@ -40,6 +41,76 @@ impl ClockMode {
         match self {
             ClockMode::Realtime => "realtime",
             ClockMode::Fast => "fast",
+        }
+    }
+}
+
+/// What the node's twin does: simulate the arm, or follow a real one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TwinMode {
+    /// The twin is the arm: it integrates the model under the commanded torque.
+    Simulate,
+    /// The twin follows a real arm: the state estimator runs on the arm's measurements
+    /// (`measured/joint_states`, `measured/sensors`) and the commanded torque.
+    Shadow,
+}
+
+impl TwinMode {
+    /// `"simulate"` or `"shadow"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            TwinMode::Simulate => "simulate",
+            TwinMode::Shadow => "shadow",
+        }
+    }
+}
+
+/// Shadow mode (`twin.mode: shadow`): what the estimator reads and how it judges the arm.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ShadowSettings {
+    /// The sensors the estimator uses (default `[motor_angle, hub_angle]`): the encoders from
+    /// `measured/joint_states`, the root moment and the accelerometer from `measured/sensors`.
+    pub sensors: Vec<Sensor>,
+    /// Filter time over which the innovations' NIS is summed and held to its χ² bound, in s
+    /// (default `0.25`).
+    pub nis_window_s: f64,
+    /// How long the windowed NIS may stay over its bound before the arm is reported as no
+    /// longer behaving like the model, in s (default `0.3`).
+    pub mismatch_window_s: f64,
+    /// How long without a measurement before they are reported missing, in s (default `0.1`).
+    pub measurement_timeout_s: f64,
+}
+
+/// The estimator's tuning (`estimator.*`; [`EstimatorSettings`] has the meaning of each).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EstimatorParams {
+    /// Torque error density, N·m/√Hz.
+    pub torque_noise: f64,
+    /// Acceleration error density on both rigid angles, rad/s²/√Hz.
+    pub rigid_acceleration_noise: f64,
+    /// Acceleration error density of every mode, as tip acceleration, m/s²/√Hz.
+    pub modal_acceleration_noise: f64,
+    /// Initial standard deviation of the angles, rad.
+    pub initial_angle_std: f64,
+    /// Initial standard deviation of the rates, rad/s.
+    pub initial_speed_std: f64,
+    /// Initial standard deviation of the first mode's tip deflection, m.
+    pub initial_tip_deflection_std: f64,
+    /// How far back a late measurement is still used, s.
+    pub history_s: f64,
+}
+
+impl Default for EstimatorParams {
+    fn default() -> Self {
+        let d = EstimatorSettings::default();
+        Self {
+            torque_noise: d.torque_noise,
+            rigid_acceleration_noise: d.rigid_acceleration_noise[0],
+            modal_acceleration_noise: d.modal_acceleration_noise[0],
+            initial_angle_std: d.initial_angle_std,
+            initial_speed_std: d.initial_speed_std,
+            initial_tip_deflection_std: d.initial_tip_deflection_std,
+            history_s: d.history_s,
         }
     }
 }
@@ -213,8 +284,14 @@ pub struct Config {
     pub frequencies: FrequencySettings,
     /// `--record` files.
     pub record: RecordTiming,
-    /// The simulated sensors.
+    /// The simulated sensors (in shadow mode: the real arm's, as the estimator assumes them).
     pub sensors: SensorSettings,
+    /// Simulate or shadow a real arm.
+    pub mode: TwinMode,
+    /// Shadow mode.
+    pub shadow: ShadowSettings,
+    /// The estimator (shadow mode and `sff_twin estimate`).
+    pub estimator: EstimatorParams,
 }
 
 impl Default for Config {
@@ -258,6 +335,14 @@ impl Default for Config {
                 sync_s: 1.0,
             },
             sensors: SensorSettings::default(),
+            mode: TwinMode::Simulate,
+            shadow: ShadowSettings {
+                sensors: vec![Sensor::MotorAngle, Sensor::HubAngle],
+                nis_window_s: 0.25,
+                mismatch_window_s: 0.3,
+                measurement_timeout_s: 0.1,
+            },
+            estimator: EstimatorParams::default(),
         }
     }
 }
@@ -277,6 +362,23 @@ impl Config {
         for sensor in Sensor::ALL {
             self.sensors.spec(sensor).validate(sensor)?;
         }
+        let realtime =
+            self.sim.clock_mode == ClockMode::Realtime && self.sim.real_time_factor == 1.0;
+        if self.mode == TwinMode::Shadow && !realtime {
+            // The real arm runs in real time; a shadow paced otherwise would never keep up
+            // with its measurements, or run ahead of them.
+            return Err(ConfigError::OutOfRange {
+                name: "twin.mode".into(),
+                range:
+                    "simulate, or shadow with sim.clock_mode realtime and sim.real_time_factor 1.0"
+                        .into(),
+                given: format!(
+                    "shadow with sim.clock_mode {} and sim.real_time_factor {}",
+                    self.sim.clock_mode.name(),
+                    format_f64(self.sim.real_time_factor)
+                ),
+            });
+        }
         if self.sim.publish_rate_hz > self.sim.physics_rate_hz {
             return Err(ConfigError::OutOfRange {
                 name: "sim.publish_rate_hz".into(),
@@ -295,6 +397,22 @@ impl Config {
     /// `self.sensors.seed`), and the measurement noise an estimator of the same rig assumes.
     pub fn sensor_specs(&self) -> [SensorSpec; 4] {
         self.sensors.specs()
+    }
+
+    /// The estimator's settings: the `estimator.*` tuning, and the `sensors.*` noise as the
+    /// measurement noise.
+    pub fn estimator_settings(&self) -> EstimatorSettings {
+        let e = &self.estimator;
+        EstimatorSettings {
+            sensors: self.sensor_specs(),
+            torque_noise: e.torque_noise,
+            rigid_acceleration_noise: [e.rigid_acceleration_noise; 2],
+            modal_acceleration_noise: vec![e.modal_acceleration_noise],
+            initial_angle_std: e.initial_angle_std,
+            initial_speed_std: e.initial_speed_std,
+            initial_tip_deflection_std: e.initial_tip_deflection_std,
+            history_s: e.history_s,
+        }
     }
 
     /// The settings of the twin this configuration describes (the node and `simulate`

@@ -4,6 +4,7 @@
 use std::fmt;
 
 use super::{Config, ConfigError};
+use crate::model::Sensor;
 
 /// A parameter value, typed as ROS 2 parameters are.
 #[derive(Debug, Clone, PartialEq)]
@@ -82,6 +83,9 @@ pub enum Rule {
     OneOf(&'static [&'static str]),
     /// A non-empty ROS name (letters, digits, `_`, `/`), not starting with a digit.
     Name,
+    /// A non-empty, comma-separated list of sensor names ([`Sensor::name`]), each at most
+    /// once.
+    SensorList,
 }
 
 impl Rule {
@@ -93,7 +97,7 @@ impl Rule {
                 ParamKind::Double
             }
             Rule::IntWithin(..) => ParamKind::Integer,
-            Rule::OneOf(_) | Rule::Name => ParamKind::String,
+            Rule::OneOf(_) | Rule::Name | Rule::SensorList => ParamKind::String,
         }
     }
 
@@ -108,6 +112,10 @@ impl Rule {
             Rule::IntWithin(a, b) => format!("{a} to {b}"),
             Rule::OneOf(options) => format!("one of {}", options.join(", ")),
             Rule::Name => "a ROS name ([A-Za-z_][A-Za-z0-9_/]*)".into(),
+            Rule::SensorList => format!(
+                "a comma-separated list of {}, each at most once",
+                Sensor::ALL.map(Sensor::name).join(", ")
+            ),
         }
     }
 
@@ -128,9 +136,24 @@ impl Rule {
                     .is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
                     && chars.all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '/')
             }
+            (Rule::SensorList, ParamValue::String(s)) => parse_sensor_list(s).is_some(),
             _ => false,
         }
     }
+}
+
+/// The sensors a [`Rule::SensorList`] value names, in its order; `None` for an empty list,
+/// an unknown name or a repeat.
+pub fn parse_sensor_list(s: &str) -> Option<Vec<Sensor>> {
+    let mut out = Vec::new();
+    for item in s.split(',') {
+        let sensor = Sensor::ALL.into_iter().find(|x| x.name() == item.trim())?;
+        if out.contains(&sensor) {
+            return None;
+        }
+        out.push(sensor);
+    }
+    Some(out)
 }
 
 /// What a change of a parameter means for a running twin: which part is rebuilt or told.

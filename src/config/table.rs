@@ -1,6 +1,8 @@
 //! [`PARAMS`], the table of every configurable value, and the access to [`Config`] through it.
 
-use super::{ClockMode, Config, ConfigError, Live, ParamSpec, ParamValue, Rule};
+use super::{
+    ClockMode, Config, ConfigError, Live, ParamSpec, ParamValue, Rule, TwinMode, parse_sensor_list,
+};
 
 /// [`model::MAX_MODES`](crate::model::MAX_MODES) as a parameter-rule bound.
 const MAX_MODES: i64 = crate::model::MAX_MODES as i64;
@@ -551,6 +553,119 @@ pub static PARAMS: &[ParamSpec] = &[
             }
         },
     },
+    ParamSpec {
+        name: "twin.mode",
+        unit: "-",
+        rule: Rule::OneOf(&["simulate", "shadow"]),
+        live: Live::ReadOnly,
+        description: "simulate: the twin is the arm; shadow: it follows a real arm, estimating its state from measured/joint_states and measured/sensors",
+        get: |c| ParamValue::String(c.mode.name().into()),
+        set: |c, v| {
+            c.mode = if string(v) == "shadow" {
+                TwinMode::Shadow
+            } else {
+                TwinMode::Simulate
+            }
+        },
+    },
+    ParamSpec {
+        name: "shadow.sensors",
+        unit: "-",
+        rule: Rule::SensorList,
+        live: Live::ReadOnly,
+        description: "shadow mode: the sensors the estimator uses (encoders from measured/joint_states, root_moment and tip_acceleration from measured/sensors)",
+        get: |c| {
+            ParamValue::String(
+                c.shadow
+                    .sensors
+                    .iter()
+                    .map(|s| s.name())
+                    .collect::<Vec<_>>()
+                    .join(","),
+            )
+        },
+        set: |c, v| c.shadow.sensors = parse_sensor_list(&string(v)).unwrap_or_default(),
+    },
+    f64_param!(
+        "shadow.nis_window_s",
+        "s",
+        Rule::Within(0.01, 10.0),
+        ReadOnly,
+        "shadow mode: filter time over which the NIS is summed and held to its 99.9 % chi-square bound",
+        shadow.nis_window_s
+    ),
+    f64_param!(
+        "shadow.mismatch_window_s",
+        "s",
+        Rule::Within(0.0, 60.0),
+        ReadOnly,
+        "shadow mode: the windowed NIS over its bound for longer than this reports a mismatch (ERROR); WARN before",
+        shadow.mismatch_window_s
+    ),
+    f64_param!(
+        "shadow.measurement_timeout_s",
+        "s",
+        Rule::Within(0.001, 60.0),
+        ReadOnly,
+        "shadow mode: no measurement for this long is reported as measurements missing (WARN)",
+        shadow.measurement_timeout_s
+    ),
+    f64_param!(
+        "estimator.torque_noise",
+        "N·m/√Hz",
+        Rule::NonNegative,
+        ReadOnly,
+        "estimator: density of a white torque error on the motor (process noise)",
+        estimator.torque_noise
+    ),
+    f64_param!(
+        "estimator.rigid_acceleration_noise",
+        "rad/s²/√Hz",
+        Rule::NonNegative,
+        ReadOnly,
+        "estimator: density of a white acceleration error on the motor and hub angles (friction, disturbances)",
+        estimator.rigid_acceleration_noise
+    ),
+    f64_param!(
+        "estimator.modal_acceleration_noise",
+        "m/s²/√Hz",
+        Rule::NonNegative,
+        ReadOnly,
+        "estimator: density of a white acceleration error on every mode, as the tip acceleration it gives (truncation, model error)",
+        estimator.modal_acceleration_noise
+    ),
+    f64_param!(
+        "estimator.initial_angle_std",
+        "rad",
+        Rule::NonNegative,
+        ReadOnly,
+        "estimator: initial standard deviation of both angles",
+        estimator.initial_angle_std
+    ),
+    f64_param!(
+        "estimator.initial_speed_std",
+        "rad/s",
+        Rule::NonNegative,
+        ReadOnly,
+        "estimator: initial standard deviation of both angular rates",
+        estimator.initial_speed_std
+    ),
+    f64_param!(
+        "estimator.initial_tip_deflection_std",
+        "m",
+        Rule::NonNegative,
+        ReadOnly,
+        "estimator: initial standard deviation of the first mode's tip deflection (higher modes less, as a static load shares)",
+        estimator.initial_tip_deflection_std
+    ),
+    f64_param!(
+        "estimator.history_s",
+        "s",
+        Rule::Within(0.001, 10.0),
+        ReadOnly,
+        "estimator: how far back a late measurement is still used at its stamp (older ones are refused)",
+        estimator.history_s
+    ),
 ];
 
 /// The parameter of that name.
