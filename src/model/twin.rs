@@ -98,6 +98,27 @@ pub struct Outputs {
 }
 
 impl Outputs {
+    /// Copies `other` into `self`, a value for the same number of modes (no allocation).
+    pub fn copy_from(&mut self, other: &Outputs) {
+        let Outputs {
+            modal, modal_rates, ..
+        } = self;
+        modal.copy_from_slice(&other.modal);
+        modal_rates.copy_from_slice(&other.modal_rates);
+        self.time = other.time;
+        self.motor_angle = other.motor_angle;
+        self.motor_speed = other.motor_speed;
+        self.hub_angle = other.hub_angle;
+        self.hub_speed = other.hub_speed;
+        self.torque = other.torque;
+        self.spring_torque = other.spring_torque;
+        self.tip_deflection = other.tip_deflection;
+        self.tip_deflection_rate = other.tip_deflection_rate;
+        self.tip_slope = other.tip_slope;
+        self.tip_foreshortening = other.tip_foreshortening;
+        self.tip_position = other.tip_position;
+    }
+
     /// All outputs zero, for a model of `modes` flexible coordinates.
     pub fn zeros(modes: usize) -> Self {
         Self {

@@ -171,6 +171,8 @@ pub struct Estimator {
     time: f64,
     x: Vec<f64>,
     p: DMatrix<f64>,
+    /// The initial covariance (the arm at rest, the settings' uncertainty).
+    p0: DMatrix<f64>,
     /// `(time, torque)` from each time on, oldest first.
     inputs: VecDeque<(f64, f64)>,
     /// Measurements applied within the history, in stamp order.
@@ -260,6 +262,7 @@ impl Estimator {
             start,
             time: start,
             x: vec![0.0; s],
+            p0: p.clone(),
             p,
             inputs: VecDeque::with_capacity(kept),
             log: VecDeque::with_capacity(kept),
@@ -324,6 +327,62 @@ impl Estimator {
         self.x.copy_from_slice(x);
         self.p.copy_from(p);
         symmetrise(&mut self.p);
+        self.forget_history();
+        Ok(())
+    }
+
+    /// Starts again at `t` (s): the arm at rest with the initial uncertainty, the step grid
+    /// from `t`, the kept history and the torques forgotten (the counts stay). No allocation.
+    ///
+    /// # Errors
+    /// [`ModelError::InvalidParameter`] for a non-finite `t`; the filter is unchanged.
+    pub fn restart(&mut self, t: f64) -> Result<(), ModelError> {
+        if !t.is_finite() {
+            return Err(ModelError::InvalidParameter {
+                name: "estimator start time",
+                range: "finite",
+                value: t,
+            });
+        }
+        self.start = t;
+        self.time = t;
+        self.x.fill(0.0);
+        self.p.copy_from(&self.p0);
+        self.inputs.clear();
+        self.last = None;
+        self.forget_history();
+        Ok(())
+    }
+
+    /// Takes over the step grid, time, state, covariance and torques of `old`, a filter of
+    /// the same arm with another model or tuning (a payload or a damping changed); the
+    /// history restarts there, the counts carry on. No allocation.
+    ///
+    /// # Errors
+    /// [`ModelError::InvalidParameter`] when `old` has another number of modes; nothing
+    /// changes.
+    pub fn take_over(&mut self, old: &Estimator) -> Result<(), ModelError> {
+        if old.x.len() != self.x.len() {
+            return Err(ModelError::InvalidParameter {
+                name: "model.modes",
+                range: "the running filter's",
+                value: (self.x.len() / 2 - 2) as f64,
+            });
+        }
+        self.start = old.start;
+        self.time = old.time;
+        self.x.copy_from_slice(&old.x);
+        self.p.copy_from(&old.p);
+        self.inputs.clear();
+        self.inputs.extend(old.inputs.iter().copied());
+        self.counts = old.counts;
+        self.last = old.last;
+        self.forget_history();
+        Ok(())
+    }
+
+    /// Drops the kept checkpoints and measurements; the present state is the one checkpoint.
+    fn forget_history(&mut self) {
         while let Some(c) = self.checkpoints.pop_front() {
             self.spare.push(c);
         }
@@ -331,12 +390,16 @@ impl Estimator {
         self.log.clear();
         self.applied = self.log_base;
         self.checkpoint();
-        Ok(())
     }
 
     /// The filter's time, s.
     pub fn time(&self) -> f64 {
         self.time
+    }
+
+    /// The physics step the filter predicts by, s.
+    pub fn step_size(&self) -> f64 {
+        self.transition.step()
     }
 
     /// The state estimate `x = [q, q̇]`.

@@ -38,17 +38,21 @@
 //! - `transition`: `Φ`, `F`, `G` and `Q`;
 //! - `measurement`: [`Measurement`], `h` and `H`;
 //! - `ekf`: the filter ([`Estimator`]): time, update, history, refusals, outputs;
-//! - `consistency`: the NIS statistics and their χ² band ([`NisStats`]).
+//! - `consistency`: the NIS statistics and their χ² band ([`NisStats`]);
+//! - `monitor`: the sliding-window NIS test that says when the arm no longer behaves like the
+//!   model ([`NisMonitor`]).
 
 mod consistency;
 mod ekf;
 mod measurement;
+mod monitor;
 mod settings;
 mod transition;
 
 pub use consistency::{NisStats, chi_square_quantile};
 pub use ekf::{Counts, Estimator, Innovation, Refusal};
 pub use measurement::Measurement;
+pub use monitor::{Agreement, NisMonitor};
 pub use settings::{CHANNELS, Channel, EstimatorSettings};
 
 #[cfg(test)]
