@@ -175,7 +175,7 @@ fn bench_node_tick(c: &mut Criterion) {
             Plant::step(&mut plant, Command::Torque(0.0)).expect("finite");
             let exact = Plant::readings(&mut plant).expect("finite");
             let sensed = sensors.observe(Plant::time(&plant), &exact);
-            let m = frames.messages(Plant::outputs(&plant), &sensed);
+            let m = frames.messages(Plant::outputs(&plant), &sensed, None);
             bytes.clear();
             cdr_encoding::to_writer::<_, byteorder::LittleEndian, _>(&mut bytes, &m.joint_states)
                 .expect("cdr");

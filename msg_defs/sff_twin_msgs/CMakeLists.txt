@@ -14,6 +14,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/TipDeflection.msg"
   "msg/NaturalFrequencies.msg"
   "msg/Sensors.msg"
+  "msg/Estimate.msg"
   "srv/GetNaturalFrequencies.srv"
   "srv/SetTorque.srv"
   "srv/Step.srv"

@@ -173,7 +173,7 @@ impl<M> Commands<M> {
 }
 
 /// Each message of `sub` handed to `on`; a message that cannot be read is logged as `what`.
-async fn each_message<T>(sub: Subscription<T>, what: &str, mut on: impl FnMut(T))
+pub(crate) async fn each_message<T>(sub: Subscription<T>, what: &str, mut on: impl FnMut(T))
 where
     T: serde::de::DeserializeOwned + 'static,
 {

@@ -3,7 +3,9 @@
 //! middleware and real-time findings, the recording's health).
 //!
 //! The level is ERROR after a model error, WARN while the deadman holds the torque at zero or
-//! while the middleware refuses samples, else OK; a finding of the guard at least as severe
+//! while the middleware refuses samples, else OK; in shadow mode ERROR while the arm no longer
+//! behaves like the model and WARN while that is suspected or measurements are missing (a
+//! change of the arm's agreement with the model is reported at once, not at the next second); a finding of the guard at least as severe
 //! replaces the twin's own (it concerns the process, not the model).
 
 use std::sync::Arc;
@@ -19,6 +21,7 @@ use crate::ros::params::LiveConfig;
 use crate::ros::record::{RecordingHealth, Stream, Tap};
 use crate::ros::rt::os::{monotonic_ns, release_free_heap};
 use crate::ros::rt::protocol::Stats;
+use crate::ros::rt::shadow::ShadowStats;
 use crate::ros::state::stamp_of;
 
 /// How often the allocator's free pages are handed back to the system [s]
@@ -49,6 +52,7 @@ impl Previous {
 fn diagnostics(
     st: &Stats,
     guard: &guard::Status,
+    shadow: Option<&ShadowStats>,
     cfg: &Config,
     prev: &mut Previous,
     name: &str,
@@ -74,12 +78,13 @@ fn diagnostics(
     let (level, message) = status(
         st,
         guard,
+        shadow.map(|s| (s, now)),
         cfg,
         refused_now,
         last_error.is_some(),
         last_error_time,
     );
-    let values = values(
+    let mut values = values(
         st,
         guard,
         cfg,
@@ -87,6 +92,9 @@ fn diagnostics(
         last_error,
         last_error_time,
     );
+    if let Some(s) = shadow {
+        values.extend(shadow_values(s, cfg, now));
+    }
     DiagnosticArray {
         header: Header {
             stamp: stamp_of(sim),
@@ -107,6 +115,7 @@ fn diagnostics(
 fn status(
     st: &Stats,
     guard: &guard::Status,
+    shadow: Option<(&ShadowStats, i64)>,
     cfg: &Config,
     refused_now: u64,
     model_error: bool,
@@ -114,6 +123,7 @@ fn status(
 ) -> (u8, String) {
     let paused = st.paused.load(Ordering::Relaxed);
     let deadman = st.deadman_active.load(Ordering::Relaxed);
+    let shadow_finding = shadow.and_then(|(s, now)| shadow_status(s, cfg, now));
     let (level, message) = if model_error {
         (
             DiagnosticStatus::ERROR,
@@ -122,6 +132,8 @@ fn status(
                 last_error_time.unwrap_or(f64::NAN)
             ),
         )
+    } else if let Some(finding) = shadow_finding {
+        finding
     } else if deadman {
         (
             DiagnosticStatus::WARN,
@@ -144,6 +156,11 @@ fn status(
         )
     } else if paused {
         (DiagnosticStatus::OK, "paused".to_string())
+    } else if shadow.is_some() {
+        (
+            DiagnosticStatus::OK,
+            "shadowing: the arm behaves like the model".to_string(),
+        )
     } else {
         (DiagnosticStatus::OK, "running".to_string())
     };
@@ -153,6 +170,109 @@ fn status(
         Some((l, m)) if l >= level => (l, m),
         _ => (level, message),
     }
+}
+
+/// Shadow mode's finding, if any: the arm no longer behaving like the model (ERROR), its
+/// innovations over their bound for less than `shadow.mismatch_window_s` (WARN), no
+/// measurement yet or none for longer than `shadow.measurement_timeout_s` (WARN).
+fn shadow_status(s: &ShadowStats, cfg: &Config, now_ns: i64) -> Option<(u8, String)> {
+    let (code, since) = s.agreement();
+    let (nis, bound, dof) = s.window();
+    let window = cfg.shadow.nis_window_s;
+    let over = || {
+        format!(
+            "the NIS summed over the last {window} s is {:.1} times its 99.9 % bound \
+             ({nis:.0} > {bound:.0}, {dof} degrees of freedom) since t = {since:.3} s",
+            nis / bound
+        )
+    };
+    match (code, s.silence_s(now_ns)) {
+        (_, None) => Some((
+            DiagnosticStatus::WARN,
+            "shadow: waiting for the first measurement on measured/joint_states".to_string(),
+        )),
+        (2, _) => Some((
+            DiagnosticStatus::ERROR,
+            format!(
+                "mismatch: the arm no longer behaves like the model: {} (longer than \
+                 shadow.mismatch_window_s = {} s); a payload changed without telling the \
+                 twin, a loosened joint or a slipped sensor?",
+                over(),
+                cfg.shadow.mismatch_window_s
+            ),
+        )),
+        (_, Some(silent)) if silent > cfg.shadow.measurement_timeout_s => Some((
+            DiagnosticStatus::WARN,
+            format!(
+                "measurements missing: none for {silent:.3} s (shadow.measurement_timeout_s \
+                 = {} s); the estimate is a prediction",
+                cfg.shadow.measurement_timeout_s
+            ),
+        )),
+        (1, _) => Some((DiagnosticStatus::WARN, format!("suspect: {}", over()))),
+        _ => None,
+    }
+}
+
+/// Shadow mode's figures.
+fn shadow_values(s: &ShadowStats, cfg: &Config, now_ns: i64) -> Vec<KeyValue> {
+    let load = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::Relaxed).to_string();
+    let (nis, bound, dof) = s.window();
+    let (code, since) = s.agreement();
+    let kv = |k: &str, v: String| KeyValue {
+        key: k.to_string(),
+        value: v,
+    };
+    vec![
+        kv("twin_mode", "shadow".into()),
+        kv(
+            "agreement",
+            match code {
+                0 => "consistent",
+                1 => "suspect",
+                _ => "mismatch",
+            }
+            .into(),
+        ),
+        kv(
+            "agreement_since_s",
+            if since.is_finite() {
+                format!("{since:.6}")
+            } else {
+                String::new()
+            },
+        ),
+        kv("mismatches", load(&s.mismatches)),
+        kv("window_nis", format!("{nis:.3}")),
+        kv("window_nis_bound", format!("{bound:.3}")),
+        kv("window_nis_degrees_of_freedom", dof.to_string()),
+        kv("nis_window_s", format!("{}", cfg.shadow.nis_window_s)),
+        kv("last_nis", format!("{:.3}", s.last_nis())),
+        kv(
+            "tip_deflection_std_m",
+            format!(
+                "{:e}",
+                f64::from_bits(s.tip_deflection_std_bits.load(Ordering::Relaxed))
+            ),
+        ),
+        kv(
+            "measurement_silence_s",
+            s.silence_s(now_ns)
+                .map(|v| format!("{v:.3}"))
+                .unwrap_or_default(),
+        ),
+        kv("measurements_received", load(&s.received)),
+        kv("measurements_used", load(&s.used)),
+        kv("measurements_late", load(&s.late)),
+        kv("measurements_refused", s.refused().to_string()),
+        kv("refused_non_finite", load(&s.refused_non_finite)),
+        kv("refused_stale_or_out_of_order", load(&s.refused_stale)),
+        kv("refused_numerical", load(&s.refused_numerical)),
+        kv("refused_clock_jump", load(&s.refused_jump)),
+        kv("measurements_unusable", load(&s.unusable)),
+        kv("measurements_dropped", load(&s.dropped)),
+        kv("filter_restarts", load(&s.restarts)),
+    ]
 }
 
 /// The figures of one report over the last interval.
@@ -286,6 +406,9 @@ pub(crate) struct Reporter {
     pub tap: Option<Tap>,
     /// The recording's health, when recording (added to each report).
     pub health: Option<RecordingHealth>,
+    /// The shadow's filter health (shadow mode): reported, and a change of the arm's
+    /// agreement with the model reported at once.
+    pub shadow: Option<Arc<ShadowStats>>,
     /// `/diagnostics`.
     pub publisher: Publisher<DiagnosticArray>,
 }
@@ -297,14 +420,31 @@ pub(crate) async fn publish_every_second(r: Reporter) {
     let mut prev = Previous::at(monotonic_ns());
     let mut seconds = 0_u64;
     loop {
-        tick.tick().await;
-        seconds += 1;
-        if seconds.is_multiple_of(HEAP_TRIM_PERIOD_S) {
+        let changed = async {
+            match &r.shadow {
+                Some(s) => s.changed.notified().await,
+                None => std::future::pending().await,
+            }
+        };
+        let ticked = tokio::select! {
+            _ = tick.tick() => true,
+            () = changed => false,
+        };
+        seconds += u64::from(ticked);
+        if ticked && seconds.is_multiple_of(HEAP_TRIM_PERIOD_S) {
             let took = release_free_heap();
             log::debug!("free heap pages returned in {} µs", took / 1000);
         }
         let cfg = r.live.snapshot();
-        let mut msg = diagnostics(&r.stats, &r.guard, &cfg, &mut prev, &r.name, &r.hardware_id);
+        let mut msg = diagnostics(
+            &r.stats,
+            &r.guard,
+            r.shadow.as_deref(),
+            &cfg,
+            &mut prev,
+            &r.name,
+            &r.hardware_id,
+        );
         if let Some(h) = &r.health {
             h.annotate(&mut msg);
         }
@@ -343,6 +483,7 @@ mod tests {
         let d = diagnostics(
             &st,
             &guard::Status::default(),
+            None,
             &Config::default(),
             &mut prev,
             "sff_twin: twin",
@@ -366,7 +507,8 @@ mod tests {
         let cfg = Config::default();
         let mut prev = Previous::at(monotonic_ns());
         let report = |prev: &mut Previous| {
-            diagnostics(&st, &guard, &cfg, prev, "sff_twin: twin", "/sff_twin").status[0].clone()
+            diagnostics(&st, &guard, None, &cfg, prev, "sff_twin: twin", "/sff_twin").status[0]
+                .clone()
         };
         assert_eq!(report(&mut prev).level, DiagnosticStatus::WARN);
         guard.set(Some((
@@ -390,7 +532,8 @@ mod tests {
         let cfg = Config::default();
         let mut prev = Previous::at(monotonic_ns());
         let report = |prev: &mut Previous| {
-            diagnostics(&st, &guard, &cfg, prev, "sff_twin: twin", "/sff_twin").status[0].clone()
+            diagnostics(&st, &guard, None, &cfg, prev, "sff_twin: twin", "/sff_twin").status[0]
+                .clone()
         };
         assert_eq!(report(&mut prev).level, DiagnosticStatus::OK);
         st.publish_failures.store(40, Ordering::Relaxed);

@@ -3,6 +3,8 @@
 //! - [`node`]: [`run`] — the wiring: context, node, endpoints, the loop and the tasks around it;
 //! - [`topics`]: every topic and service endpoint with its name, type and QoS;
 //! - [`state`]: the loop's outputs as `joint_states`, `tip_deflection`, `tip_position`, `/clock`;
+//! - [`measured`]: shadow mode's inputs, the real arm's `measured/joint_states` and
+//!   `measured/sensors`;
 //! - [`commands`]: the command path (validation, saturation, hold) of the topics and `set_torque`;
 //! - [`diagnostics`]: `/diagnostics`, the twin's status and figures once a second;
 //! - [`natural_frequencies`]: the spectrum at the current hub speed, republished as it moves;
@@ -20,6 +22,7 @@
 pub mod commands;
 pub mod diagnostics;
 pub mod guard;
+pub mod measured;
 pub mod msgs;
 pub mod natural_frequencies;
 pub mod node;

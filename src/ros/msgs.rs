@@ -266,6 +266,67 @@ pub struct Sensors {
 }
 impl Message for Sensors {}
 
+/// `sff_twin_msgs/msg/Estimate` (`msg_defs/sff_twin_msgs/msg/Estimate.msg`): the shadow
+/// twin's estimate of the real arm's state with the standard deviations, and the filter's
+/// health.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Estimate {
+    /// Stamp: the estimate's time in the measurements' time base; frame: the link (hub) frame.
+    pub header: Header,
+    /// θm \[rad\].
+    pub motor_angle: f64,
+    /// Its standard deviation.
+    pub motor_angle_std: f64,
+    /// θ̇m [rad/s].
+    pub motor_speed: f64,
+    /// Its standard deviation.
+    pub motor_speed_std: f64,
+    /// θ \[rad\].
+    pub hub_angle: f64,
+    /// Its standard deviation.
+    pub hub_angle_std: f64,
+    /// θ̇ [rad/s].
+    pub hub_speed: f64,
+    /// Its standard deviation.
+    pub hub_speed_std: f64,
+    /// `k(θm − θ)` [N·m].
+    pub spring_torque: f64,
+    /// Its standard deviation.
+    pub spring_torque_std: f64,
+    /// `w(L)` \[m\].
+    pub tip_deflection: f64,
+    /// Its standard deviation.
+    pub tip_deflection_std: f64,
+    /// `ẇ(L)` [m/s].
+    pub tip_deflection_rate: f64,
+    /// Its standard deviation.
+    pub tip_deflection_rate_std: f64,
+    /// `w'(L)` \[rad\].
+    pub tip_slope: f64,
+    /// Its standard deviation.
+    pub tip_slope_std: f64,
+    /// Tip position in the base frame \[m\].
+    pub tip_position: Point,
+    /// The standard deviation of each coordinate \[m\].
+    pub tip_position_std: Point,
+    /// The modal coordinates `z`.
+    pub modal_coordinates: Vec<f64>,
+    /// Their standard deviations.
+    pub modal_coordinates_std: Vec<f64>,
+    /// NIS of the last update.
+    pub nis: f64,
+    /// Readings in that update.
+    pub nis_degrees_of_freedom: u32,
+    /// NIS summed over `shadow.nis_window_s`.
+    pub window_nis: f64,
+    /// Its 99.9 % χ² bound.
+    pub window_nis_bound: f64,
+    /// 0 consistent, 1 suspect, 2 mismatch
+    /// ([`Agreement::code`](crate::model::estimator::Agreement::code)).
+    pub agreement: u8,
+}
+impl Message for Estimate {}
+
 /// `sff_twin_msgs/srv/GetNaturalFrequencies` request
 /// (`msg_defs/sff_twin_msgs/srv/GetNaturalFrequencies.srv`).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -671,6 +732,16 @@ mod tests {
             layout_of(&Sensors::default()),
             parse_section(&msg_file("msg/Sensors.msg"))
         );
+    }
+
+    #[test]
+    fn estimate_matches_its_msg_file() {
+        let v = Estimate {
+            modal_coordinates: one(),
+            modal_coordinates_std: one(),
+            ..Default::default()
+        };
+        assert_eq!(layout_of(&v), parse_section(&msg_file("msg/Estimate.msg")));
     }
 
     #[test]

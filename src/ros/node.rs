@@ -3,7 +3,10 @@
 //! services of ROS_INTERFACE.md (`topics::Endpoints`), and then runs:
 //!
 //! - the real-time loop ([`RtLoop`]) on a thread of its own, publishing `joint_states`,
-//!   `tip_deflection`, `tip_position`, `sensors` (and `/clock`) at each publish instant;
+//!   `tip_deflection`, `tip_position`, `sensors` (and `/clock`) at each publish instant; in
+//!   shadow mode (`twin.mode: shadow`) it advances the state estimator ([`Shadow`]) instead of
+//!   the twin, fed by the `measured/*` subscriptions ([`measured`]), and publishes the
+//!   estimate (`estimate` in place of `sensors`);
 //! - on a small tokio runtime: the spinner (discovery, parameter services), one task per
 //!   command subscription ([`commands`]) and per service, each request handed to its handler
 //!   in [`services`], `/diagnostics` at 1 Hz ([`diagnostics`]) and `natural_frequencies`
@@ -21,12 +24,13 @@ use std::time::Duration;
 use ros2_client::{Context, ContextOptions, Node, NodeName};
 use tokio::task::JoinHandle;
 
-use crate::config::Config;
+use crate::config::{Config, TwinMode};
 use crate::model::{
     Boundary, Centrifugal, FrequencyRequest, ModelError, Spectrum, natural_frequencies,
 };
 use crate::ros::commands::{self, Commands, RateLimited};
 use crate::ros::diagnostics::{self, Reporter};
+use crate::ros::measured::{self, MeasuredInputs};
 use crate::ros::natural_frequencies;
 use crate::ros::params;
 use crate::ros::record::{RecordSettings, Recorder};
@@ -37,6 +41,7 @@ use crate::ros::rt::os::{
 use crate::ros::rt::protocol::{
     CommandLimits, Control, Pacing, Plant, Sink, Stats, Timing, build_sensors, build_twin,
 };
+use crate::ros::rt::shadow::{INBOX_CAPACITY, Inbox, Shadow, ShadowStats};
 use crate::ros::services::{self, Frequencies, Solver};
 use crate::ros::state::{RosSink, StateFrames};
 use crate::ros::topics::{Endpoints, Servers};
@@ -172,7 +177,30 @@ pub fn frequency_front(
 /// Invalid options or configuration, a model that cannot be built, or a DDS failure while
 /// setting up.
 pub fn run(cfg: Config, opts: RunOptions) -> Result<()> {
-    run_with(cfg, opts, build_twin, Box::new(frequency_front))
+    let mut applied = cfg.clone();
+    opts.apply_to(&mut applied)?;
+    match applied.mode {
+        TwinMode::Simulate => run_with(cfg, opts, build_twin, Box::new(frequency_front)),
+        TwinMode::Shadow => {
+            let (inbox, rx) = sync_channel(INBOX_CAPACITY);
+            let stats = Arc::new(ShadowStats::default());
+            let for_plant = stats.clone();
+            run_plant(
+                cfg,
+                opts,
+                move |c| Shadow::new(c, rx, for_plant),
+                Box::new(frequency_front),
+                Some(ShadowLink { inbox, stats }),
+            )
+        }
+    }
+}
+
+/// What shadow mode adds to the node: the loop's inbox for the measurement subscriptions, and
+/// the filter's health for `/diagnostics`.
+struct ShadowLink {
+    inbox: Inbox,
+    stats: Arc<ShadowStats>,
 }
 
 /// Starts the node on `cfg` (the base configuration) with `opts`, and runs until SIGINT or
@@ -183,6 +211,21 @@ pub fn run(cfg: Config, opts: RunOptions) -> Result<()> {
 /// Invalid options or configuration, a plant that cannot be built, or a DDS failure while
 /// setting up.
 pub fn run_with<P, B>(cfg: Config, opts: RunOptions, build: B, solver: Box<Solver>) -> Result<()>
+where
+    P: Plant + 'static,
+    B: FnOnce(&Config) -> std::result::Result<P, ModelError>,
+{
+    run_plant(cfg, opts, build, solver, None)
+}
+
+/// [`run_with`], with shadow mode's wiring when `shadow` is given.
+fn run_plant<P, B>(
+    cfg: Config,
+    opts: RunOptions,
+    build: B,
+    solver: Box<Solver>,
+    shadow: Option<ShadowLink>,
+) -> Result<()>
 where
     P: Plant + 'static,
     B: FnOnce(&Config) -> std::result::Result<P, ModelError>,
@@ -212,7 +255,7 @@ where
             path: PathBuf::from("<tokio runtime>"),
             source,
         })?;
-    runtime.block_on(serve_node(cfg, opts, plant, solver))
+    runtime.block_on(serve_node(cfg, opts, plant, solver, shadow))
 }
 
 async fn serve_node<P: Plant + 'static>(
@@ -220,6 +263,7 @@ async fn serve_node<P: Plant + 'static>(
     opts: RunOptions,
     plant: P,
     solver: Box<Solver>,
+    shadow: Option<ShadowLink>,
 ) -> Result<()> {
     let (ctl_tx, ctl_rx) = sync_channel::<Control<P::Model>>(CONTROL_CAPACITY);
     let stats = Arc::new(Stats::default());
@@ -250,6 +294,9 @@ async fn serve_node<P: Plant + 'static>(
         tip_deflection,
         tip_position,
         sensors,
+        estimate,
+        measured_joint_states,
+        measured_sensors,
         clock,
         natural_frequencies,
         diagnostics,
@@ -260,6 +307,7 @@ async fn serve_node<P: Plant + 'static>(
         tip_deflection,
         tip_position,
         sensors,
+        estimate,
         clock,
         frames: StateFrames::of(&cfg),
         stats: stats.clone(),
@@ -275,13 +323,19 @@ async fn serve_node<P: Plant + 'static>(
         }
     });
 
+    let mut timing = Timing::of(&cfg);
+    if cfg.mode == TwinMode::Shadow {
+        // The shadow picks its publish instants on the arm's clock (`Shadow`'s
+        // `Plant::observe`): the loop offers it every step.
+        timing.publish_rate_hz = timing.physics_rate_hz;
+    }
     let rt_loop = RtLoop::new(
         plant,
         sink,
         build_sensors(&cfg)?,
         ctl_rx,
         stats.clone(),
-        Timing::of(&cfg),
+        timing,
         CommandLimits::of(&cfg),
     );
     let rt_thread = spawn_rt_thread(rt_loop)?;
@@ -297,6 +351,20 @@ async fn serve_node<P: Plant + 'static>(
         tokio::spawn(commands::follow_effort(effort_cmd, commands.clone())),
         tokio::spawn(commands::follow_speed(hub_speed_cmd, commands.clone())),
     ]);
+
+    let shadow_stats = shadow.as_ref().map(|s| s.stats.clone());
+    if let Some(link) = shadow {
+        let inputs = Arc::new(MeasuredInputs::new(&cfg, link.inbox, link.stats));
+        if let Some(sub) = measured_joint_states {
+            tasks.push(tokio::spawn(measured::follow_joint_states(
+                sub,
+                inputs.clone(),
+            )));
+        }
+        if let Some(sub) = measured_sensors {
+            tasks.push(tokio::spawn(measured::follow_sensors(sub, inputs)));
+        }
+    }
 
     let frequencies = Arc::new(Frequencies::new(solver));
     tasks.extend(serve_requests(servers, &commands, &frequencies));
@@ -321,13 +389,15 @@ async fn serve_node<P: Plant + 'static>(
         ),
         tap: recorder.as_ref().map(Recorder::tap),
         health: recorder.as_ref().map(Recorder::health),
+        shadow: shadow_stats,
         publisher: diagnostics,
     })));
 
     log::info!(
-        "{} running on domain {}: physics {} Hz, publish {} Hz, {} clock",
+        "{} running on domain {}: {} mode, physics {} Hz, publish {} Hz, {} clock",
         node.fully_qualified_name(),
         opts.domain_id,
+        cfg.mode.name(),
         cfg.sim.physics_rate_hz,
         cfg.sim.publish_rate_hz,
         cfg.sim.clock_mode.name()

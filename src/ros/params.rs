@@ -12,7 +12,7 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use ros2_client::{NodeOptions, ParameterValue};
 
 use crate::Error;
-use crate::config::{Config, Live, PARAMS, ParamValue, spec};
+use crate::config::{Config, Live, PARAMS, ParamValue, TwinMode, spec};
 use crate::ros::commands::send_control;
 use crate::ros::rt::os::monotonic_ns;
 use crate::ros::rt::protocol::{CommandLimits, Control, Pacing, Plant, Stats};
@@ -166,10 +166,17 @@ pub(crate) fn start_live<P: Plant>(
 
 /// Pushes an accepted parameter change to where it takes effect.
 fn dispatch<M>(effect: Live, cfg: &Config, ctl: &SyncSender<Control<M>>, rebuild: &Sender<Config>) {
+    // The shadow's filter holds the damping and the sensors' noise in its transition and
+    // update: a change of either rebuilds it, as a payload change does.
+    let rebuilds = match effect {
+        Live::Payload => true,
+        Live::Damping | Live::Sensors => cfg.mode == TwinMode::Shadow,
+        _ => false,
+    };
     let control = match effect {
-        Live::Payload => {
+        _ if rebuilds => {
             if rebuild.send(cfg.clone()).is_err() {
-                log::error!("model rebuild worker is gone; the payload change is not applied");
+                log::error!("model rebuild worker is gone; the change is not applied");
             }
             return;
         }
@@ -178,8 +185,8 @@ fn dispatch<M>(effect: Live, cfg: &Config, ctl: &SyncSender<Control<M>>, rebuild
         Live::Limits => Control::Limits(CommandLimits::of(cfg)),
         Live::Pacing => Control::Pacing(Pacing::of(cfg)),
         Live::Sensors => Control::Sensors(cfg.sensor_specs()),
-        // Refused while running, or read where it is used.
-        Live::ReadOnly | Live::ReadWhereUsed => return,
+        // Refused while running, or read where it is used (a payload change always rebuilds).
+        Live::ReadOnly | Live::ReadWhereUsed | Live::Payload => return,
     };
     send_control(ctl, control);
 }

@@ -77,10 +77,12 @@ pub enum Stream {
     Clock,
     /// `sensors` (`sff_twin_msgs/msg/Sensors`).
     Sensors,
+    /// `estimate` (`sff_twin_msgs/msg/Estimate`, shadow mode).
+    Estimate,
 }
 
 /// How many streams there are ([`Stream::ALL`]).
-const STREAMS: usize = 7;
+const STREAMS: usize = 8;
 
 // Message definitions of the standard types (their `.msg` files without comments).
 const TIME: &str = "int32 sec\nuint32 nanosec\n";
@@ -100,6 +102,7 @@ const TIP_DEFLECTION: &str = include_str!("../../msg_defs/sff_twin_msgs/msg/TipD
 const NATURAL_FREQUENCIES: &str =
     include_str!("../../msg_defs/sff_twin_msgs/msg/NaturalFrequencies.msg");
 const SENSORS: &str = include_str!("../../msg_defs/sff_twin_msgs/msg/Sensors.msg");
+const ESTIMATE: &str = include_str!("../../msg_defs/sff_twin_msgs/msg/Estimate.msg");
 
 impl Stream {
     /// Every stream, in channel order.
@@ -111,6 +114,7 @@ impl Stream {
         Stream::Diagnostics,
         Stream::Clock,
         Stream::Sensors,
+        Stream::Estimate,
     ];
 
     /// The topic name: relative to the node's namespace, or absolute (`/diagnostics`,
@@ -124,6 +128,7 @@ impl Stream {
             Stream::Diagnostics => "/diagnostics",
             Stream::Clock => "/clock",
             Stream::Sensors => "sensors",
+            Stream::Estimate => "estimate",
         }
     }
 
@@ -149,6 +154,7 @@ impl Stream {
             Stream::Diagnostics => "diagnostic_msgs/msg/DiagnosticArray",
             Stream::Clock => "rosgraph_msgs/msg/Clock",
             Stream::Sensors => "sff_twin_msgs/msg/Sensors",
+            Stream::Estimate => "sff_twin_msgs/msg/Estimate",
         }
     }
 
@@ -201,6 +207,14 @@ impl Stream {
                 &[
                     ("std_msgs/Header", HEADER),
                     ("builtin_interfaces/Time", TIME),
+                ],
+            ),
+            Stream::Estimate => (
+                ESTIMATE,
+                &[
+                    ("std_msgs/Header", HEADER),
+                    ("builtin_interfaces/Time", TIME),
+                    ("geometry_msgs/Point", POINT),
                 ],
             ),
         };

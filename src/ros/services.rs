@@ -13,7 +13,7 @@ use std::time::Duration;
 use futures::StreamExt;
 use ros2_client::Server;
 
-use crate::config::Config;
+use crate::config::{Config, TwinMode};
 use crate::model::MAX_MODES;
 use crate::model::{ArmParams, Boundary, Centrifugal, ModelError, Spectrum};
 use crate::ros::commands::{Commands, Rejected, send_control};
@@ -384,9 +384,15 @@ pub(crate) fn set_torque<M>(c: &Commands<M>, req: &SetTorqueRequest) -> SetTorqu
 pub(crate) fn reset<M>(c: &Commands<M>) -> TriggerResponse {
     let ok = send_control(&c.ctl, Control::Reset);
     let t = c.stats.sim_time();
+    let shadow = c.live.snapshot().mode == TwinMode::Shadow;
     TriggerResponse {
         success: ok,
-        message: if ok {
+        message: if ok && shadow {
+            format!(
+                "estimate reset at t = {t} s: the filter starts again from rest with its \
+                 initial uncertainty and converges on the next measurements"
+            )
+        } else if ok {
             format!("reset to rest at t = {t} s")
         } else {
             "the real-time loop is not accepting requests".into()
@@ -395,7 +401,18 @@ pub(crate) fn reset<M>(c: &Commands<M>) -> TriggerResponse {
 }
 
 /// `pause`: `data: true` pauses, `false` resumes.
+/// Why shadow mode refuses `pause` and `step`: the twin follows the real arm's clock.
+const SHADOW_HAS_NO_PAUSE: &str = "twin.mode is shadow: the twin follows the real arm in the \
+     arm's time and cannot pause or step it; reset restarts the estimate";
+
 pub(crate) fn pause<M>(c: &Commands<M>, req: &SetBoolRequest) -> SetBoolResponse {
+    if c.live.snapshot().mode == TwinMode::Shadow {
+        c.stats.rejected_requests.fetch_add(1, Ordering::Relaxed);
+        return SetBoolResponse {
+            success: false,
+            message: SHADOW_HAS_NO_PAUSE.into(),
+        };
+    }
     let ok = send_control(&c.ctl, Control::Pause(req.data));
     SetBoolResponse {
         success: ok,
@@ -411,6 +428,14 @@ pub(crate) fn pause<M>(c: &Commands<M>, req: &SetBoolRequest) -> SetBoolResponse
 /// answer waits on a blocking thread for the loop's reply.
 pub(crate) async fn step<M>(c: &Commands<M>, req: &StepRequest) -> StepResponse {
     let st = &c.stats;
+    if c.live.snapshot().mode == TwinMode::Shadow {
+        st.rejected_requests.fetch_add(1, Ordering::Relaxed);
+        return StepResponse {
+            success: false,
+            message: SHADOW_HAS_NO_PAUSE.into(),
+            sim_time: st.sim_time(),
+        };
+    }
     if req.steps > MAX_STEPS_PER_CALL {
         st.rejected_requests.fetch_add(1, Ordering::Relaxed);
         return StepResponse {

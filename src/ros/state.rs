@@ -1,5 +1,6 @@
 //! The state topics: what the loop's outputs become on the wire at each publish instant
-//! (`joint_states`, `tip_deflection`, `tip_position`, `sensors`, and `/clock`), and
+//! (`joint_states`, `tip_deflection`, `tip_position`, `sensors` or in shadow mode
+//! `estimate`, and `/clock`), and
 //! `RosSink`, the loop's [`Sink`] that publishes them (and hands each to the recording, when
 //! there is one).
 //!
@@ -15,10 +16,11 @@ use ros2_client::Publisher;
 use crate::config::Config;
 use crate::model::{Outputs, Readings};
 use crate::ros::msgs::{
-    Clock, Header, JointState, Point, PointStamped, Sensors, Time, TipDeflection,
+    self, Clock, Header, JointState, Point, PointStamped, Sensors, Time, TipDeflection,
 };
 use crate::ros::record::{Stream, Tap};
 use crate::ros::rt::protocol::{Sink, Stats};
+use crate::ros::rt::shadow::Estimate;
 
 /// The ROS stamp of simulation time `t` \[s\].
 pub(crate) fn stamp_of(t: f64) -> Time {
@@ -47,6 +49,8 @@ pub struct StateMessages {
     pub tip_position: PointStamped,
     /// `sensors`.
     pub sensors: Sensors,
+    /// `estimate` (shadow mode).
+    pub estimate: Option<msgs::Estimate>,
 }
 
 impl StateFrames {
@@ -59,9 +63,10 @@ impl StateFrames {
         }
     }
 
-    /// The messages the node publishes for `o` and the sensors' readings `sensed` at the
-    /// same instant, stamped with its simulation time.
-    pub fn messages(&self, o: &Outputs, sensed: &Readings) -> StateMessages {
+    /// The messages the node publishes for `o`, the sensors' readings `sensed` and, in
+    /// shadow mode, the estimate's standard deviations and health `e` at the same instant,
+    /// stamped with its simulation time (in shadow mode, the measurements' time base).
+    pub fn messages(&self, o: &Outputs, sensed: &Readings, e: Option<&Estimate>) -> StateMessages {
         let stamp = stamp_of(o.time);
         let header = |frame: &str| Header {
             stamp,
@@ -100,13 +105,48 @@ impl StateFrames {
                 tip_acceleration_tangential: sensed.tip_acceleration[0],
                 tip_acceleration_normal: sensed.tip_acceleration[1],
             },
+            estimate: e.map(|e| {
+                let sd = &e.std;
+                msgs::Estimate {
+                    header: header(&self.link_frame),
+                    motor_angle: o.motor_angle,
+                    motor_angle_std: sd.motor_angle,
+                    motor_speed: o.motor_speed,
+                    motor_speed_std: sd.motor_speed,
+                    hub_angle: o.hub_angle,
+                    hub_angle_std: sd.hub_angle,
+                    hub_speed: o.hub_speed,
+                    hub_speed_std: sd.hub_speed,
+                    spring_torque: o.spring_torque,
+                    spring_torque_std: sd.spring_torque,
+                    tip_deflection: o.tip_deflection,
+                    tip_deflection_std: sd.tip_deflection,
+                    tip_deflection_rate: o.tip_deflection_rate,
+                    tip_deflection_rate_std: sd.tip_deflection_rate,
+                    tip_slope: o.tip_slope,
+                    tip_slope_std: sd.tip_slope,
+                    tip_position: tip,
+                    tip_position_std: Point {
+                        x: sd.tip_position[0],
+                        y: sd.tip_position[1],
+                        z: 0.0,
+                    },
+                    modal_coordinates: o.modal.clone(),
+                    modal_coordinates_std: sd.modal.clone(),
+                    nis: e.nis,
+                    nis_degrees_of_freedom: e.nis_degrees_of_freedom,
+                    window_nis: e.window_nis,
+                    window_nis_bound: e.window_nis_bound,
+                    agreement: e.agreement,
+                }
+            }),
         }
     }
 }
 
 impl Sink for RosSink {
-    fn publish(&mut self, o: &Outputs, sensed: &Readings, clock: bool) {
-        let m = self.frames.messages(o, sensed);
+    fn publish(&mut self, o: &Outputs, sensed: &Readings, e: Option<&Estimate>, clock: bool) {
+        let m = self.frames.messages(o, sensed, e);
         let stamp = m.joint_states.header.stamp;
         self.tee(Stream::JointStates, stamp, &m.joint_states);
         let r = self.joint_states.publish(m.joint_states);
@@ -117,9 +157,16 @@ impl Sink for RosSink {
         self.tee(Stream::TipPosition, stamp, &m.tip_position);
         let r = self.tip_position.publish(m.tip_position);
         self.count(r);
-        self.tee(Stream::Sensors, stamp, &m.sensors);
-        let r = self.sensors.publish(m.sensors);
-        self.count(r);
+        if let Some(p) = &self.sensors {
+            self.tee(Stream::Sensors, stamp, &m.sensors);
+            let r = p.publish(m.sensors);
+            self.count(r);
+        }
+        if let (Some(p), Some(msg)) = (&self.estimate, m.estimate) {
+            self.tee(Stream::Estimate, stamp, &msg);
+            let r = p.publish(msg);
+            self.count(r);
+        }
         if clock {
             self.publish_clock(o.time);
         }
@@ -138,7 +185,10 @@ pub(crate) struct RosSink {
     pub joint_states: Publisher<JointState>,
     pub tip_deflection: Publisher<TipDeflection>,
     pub tip_position: Publisher<PointStamped>,
-    pub sensors: Publisher<Sensors>,
+    /// `sensors` (simulate mode: shadow mode has the arm's own on `measured/sensors`).
+    pub sensors: Option<Publisher<Sensors>>,
+    /// `estimate` (shadow mode).
+    pub estimate: Option<Publisher<msgs::Estimate>>,
     pub clock: Publisher<Clock>,
     pub frames: StateFrames,
     pub stats: Arc<Stats>,

@@ -11,9 +11,10 @@ use ros2_client::{
 };
 use serde::Serialize;
 
-use crate::config::Config;
+use crate::config::{Config, TwinMode};
+use crate::model::Sensor;
 use crate::ros::msgs::{
-    Clock, DiagnosticArray, Float64, Float64MultiArray, GetNaturalFrequenciesRequest,
+    Clock, DiagnosticArray, Estimate, Float64, Float64MultiArray, GetNaturalFrequenciesRequest,
     GetNaturalFrequenciesResponse, JointState, NaturalFrequencies, PointStamped, Sensors,
     SetBoolRequest, SetBoolResponse, SetTorqueRequest, SetTorqueResponse, StepRequest,
     StepResponse, TipDeflection, TriggerRequest, TriggerResponse,
@@ -48,6 +49,10 @@ struct Qos {
     diagnostics: QosProfile,
     /// Service requests and responses: reliable, volatile, depth 10.
     service: QosProfile,
+    /// The real arm's measurements (shadow mode): best effort, so that both reliable and
+    /// best-effort publishers match, volatile, depth 50 (a burst of a quarter second at
+    /// 200 Hz waits for the loop instead of being lost).
+    measured: QosProfile,
 }
 
 impl Qos {
@@ -64,6 +69,7 @@ impl Qos {
             latched: qos(true, Durability::TransientLocal, 1, WhenFull::DEFAULT),
             diagnostics: qos(true, Durability::Volatile, 10, WhenFull::DEFAULT),
             service: qos(true, Durability::Volatile, 10, WhenFull::DEFAULT),
+            measured: qos(false, Durability::Volatile, 50, WhenFull::DEFAULT),
         }
     }
 }
@@ -158,8 +164,15 @@ pub(crate) struct Endpoints {
     pub tip_deflection: Publisher<TipDeflection>,
     /// `tip_position`.
     pub tip_position: Publisher<PointStamped>,
-    /// `sensors`.
-    pub sensors: Publisher<Sensors>,
+    /// `sensors` (simulate mode).
+    pub sensors: Option<Publisher<Sensors>>,
+    /// `estimate` (shadow mode).
+    pub estimate: Option<Publisher<Estimate>>,
+    /// `measured/joint_states` (shadow mode).
+    pub measured_joint_states: Option<Subscription<JointState>>,
+    /// `measured/sensors` (shadow mode, when the estimator uses the strain gauge or the
+    /// accelerometer).
+    pub measured_sensors: Option<Subscription<Sensors>>,
     /// `/clock`.
     pub clock: Publisher<Clock>,
     /// `natural_frequencies`.
@@ -194,6 +207,14 @@ impl Endpoints {
         let n = Namespace(namespace);
         let q = Qos::of(cfg);
         let float64 = ("std_msgs", "Float64");
+        let joint_state = ("sensor_msgs", "JointState");
+        let sensors = ("sff_twin_msgs", "Sensors");
+        let shadow = cfg.mode == TwinMode::Shadow;
+        let reads_sensors_topic = cfg
+            .shadow
+            .sensors
+            .iter()
+            .any(|s| matches!(s, Sensor::RootMoment | Sensor::TipAcceleration));
         Ok(Self {
             torque_cmd: subscription(node, &n.rel("torque_cmd")?, float64, &q.command)?,
             effort_cmd: subscription(
@@ -203,12 +224,7 @@ impl Endpoints {
                 &q.command,
             )?,
             hub_speed_cmd: subscription(node, &n.rel("hub_speed_cmd")?, float64, &q.command)?,
-            joint_states: publisher(
-                node,
-                &n.rel("joint_states")?,
-                ("sensor_msgs", "JointState"),
-                &q.state,
-            )?,
+            joint_states: publisher(node, &n.rel("joint_states")?, joint_state, &q.state)?,
             tip_deflection: publisher(
                 node,
                 &n.rel("tip_deflection")?,
@@ -221,12 +237,32 @@ impl Endpoints {
                 ("geometry_msgs", "PointStamped"),
                 &q.state,
             )?,
-            sensors: publisher(
-                node,
-                &n.rel("sensors")?,
-                ("sff_twin_msgs", "Sensors"),
-                &q.state,
-            )?,
+            sensors: (!shadow)
+                .then(|| publisher(node, &n.rel("sensors")?, sensors, &q.state))
+                .transpose()?,
+            estimate: shadow
+                .then(|| {
+                    publisher(
+                        node,
+                        &n.rel("estimate")?,
+                        ("sff_twin_msgs", "Estimate"),
+                        &q.state,
+                    )
+                })
+                .transpose()?,
+            measured_joint_states: shadow
+                .then(|| {
+                    subscription(
+                        node,
+                        &n.rel("measured/joint_states")?,
+                        joint_state,
+                        &q.measured,
+                    )
+                })
+                .transpose()?,
+            measured_sensors: (shadow && reads_sensors_topic)
+                .then(|| subscription(node, &n.rel("measured/sensors")?, sensors, &q.measured))
+                .transpose()?,
             clock: publisher(node, &n.abs("clock")?, ("rosgraph_msgs", "Clock"), &q.clock)?,
             natural_frequencies: publisher(
                 node,

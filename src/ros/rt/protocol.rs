@@ -11,6 +11,7 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicI64, AtomicU64, Ordering};
 use std::sync::mpsc::SyncSender;
 
+use super::shadow::Estimate;
 use crate::config::{ClockMode, Config};
 use crate::model::{
     Command, Damping, ModelError, Outputs, Readings, ReducedModel, SensorSpec, SensorSuite,
@@ -40,6 +41,17 @@ pub trait Plant: Send {
     /// # Errors
     /// The model's refusal of a state that is not finite.
     fn readings(&mut self) -> Result<Readings, ModelError>;
+    /// Brings [`Plant::outputs`] up to date for a publish instant; `false` when there is
+    /// nothing new to publish (the twin always has; the shadow's estimator before its first
+    /// measurement, or when it has not moved on since the last instant, has not).
+    fn observe(&mut self) -> bool {
+        true
+    }
+    /// The standard deviations and the health of the outputs, for a plant that estimates
+    /// them (shadow mode); `None` for the twin, whose outputs are exact.
+    fn estimate(&self) -> Option<&Estimate> {
+        None
+    }
     /// Back to rest (angles, rates, modal state and servo integrator zero); time keeps running.
     fn reset(&mut self);
     /// Replaces the model, carrying the physical state over.
@@ -68,9 +80,16 @@ pub trait Plant: Send {
 
 /// Where the loop's outputs go (the node's publishers, or a recorder in tests).
 pub trait Sink: Send {
-    /// One publish instant: `outputs` at simulation time `outputs.time` and what the
-    /// simulated sensors report then (`sensed`); `clock` asks for a `/clock` message too.
-    fn publish(&mut self, outputs: &Outputs, sensed: &Readings, clock: bool);
+    /// One publish instant: `outputs` at simulation time `outputs.time`, what the simulated
+    /// sensors report then (`sensed`), and in shadow mode the estimate's standard deviations
+    /// and health (`estimate`); `clock` asks for a `/clock` message too.
+    fn publish(
+        &mut self,
+        outputs: &Outputs,
+        sensed: &Readings,
+        estimate: Option<&Estimate>,
+        clock: bool,
+    );
     /// Only `/clock` (while paused), at simulation time `t` \[s\].
     fn publish_clock(&mut self, t: f64);
 }

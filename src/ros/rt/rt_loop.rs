@@ -429,6 +429,10 @@ impl<P: Plant, S: Sink> RtLoop<P, S> {
     }
 
     fn publish_now(&mut self) {
+        if !self.plant.observe() {
+            self.update_stats_only();
+            return;
+        }
         if !self.sample() {
             self.stats.withheld_samples.fetch_add(1, Ordering::Relaxed);
             let t = self.plant.outputs().time;
@@ -450,7 +454,8 @@ impl<P: Plant, S: Sink> RtLoop<P, S> {
             .store(o.torque.to_bits(), Ordering::Relaxed);
         self.stats.publishes.fetch_add(1, Ordering::Relaxed);
         let clock = self.clock_wanted() || self.paused;
-        self.sink.publish(o, &self.sensed, clock);
+        self.sink
+            .publish(o, &self.sensed, self.plant.estimate(), clock);
     }
 }
 
@@ -564,7 +569,13 @@ mod tests {
     #[derive(Debug, Clone, Default)]
     struct Recorder(Arc<Mutex<Vec<(Outputs, bool)>>>, Arc<Mutex<Vec<Readings>>>);
     impl Sink for Recorder {
-        fn publish(&mut self, s: &Outputs, sensed: &Readings, clock: bool) {
+        fn publish(
+            &mut self,
+            s: &Outputs,
+            sensed: &Readings,
+            _estimate: Option<&crate::ros::rt::shadow::Estimate>,
+            clock: bool,
+        ) {
             self.0.lock().unwrap().push((s.clone(), clock));
             self.1.lock().unwrap().push(*sensed);
         }

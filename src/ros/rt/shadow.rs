@@ -1,0 +1,592 @@
+//! Shadow mode (`twin.mode: shadow`): the plant the loop advances is the state estimator, fed
+//! by the real arm's measurements and the commanded torque, instead of the twin's own physics.
+//!
+//! # Time
+//! The estimate lives in the measurements' time base: the filter starts, at rest with its
+//! initial uncertainty, at the stamp of the first measurement, and steps on the physics grid
+//! from there. Each tick it predicts to where the arm's clock is now, extrapolated from the
+//! newest stamp received (`stamp + wall time since it arrived`), so the estimate keeps
+//! flowing at the physics rate between measurements and through a gap in them. A measurement
+//! is used at its stamp taken to the nearest physics step (±h/2: ±0.5 ms at 1 kHz), so
+//! every prediction is a whole step and nothing allocates; one that arrives after the filter
+//! passed its stamp is used there by the filter's re-run of its history
+//! (`estimator.history_s`, see [`Estimator`]). A stamp more than the history behind or
+//! [`MAX_LEAD_S`] ahead of the filter is a jump of the arm's clock (a restarted driver or
+//! simulation): refused and counted, and after [`JUMP_RESTART`] of them on end the filter
+//! starts again at the new time base.
+//!
+//! # Torque
+//! A command takes effect at the filter's present time: the controller sends the same torque
+//! to the arm. A speed set-point runs the twin's speed servo on the estimated motor speed.
+//!
+//! # What the node does with it
+//! The outputs of the estimate (with their standard deviations, [`Estimate`]) are published
+//! as `joint_states`, `tip_deflection`, `tip_position` and `estimate`, stamped in the
+//! measurements' time base, once the filter has started, at the multiples of the publish
+//! period on the arm's clock (the loop offers every step, [`Plant::observe`] picks); the
+//! filter's health ([`ShadowStats`]) goes to `/diagnostics`, which is woken at once when the
+//! arm's agreement with the model changes.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicI64, AtomicU8, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender};
+
+use tokio::sync::Notify;
+
+use super::os::monotonic_ns;
+use super::protocol::Plant;
+use crate::config::Config;
+use crate::model::estimator::{Agreement, Counts, Estimator, Measurement, NisMonitor};
+use crate::model::{Command, Damping, ModelError, Outputs, Readings, ServoGains, SpeedServo, Twin};
+
+/// How far a stamp may run ahead of the filter before it counts as a jump of the arm's clock,
+/// s (a whole second of measurements lost in transit is not a gap but a new time base).
+pub const MAX_LEAD_S: f64 = 1.0;
+
+/// Jumped stamps on end after which the filter restarts at the new time base.
+pub const JUMP_RESTART: u32 = 20;
+
+/// Most measurements waiting for the loop (a second of three 1 kHz streams); a full inbox
+/// drops the newest, counted.
+pub const INBOX_CAPACITY: usize = 3000;
+
+/// Where the measurement subscriptions hand the arm's readings to the loop.
+pub type Inbox = SyncSender<Measurement>;
+
+/// The filter's health, shared with `/diagnostics` and the measurement subscriptions.
+#[derive(Debug, Default)]
+pub struct ShadowStats {
+    /// Whether the filter has started (a first measurement arrived).
+    pub started: AtomicBool,
+    /// Messages received on `measured/joint_states` and `measured/sensors`.
+    pub received: AtomicU64,
+    /// Messages that carried none of the sensors used (no `names.motor_joint` /
+    /// `names.hub_joint`, positions shorter than the names).
+    pub unusable: AtomicU64,
+    /// Measurements dropped because the loop's inbox was full.
+    pub dropped: AtomicU64,
+    /// Measurements used.
+    pub used: AtomicU64,
+    /// Of those, used after the filter had passed their stamp.
+    pub late: AtomicU64,
+    /// Refused: a stamp or reading not finite.
+    pub refused_non_finite: AtomicU64,
+    /// Refused: a repeat of a reading at the same stamp, or stamped before the history kept
+    /// (out of order by more than `estimator.history_s`).
+    pub refused_stale: AtomicU64,
+    /// Refused: the update was numerically impossible.
+    pub refused_numerical: AtomicU64,
+    /// Refused: a jump of the arm's clock.
+    pub refused_jump: AtomicU64,
+    /// Times the filter started again (a clock jump, a reset).
+    pub restarts: AtomicU64,
+    /// Wall time of the newest measurement taken by the loop \[ns, monotonic\].
+    pub last_measurement_ns: AtomicI64,
+    /// The last update's NIS, as `f64` bits.
+    pub last_nis_bits: AtomicU64,
+    /// NIS summed over `shadow.nis_window_s`, as `f64` bits.
+    pub window_nis_bits: AtomicU64,
+    /// Its 99.9 % bound, as `f64` bits.
+    pub window_bound_bits: AtomicU64,
+    /// Its degrees of freedom.
+    pub window_dof: AtomicU64,
+    /// [`Agreement::code`] of the arm with the model.
+    pub agreement: AtomicU8,
+    /// Filter time the agreement last left consistent \[s\], as `f64` bits.
+    pub agreement_since_bits: AtomicU64,
+    /// Times the agreement turned to mismatch.
+    pub mismatches: AtomicU64,
+    /// The tip deflection's standard deviation \[m\], as `f64` bits.
+    pub tip_deflection_std_bits: AtomicU64,
+    /// Woken when the agreement changes, so `/diagnostics` reports it at once.
+    pub changed: Notify,
+}
+
+fn load_f64(a: &AtomicU64) -> f64 {
+    f64::from_bits(a.load(Ordering::Relaxed))
+}
+
+fn store_f64(a: &AtomicU64, v: f64) {
+    a.store(v.to_bits(), Ordering::Relaxed);
+}
+
+impl ShadowStats {
+    /// The last update's NIS.
+    pub fn last_nis(&self) -> f64 {
+        load_f64(&self.last_nis_bits)
+    }
+
+    /// The windowed NIS, its bound and its degrees of freedom.
+    pub fn window(&self) -> (f64, f64, u64) {
+        (
+            load_f64(&self.window_nis_bits),
+            load_f64(&self.window_bound_bits),
+            self.window_dof.load(Ordering::Relaxed),
+        )
+    }
+
+    /// The agreement code and the filter time it last left consistent.
+    pub fn agreement(&self) -> (u8, f64) {
+        (
+            self.agreement.load(Ordering::Relaxed),
+            load_f64(&self.agreement_since_bits),
+        )
+    }
+
+    /// Every refusal.
+    pub fn refused(&self) -> u64 {
+        [
+            &self.refused_non_finite,
+            &self.refused_stale,
+            &self.refused_numerical,
+            &self.refused_jump,
+        ]
+        .iter()
+        .map(|a| a.load(Ordering::Relaxed))
+        .sum()
+    }
+
+    /// Seconds of wall time since the newest measurement, `None` before the first.
+    pub fn silence_s(&self, now_ns: i64) -> Option<f64> {
+        self.started
+            .load(Ordering::Relaxed)
+            .then(|| (now_ns - self.last_measurement_ns.load(Ordering::Relaxed)) as f64 * 1e-9)
+    }
+
+    fn publish_counts(&self, c: Counts) {
+        let set = |a: &AtomicU64, v: usize| a.store(v as u64, Ordering::Relaxed);
+        set(&self.used, c.used);
+        set(&self.late, c.late);
+        set(&self.refused_non_finite, c.non_finite);
+        set(&self.refused_stale, c.stale + c.beyond_horizon + c.empty);
+        set(&self.refused_numerical, c.numerical);
+    }
+}
+
+/// What the node publishes beside the outputs in shadow mode: their standard deviations and
+/// the filter's health at the same instant.
+#[derive(Debug, Clone)]
+pub struct Estimate {
+    /// The standard deviation of each output (`time` and `torque` are the estimate's).
+    pub std: Outputs,
+    /// The last update's NIS.
+    pub nis: f64,
+    /// Its readings.
+    pub nis_degrees_of_freedom: u32,
+    /// NIS summed over `shadow.nis_window_s`.
+    pub window_nis: f64,
+    /// Its 99.9 % χ² bound.
+    pub window_nis_bound: f64,
+    /// [`Agreement::code`].
+    pub agreement: u8,
+}
+
+/// The wall clock the shadow maps the arm's clock on: the monotonic clock, or in tests one
+/// they set.
+#[derive(Debug, Clone, Default)]
+enum WallClock {
+    #[default]
+    Monotonic,
+    #[cfg(test)]
+    Manual(Arc<AtomicI64>),
+}
+
+impl WallClock {
+    fn now_ns(&self) -> i64 {
+        match self {
+            WallClock::Monotonic => monotonic_ns(),
+            #[cfg(test)]
+            WallClock::Manual(t) => t.load(Ordering::Relaxed),
+        }
+    }
+}
+
+/// The estimator as the loop's plant (see the module docs).
+#[derive(Debug)]
+pub struct Shadow {
+    clock: WallClock,
+    ekf: Estimator,
+    servo: SpeedServo,
+    inbox: Receiver<Measurement>,
+    monitor: NisMonitor,
+    stats: Arc<ShadowStats>,
+    started: bool,
+    /// The newest stamp used and the wall time it arrived \[s, ns\].
+    newest: Option<(f64, i64)>,
+    /// Jumped stamps on end.
+    jumps: u32,
+    /// The torque given to the filter last.
+    torque: f64,
+    /// The publish rate \[Hz\] of the arm's clock (`sim.publish_rate_hz`).
+    publish_rate_hz: f64,
+    /// Publish period index (`⌊t · rate⌋`) of the outputs last read.
+    observed: f64,
+    outputs: Outputs,
+    estimate: Estimate,
+}
+
+impl Shadow {
+    /// The estimator for `cfg` (`estimator.*`, `sensors.*` as the measurement noise), fed
+    /// through the receiving end of its inbox, reporting into `stats`.
+    ///
+    /// # Errors
+    /// The model's or the estimator's refusal of the configuration.
+    pub fn new(
+        cfg: &Config,
+        inbox: Receiver<Measurement>,
+        stats: Arc<ShadowStats>,
+    ) -> Result<Self, ModelError> {
+        let ekf = Self::prepare_filter(cfg)?;
+        let modes = ekf.model().flexible_coordinates();
+        Ok(Self {
+            clock: WallClock::default(),
+            ekf,
+            servo: SpeedServo::new(cfg.servo)?,
+            inbox,
+            monitor: NisMonitor::new(cfg.shadow.nis_window_s, cfg.shadow.mismatch_window_s),
+            stats,
+            started: false,
+            newest: None,
+            jumps: 0,
+            torque: 0.0,
+            publish_rate_hz: cfg.sim.publish_rate_hz,
+            observed: f64::NEG_INFINITY,
+            outputs: Outputs::zeros(modes),
+            estimate: Estimate {
+                std: Outputs::zeros(modes),
+                nis: 0.0,
+                nis_degrees_of_freedom: 0,
+                window_nis: 0.0,
+                window_nis_bound: f64::INFINITY,
+                agreement: 0,
+            },
+        })
+    }
+
+    /// A filter for `cfg`, not started (built off the loop: it solves the FEM basis).
+    fn prepare_filter(cfg: &Config) -> Result<Estimator, ModelError> {
+        let model = Twin::prepare(&cfg.arm, cfg.model.modes, cfg.model.elements)?;
+        Estimator::new(
+            model,
+            &cfg.damping,
+            1.0 / cfg.sim.physics_rate_hz,
+            &cfg.estimator_settings(),
+            0.0,
+        )
+    }
+
+    /// The stamp taken to the nearest step of the filter's grid.
+    fn on_grid(&self, stamp: f64) -> f64 {
+        let h = self.ekf.step_size();
+        let t = self.ekf.time();
+        t + ((stamp - t) / h).round() * h
+    }
+
+    /// Starts (again) at `stamp`.
+    fn start_at(&mut self, stamp: f64) {
+        if self.ekf.restart(stamp).is_ok() {
+            if self.started {
+                self.stats.restarts.fetch_add(1, Ordering::Relaxed);
+            }
+            self.started = true;
+            self.stats.started.store(true, Ordering::Relaxed);
+            self.newest = None;
+            self.jumps = 0;
+            self.observed = f64::NEG_INFINITY;
+            self.monitor.clear();
+            self.servo.reset();
+            let _ = self.ekf.input(stamp, self.torque);
+            self.report_agreement();
+        }
+    }
+
+    /// Uses one measurement received at wall time `now_ns`.
+    fn take(&mut self, m: Measurement, now_ns: i64) {
+        if !self.started && m.is_finite() {
+            self.start_at(m.stamp);
+        }
+        let mut m = m;
+        if m.is_finite() {
+            m.stamp = self.on_grid(m.stamp);
+            let t = self.ekf.time();
+            let history = self.ekf.settings().history_s;
+            if m.stamp < t - history || m.stamp > t + MAX_LEAD_S {
+                self.jumps += 1;
+                if self.jumps < JUMP_RESTART {
+                    self.stats.refused_jump.fetch_add(1, Ordering::Relaxed);
+                    return;
+                }
+                self.start_at(m.stamp);
+            } else {
+                self.jumps = 0;
+            }
+        }
+        if let Ok(innovation) = self.ekf.measure(&m) {
+            let before = self.monitor.agreement().code();
+            self.monitor
+                .push(innovation.stamp, innovation.nis, innovation.len);
+            store_f64(&self.stats.last_nis_bits, innovation.nis);
+            self.estimate.nis = innovation.nis;
+            self.estimate.nis_degrees_of_freedom = innovation.len as u32;
+            if self.newest.is_none_or(|(s, _)| m.stamp > s) {
+                self.newest = Some((m.stamp, now_ns));
+            }
+            self.stats
+                .last_measurement_ns
+                .store(now_ns, Ordering::Relaxed);
+            if self.monitor.agreement().code() != before {
+                self.report_agreement();
+            }
+        }
+        self.stats.publish_counts(self.ekf.counts());
+    }
+
+    /// Shares the monitor's verdict and wakes `/diagnostics`.
+    fn report_agreement(&mut self) {
+        let a = self.monitor.agreement();
+        let since = match a {
+            Agreement::Consistent => f64::NAN,
+            Agreement::Suspect { since } | Agreement::Mismatch { since } => since,
+        };
+        self.stats.agreement.store(a.code(), Ordering::Relaxed);
+        store_f64(&self.stats.agreement_since_bits, since);
+        self.stats
+            .mismatches
+            .store(self.monitor.mismatches(), Ordering::Relaxed);
+        self.stats.changed.notify_one();
+    }
+
+    /// Where the arm's clock is now: the newest stamp plus the wall time since it arrived,
+    /// on the grid (rounded down: never a prediction past a stamp not yet seen by more than
+    /// a step).
+    fn arm_time_now(&self, now_ns: i64) -> Option<f64> {
+        let (stamp, at) = self.newest?;
+        let h = self.ekf.step_size();
+        let ahead = ((now_ns - at) as f64 * 1e-9 / h).floor().max(0.0);
+        Some(stamp + ahead * h)
+    }
+}
+
+/// The estimator as the loop sees it.
+impl Plant for Shadow {
+    type Model = Estimator;
+
+    fn step(&mut self, command: Command) -> Result<(), ModelError> {
+        let now = self.clock.now_ns();
+        while let Ok(m) = self.inbox.try_recv() {
+            self.take(m, now);
+        }
+        if !self.started {
+            return Ok(());
+        }
+        let h = self.ekf.step_size();
+        let torque = match command {
+            Command::Torque(t) => t,
+            Command::Speed(w) => {
+                let speed = self.ekf.state()[self.ekf.state().len() / 2];
+                self.servo.torque(w, speed, h)
+            }
+        };
+        if torque != self.torque {
+            self.torque = torque;
+            // Finite (commands are checked before they reach the loop), at the filter's
+            // present time: nothing for the filter to refuse.
+            let _ = self.ekf.input(self.ekf.time(), torque);
+        }
+        if let Some(t) = self.arm_time_now(now) {
+            // A few steps at most per tick: a loop that fell behind catches up over the next
+            // ticks instead of overrunning this one.
+            let target = t.min(self.ekf.time() + 4.0 * h);
+            self.ekf.advance_to(target)?;
+        }
+        Ok(())
+    }
+
+    fn time(&self) -> f64 {
+        self.ekf.time()
+    }
+
+    fn outputs(&self) -> &Outputs {
+        &self.outputs
+    }
+
+    fn observe(&mut self) -> bool {
+        // Publish instants on the arm's clock: the multiples of the publish period, so the
+        // estimates carry the stamps the arm's own samples of the same rate carry.
+        let period = (self.ekf.time() * self.publish_rate_hz + 1e-6).floor();
+        if !self.started || period <= self.observed {
+            return false;
+        }
+        self.observed = period;
+        let (estimate, std) = self.ekf.outputs();
+        self.outputs.copy_from(estimate);
+        self.estimate.std.copy_from(std);
+        self.estimate.window_nis = self.monitor.window_nis();
+        self.estimate.window_nis_bound = self.monitor.bound();
+        self.estimate.agreement = self.monitor.agreement().code();
+        let s = &self.stats;
+        store_f64(&s.window_nis_bits, self.estimate.window_nis);
+        store_f64(&s.window_bound_bits, self.estimate.window_nis_bound);
+        s.window_dof.store(
+            self.monitor.window_degrees_of_freedom() as u64,
+            Ordering::Relaxed,
+        );
+        store_f64(&s.tip_deflection_std_bits, self.estimate.std.tip_deflection);
+        true
+    }
+
+    fn estimate(&self) -> Option<&Estimate> {
+        Some(&self.estimate)
+    }
+
+    fn readings(&mut self) -> Result<Readings, ModelError> {
+        // The arm's own sensors are on measured/sensors; shadow mode publishes no readings.
+        Ok(Readings::default())
+    }
+
+    fn reset(&mut self) {
+        // Forget the estimate: the filter starts again from rest with its initial
+        // uncertainty at its present time, and converges again on the next measurements.
+        if self.started {
+            let t = self.ekf.time();
+            self.start_at(t);
+            self.newest = Some((t, self.clock.now_ns()));
+        }
+    }
+
+    fn swap_model(&mut self, mut model: Estimator) -> Result<(), ModelError> {
+        model.take_over(&self.ekf)?;
+        self.ekf = model;
+        Ok(())
+    }
+
+    fn set_damping(&mut self, _damping: Damping) -> Result<(), ModelError> {
+        // Shadow mode rebuilds the filter for a damping change (see params::dispatch).
+        Err(ModelError::InvalidParameter {
+            name: "damping",
+            range: "changed through a rebuilt filter in shadow mode",
+            value: f64::NAN,
+        })
+    }
+
+    fn set_servo(&mut self, servo: ServoGains) -> Result<(), ModelError> {
+        self.servo.set_gains(servo)
+    }
+
+    fn prepare(cfg: &Config) -> Result<Estimator, ModelError> {
+        Self::prepare_filter(cfg)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::estimator::Channel;
+    use crate::model::{SensorSuite, Twin};
+    use std::sync::mpsc::sync_channel;
+
+    /// One publish instant: time, the arm's true tip deflection, the estimate, its standard
+    /// deviation and the agreement.
+    type Row = (f64, f64, f64, f64, u8);
+
+    /// A twin with payload `mass` played as the real arm, its payload changed to `then.1` at
+    /// `then.0` s, sampled at 200 Hz by its default (noisy, quantized) encoders under a
+    /// 1 N·m, 1 Hz sine; each sample handed to a shadow of `cfg`, stepped in lock-step.
+    fn follow(cfg: &Config, mass: f64, then: (f64, f64), seconds: f64) -> (Shadow, Vec<Row>) {
+        let mut arm_cfg = Config::default();
+        arm_cfg.arm.payload_mass = mass;
+        let mut arm = Twin::new(&arm_cfg.twin_settings()).unwrap();
+        let mut sensors = SensorSuite::new(arm_cfg.sensor_specs(), 3).unwrap();
+        let (tx, rx) = sync_channel(INBOX_CAPACITY);
+        let mut shadow = Shadow::new(cfg, rx, Arc::new(ShadowStats::default())).unwrap();
+        let wall = Arc::new(AtomicI64::new(0));
+        shadow.clock = WallClock::Manual(wall.clone());
+        let mut rows = Vec::new();
+        let steps = (seconds * 1000.0) as usize;
+        for k in 0..steps {
+            let t = k as f64 * 1e-3;
+            // Each sample arrives 0.3 ms after it was taken, the loop ticks on the step.
+            wall.store(k as i64 * 1_000_000 + 300_000, Ordering::Relaxed);
+            if k == (then.0 * 1000.0) as usize {
+                arm_cfg.arm.payload_mass = then.1;
+                let model = Twin::prepare(&arm_cfg.arm, 4, 40).unwrap();
+                arm.swap_model(model).unwrap();
+            }
+            let tau = (std::f64::consts::TAU * t).sin();
+            if k % 5 == 0 {
+                let exact = arm.readings().unwrap();
+                let r = sensors.observe(arm.time(), &exact);
+                tx.send(
+                    Measurement::new(arm.time())
+                        .with(Channel::MotorAngle, r.motor_angle)
+                        .with(Channel::HubAngle, r.hub_angle),
+                )
+                .unwrap();
+            }
+            shadow.step(Command::Torque(tau)).unwrap();
+            if shadow.observe() {
+                let o = shadow.outputs();
+                let truth = arm.outputs();
+                assert!(
+                    (o.time - truth.time).abs() < 1e-9,
+                    "{} {}",
+                    o.time,
+                    truth.time
+                );
+                let e = shadow.estimate().unwrap();
+                rows.push((
+                    o.time,
+                    truth.tip_deflection,
+                    o.tip_deflection,
+                    e.std.tip_deflection,
+                    e.agreement,
+                ));
+            }
+            arm.step(Command::Torque(tau)).unwrap();
+        }
+        (shadow, rows)
+    }
+
+    #[test]
+    fn the_shadow_follows_an_arm_with_a_payload_it_was_not_told() {
+        let started = std::time::Instant::now();
+        let (shadow, rows) = follow(&Config::default(), 0.55, (f64::INFINITY, 0.0), 10.0);
+        eprintln!("10 s of arm in {:?}", started.elapsed());
+        let after: Vec<_> = rows.iter().filter(|r| r.0 >= 1.0).collect();
+        let rms = |f: &dyn Fn(&Row) -> f64| {
+            (after.iter().map(|r| f(r).powi(2)).sum::<f64>() / after.len() as f64).sqrt()
+        };
+        let err = rms(&|r| r.2 - r.1);
+        let truth = rms(&|r| r.1);
+        let inside = after
+            .iter()
+            .filter(|r| (r.2 - r.1).abs() <= 3.0 * r.3)
+            .count() as f64
+            / after.len() as f64;
+        eprintln!("rms error {err:e} of {truth:e}; inside 3σ {inside}");
+        assert!(err < 0.1 * truth, "{err} {truth}");
+        assert!(inside >= 0.95, "{inside}");
+        assert_eq!(shadow.monitor.mismatches(), 0);
+        assert_eq!(shadow.ekf.counts().refused(), 0);
+    }
+
+    #[test]
+    fn a_payload_change_is_a_mismatch_within_a_second_and_the_unknown_small_one_never_is() {
+        let cfg = Config::default();
+        // 60 s beside an arm whose payload is 10 % off what the shadow was told.
+        let (shadow, rows) = follow(&cfg, 0.55, (f64::INFINITY, 0.0), 60.0);
+        assert_eq!(shadow.monitor.mismatches(), 0);
+        assert!(rows.iter().all(|r| r.4 != 2));
+        // The payload doubled on the arm at four phases of the sine.
+        for change in [5.0, 5.13, 5.27, 5.41] {
+            let (_, rows) = follow(&cfg, 0.55, (change, 1.0), change + 2.0);
+            let before = rows.iter().filter(|r| r.0 < change).all(|r| r.4 != 2);
+            let first = rows.iter().find(|r| r.0 >= change && r.4 == 2);
+            let delay = first.map_or(f64::INFINITY, |r| r.0 - change);
+            assert!(
+                before && delay < 1.0,
+                "change at {change} s: mismatch after {delay} s"
+            );
+        }
+    }
+}
