@@ -73,6 +73,8 @@ class Shadowing:
         self.set_params = node.create_client(
             SetParameters, twinlib.name(arm, f"{args.node}/set_parameters"))
         self.shadow_id = twinlib.name(shadow, args.node)
+        self.arm_id = twinlib.name(arm, args.node)
+        self.arm_overruns = None
         self.truth = {}       # stamp (µs) -> tip deflection [m]
         self.estimates = []   # (wall s, stamp s, message)
         self.diagnostics = []  # (wall s, level, {key: value}, message)
@@ -104,6 +106,8 @@ class Shadowing:
 
     def on_diagnostics(self, m):
         for s in m.status:
+            if s.hardware_id == self.arm_id:
+                self.arm_overruns = int({kv.key: kv.value for kv in s.values}["loop_overruns"])
             if s.hardware_id == self.shadow_id:
                 values = {kv.key: kv.value for kv in s.values}
                 level = s.level[0] if isinstance(s.level, bytes) else int(s.level)
@@ -187,6 +191,7 @@ def main(node, args):
                   args.timeout)
     start = sh.estimates[-1][1]
     overruns_before = sh.overruns()
+    arm_overruns_before = sh.arm_overruns or 0
     sh.spin_for(args.follow)
     follow_end = sh.estimates[-1][1]
     followed = accuracy(sh, start + args.settle, follow_end)
@@ -194,6 +199,7 @@ def main(node, args):
                          if s >= start + args.settle and m.agreement == MISMATCH)
     false_diag = sum(1 for _, level, _, _ in sh.diagnostics if level >= 2)
     overruns_follow = sh.overruns() - overruns_before
+    arm_overruns_follow = (sh.arm_overruns or 0) - arm_overruns_before
 
     n_diag = len(sh.diagnostics)
     n_est = len(sh.estimates)
@@ -212,7 +218,7 @@ def main(node, args):
         follow_s=args.follow, settle_s=args.settle, **followed,
         rms_error_share=followed["rms_error_m"] / followed["true_rms_m"],
         false_mismatch_estimates=false_estimate, false_mismatch_diagnostics=false_diag,
-        shadow_overruns=overruns_follow, relayed=sh.relayed,
+        shadow_overruns=overruns_follow, arm_overruns=arm_overruns_follow, relayed=sh.relayed,
         mismatch_after_s_estimate=by_estimate - wall_change,
         mismatch_after_s_diagnostics=by_diag[0] - wall_change,
         mismatch_message=by_diag[3], png=args.out)
@@ -222,7 +228,7 @@ def main(node, args):
         f" ({100 * values['rms_error_share']:.1f} %), truth within 3 sigma in"
         f" {100 * followed['within_3_std_share']:.1f} % of {followed['samples']} samples",
         f"false mismatches: {false_estimate} estimates, {false_diag} diagnostics;"
-        f" shadow loop overruns: {overruns_follow}",
+        f" loop overruns: shadow {overruns_follow}, arm {arm_overruns_follow}",
         f"payload changed to {args.new_payload} kg: mismatch on estimate after"
         f" {values['mismatch_after_s_estimate']:.3f} s, on /diagnostics after"
         f" {values['mismatch_after_s_diagnostics']:.3f} s",

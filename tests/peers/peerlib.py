@@ -44,14 +44,19 @@ def plain(value):
 def fill(msg, fields):
     """Sets the fields of ``msg`` from a dict (nested dicts fill nested messages).
 
-    The strings "NaN", "inf" and "-inf" become the corresponding floats.
+    The strings "NaN", "inf" and "-inf" become the corresponding floats, also in lists.
     """
+    def special(v):
+        return isinstance(v, str) and v in ("NaN", "inf", "-inf")
+
     for name, value in fields.items():
         current = getattr(msg, name)
         if isinstance(value, dict):
             fill(current, value)
             continue
-        if isinstance(value, str) and value in ("NaN", "inf", "-inf"):
+        if isinstance(value, list):
+            value = [float(v.replace("NaN", "nan")) if special(v) else v for v in value]
+        elif special(value):
             value = float(value.replace("NaN", "nan"))
         elif isinstance(current, float) and isinstance(value, int):
             value = float(value)

@@ -4,20 +4,25 @@
 //! # Time
 //! The estimate lives in the measurements' time base: the filter starts, at rest with its
 //! initial uncertainty, at the stamp of the first measurement, and steps on the physics grid
-//! from there. Each tick it predicts to where the arm's clock is now, extrapolated from the
-//! newest stamp received (`stamp + wall time since it arrived`), so the estimate keeps
-//! flowing at the physics rate between measurements and through a gap in them. A measurement
-//! is used at its stamp taken to the nearest physics step (±h/2: ±0.5 ms at 1 kHz), so
-//! every prediction is a whole step and nothing allocates; one that arrives after the filter
-//! passed its stamp is used there by the filter's re-run of its history
-//! (`estimator.history_s`, see [`Estimator`]). A stamp more than the history behind or
-//! [`MAX_LEAD_S`] ahead of the filter is a jump of the arm's clock (a restarted driver or
-//! simulation): refused and counted, and after [`JUMP_RESTART`] of them on end the filter
-//! starts again at the new time base.
+//! from there, to each measurement's stamp as it comes: the estimate is published as soon
+//! as the measurement it rests on has arrived. Only when none has come for
+//! `shadow.measurement_timeout_s` does the filter predict on by itself, to where the arm's
+//! clock is now (the newest stamp plus the wall time since it arrived), so the estimate goes
+//! on through a gap. Each tick takes at most [`STEP_BUDGET`] prediction steps: a burst of
+//! measurements after a stall is worked off over the next ticks, and the loop does not
+//! overrun. A measurement is used at its stamp taken to the nearest physics step (±h/2:
+//! ±0.5 ms at 1 kHz), so every prediction is a whole step and nothing allocates; one that
+//! arrives after the filter passed its stamp (another topic's, a reordered one) is used there
+//! by the filter's re-run of its history (`estimator.history_s`, see [`Estimator`]). A stamp
+//! more than the history behind or [`MAX_LEAD_S`] ahead of the filter is a jump of the arm's
+//! clock (a restarted driver or simulation): refused and counted, and after [`JUMP_RESTART`]
+//! of them on end the filter starts again at the new time base.
 //!
 //! # Torque
-//! A command takes effect at the filter's present time: the controller sends the same torque
-//! to the arm. A speed set-point runs the twin's speed servo on the estimated motor speed.
+//! A command takes effect at the arm's clock's present time (the newest stamp plus the wall
+//! time since it arrived, on the grid): the controller sends the same torque to the arm, which
+//! applies it on arrival. A speed set-point runs the twin's speed servo on the estimated motor
+//! speed.
 //!
 //! # What the node does with it
 //! The outputs of the estimate (with their standard deviations, [`Estimate`]) are published
@@ -27,6 +32,7 @@
 //! filter's health ([`ShadowStats`]) goes to `/diagnostics`, which is woken at once when the
 //! arm's agreement with the model changes.
 
+use std::collections::VecDeque;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicI64, AtomicU8, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender};
@@ -45,6 +51,10 @@ pub const MAX_LEAD_S: f64 = 1.0;
 
 /// Jumped stamps on end after which the filter restarts at the new time base.
 pub const JUMP_RESTART: u32 = 20;
+
+/// Prediction steps the filter may take per tick of the loop (≈ 0.3 ms at 4 modes): six
+/// times real time to catch up after a stall, never a tick long.
+pub const STEP_BUDGET: f64 = 6.0;
 
 /// Most measurements waiting for the loop (a second of three 1 kHz streams); a full inbox
 /// drops the newest, counted.
@@ -215,6 +225,13 @@ pub struct Shadow {
     newest: Option<(f64, i64)>,
     /// Jumped stamps on end.
     jumps: u32,
+    /// Measurements taken from the inbox, waiting for the step budget, with the wall time
+    /// \[ns\] they were taken at.
+    pending: VecDeque<(Measurement, i64)>,
+    /// `shadow.measurement_timeout_s`, in ns.
+    timeout_ns: i64,
+    /// Time of the last torque given to the filter \[s\].
+    last_input: f64,
     /// The torque given to the filter last.
     torque: f64,
     /// The publish rate \[Hz\] of the arm's clock (`sim.publish_rate_hz`).
@@ -248,6 +265,9 @@ impl Shadow {
             started: false,
             newest: None,
             jumps: 0,
+            pending: VecDeque::with_capacity(INBOX_CAPACITY),
+            timeout_ns: (cfg.shadow.measurement_timeout_s * 1e9) as i64,
+            last_input: f64::NEG_INFINITY,
             torque: 0.0,
             publish_rate_hz: cfg.sim.publish_rate_hz,
             observed: f64::NEG_INFINITY,
@@ -295,32 +315,42 @@ impl Shadow {
             self.observed = f64::NEG_INFINITY;
             self.monitor.clear();
             self.servo.reset();
+            self.last_input = stamp;
             let _ = self.ekf.input(stamp, self.torque);
             self.report_agreement();
         }
     }
 
-    /// Uses one measurement received at wall time `now_ns`.
-    fn take(&mut self, m: Measurement, now_ns: i64) {
-        if !self.started && m.is_finite() {
+    /// The measurement with its stamp on the grid, or `None` for a jump of the arm's clock
+    /// (refused and counted; the filter restarts after [`JUMP_RESTART`] on end). Starts the
+    /// filter on the first finite one.
+    fn admit(&mut self, m: Measurement) -> Option<Measurement> {
+        if !m.is_finite() {
+            // The filter refuses it and counts it.
+            return Some(m);
+        }
+        if !self.started {
             self.start_at(m.stamp);
         }
         let mut m = m;
-        if m.is_finite() {
-            m.stamp = self.on_grid(m.stamp);
-            let t = self.ekf.time();
-            let history = self.ekf.settings().history_s;
-            if m.stamp < t - history || m.stamp > t + MAX_LEAD_S {
-                self.jumps += 1;
-                if self.jumps < JUMP_RESTART {
-                    self.stats.refused_jump.fetch_add(1, Ordering::Relaxed);
-                    return;
-                }
-                self.start_at(m.stamp);
-            } else {
-                self.jumps = 0;
+        m.stamp = self.on_grid(m.stamp);
+        let t = self.ekf.time();
+        let history = self.ekf.settings().history_s;
+        if m.stamp < t - history || m.stamp > t + MAX_LEAD_S {
+            self.jumps += 1;
+            if self.jumps < JUMP_RESTART {
+                self.stats.refused_jump.fetch_add(1, Ordering::Relaxed);
+                return None;
             }
+            self.start_at(m.stamp);
+        } else {
+            self.jumps = 0;
         }
+        Some(m)
+    }
+
+    /// Uses one admitted measurement taken from the inbox at wall time `now_ns`.
+    fn take(&mut self, m: Measurement, now_ns: i64) {
         if let Ok(innovation) = self.ekf.measure(&m) {
             let before = self.monitor.agreement().code();
             self.monitor
@@ -374,30 +404,73 @@ impl Plant for Shadow {
     fn step(&mut self, command: Command) -> Result<(), ModelError> {
         let now = self.clock.now_ns();
         while let Ok(m) = self.inbox.try_recv() {
-            self.take(m, now);
-        }
-        if !self.started {
-            return Ok(());
+            if self.pending.len() == INBOX_CAPACITY {
+                self.pending.pop_front();
+                self.stats.dropped.fetch_add(1, Ordering::Relaxed);
+            }
+            self.pending.push_back((m, now));
         }
         let h = self.ekf.step_size();
-        let torque = match command {
-            Command::Torque(t) => t,
-            Command::Speed(w) => {
-                let speed = self.ekf.state()[self.ekf.state().len() / 2];
-                self.servo.torque(w, speed, h)
+        if self.started {
+            let torque = match command {
+                Command::Torque(t) => t,
+                Command::Speed(w) => {
+                    let speed = self.ekf.state()[self.ekf.state().len() / 2];
+                    self.servo.torque(w, speed, h)
+                }
+            };
+            if torque != self.torque {
+                self.torque = torque;
+                // The arm applies it now on its clock; on the grid, never before the filter's
+                // time or the previous torque's (nothing for the filter to refuse: commands
+                // are finite before they reach the loop).
+                let arm_now = self.arm_time_now(now).unwrap_or(f64::NEG_INFINITY);
+                let t = self
+                    .on_grid(arm_now)
+                    .max(self.ekf.time())
+                    .max(self.last_input);
+                if self.ekf.input(t, torque).is_ok() {
+                    self.last_input = t;
+                }
             }
-        };
-        if torque != self.torque {
-            self.torque = torque;
-            // Finite (commands are checked before they reach the loop), at the filter's
-            // present time: nothing for the filter to refuse.
-            let _ = self.ekf.input(self.ekf.time(), torque);
+        } else {
+            self.torque = match command {
+                Command::Torque(t) => t,
+                Command::Speed(_) => 0.0,
+            };
         }
-        if let Some(t) = self.arm_time_now(now) {
-            // A few steps at most per tick: a loop that fell behind catches up over the next
-            // ticks instead of overrunning this one.
-            let target = t.min(self.ekf.time() + 4.0 * h);
-            self.ekf.advance_to(target)?;
+        // The measurements in their order, within the tick's budget of prediction steps: a
+        // burst after a stall is worked off over the next ticks instead of overrunning this
+        // one.
+        let mut budget = STEP_BUDGET;
+        while budget > 0.0
+            && let Some(&(m, at)) = self.pending.front()
+        {
+            let Some(m) = self.admit(m) else {
+                self.pending.pop_front();
+                continue;
+            };
+            let ahead = ((m.stamp - self.ekf.time()) / h).round();
+            if ahead > budget {
+                let t = self.ekf.time() + budget * h;
+                self.ekf.advance_to(t)?;
+                budget = 0.0;
+                break;
+            }
+            // A late one costs its re-run of the history.
+            budget -= ahead.abs().max(1.0);
+            self.pending.pop_front();
+            self.take(m, at);
+        }
+        // No measurement for longer than the timeout: the estimate goes on as a prediction,
+        // on the arm's clock.
+        if budget > 0.0
+            && self.pending.is_empty()
+            && let Some((_, at)) = self.newest
+            && now - at > self.timeout_ns
+            && let Some(t) = self.arm_time_now(now)
+        {
+            self.ekf.advance_to(t.min(self.ekf.time() + budget * h))?;
         }
         Ok(())
     }
