@@ -385,3 +385,46 @@ fn a_delayed_sensor_is_used_at_its_stamp_and_an_unknown_delay_shows_in_the_nis()
     assert_eq!(known["samples_refused"], 4);
     assert!(nis(&unknown) > 10.0 * band(&unknown)[1], "{unknown}");
 }
+
+#[test]
+fn a_sensor_slower_than_the_rows_is_read_once_per_sample() {
+    // Rows at 1 kHz, the accelerometer at its default 500 Hz: every other row repeats the
+    // last sample (`simulate --sensors` holds it). Read as new data, each sample counts
+    // twice and the NIS leaves its band (2.18 above 1.93..2.07 for this record); read once
+    // per sample, the 1500 held repeats of each axis are left out, 1501 updates remain and
+    // the NIS is in its band.
+    let sim = scratch("held.csv");
+    let out = Command::new(TWIN)
+        .args(["simulate", "--duration", "3", "--torque", "pulse:0.5:0.2"])
+        .args(["--sensors", "--sample-rate", "1000", "--out"])
+        .arg(&sim)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = Command::new(TWIN)
+        .args(["estimate", "--json", "--sensors", "tip_acceleration"])
+        .arg("--data")
+        .arg(&sim)
+        .arg("--out")
+        .arg(scratch("held_est.csv"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let json: Value = serde_json::from_slice(&out.stdout).unwrap();
+    eprintln!("{json:#}");
+    assert_eq!(json["readings_held"], 3000, "{json}");
+    assert_eq!(json["samples_used"], 1501, "{json}");
+    assert_eq!(json["samples_refused"], 0, "{json}");
+    let nis = json["nis_mean"].as_f64().unwrap();
+    let lo = json["nis_band_95"][0].as_f64().unwrap();
+    let hi = json["nis_band_95"][1].as_f64().unwrap();
+    assert!((lo..=hi).contains(&nis), "{json}");
+}

@@ -10,6 +10,9 @@
 //! sensor's `sensors.<name>.delay_s` (late, when the filter has passed it); the torque of a row
 //! is held until the next. The sensors' noise, quantization, bias and delay are the
 //! `sensors.*` parameters. A row's `nis` is the sum over its updates (one per distinct delay).
+//! A sensor slower than the rows (`sensors.<name>.rate_hz`) holds its reading between its
+//! samples, on its own grid from the first row: only the first row of each sample period is a
+//! new reading, the held repeats are left out and counted (`readings_held`).
 //!
 //! Exit status: 0 when the filter ran, 2 for unusable data or arguments (nothing written), 1
 //! for a prediction that diverged.
@@ -80,6 +83,9 @@ pub struct Summary {
     pub samples_used: usize,
     /// Measurements it refused.
     pub samples_refused: usize,
+    /// Readings left out as held: a row between two samples of a sensor slower than the rows
+    /// (`sensors.<name>.rate_hz`) repeats the last sample, which is no new measurement.
+    pub readings_held: usize,
     /// Mean NIS over the updates.
     pub nis_mean: f64,
     /// Mean number of readings per update (the NIS's mean for a right model).
@@ -409,6 +415,10 @@ pub fn estimate(cfg: &Config, args: &EstimateArgs) -> Result<Summary> {
     writeln!(out, "{}", header(model.flexible_coordinates(), &used))
         .map_err(|e| io_err(&args.out, e))?;
     let mut next = vec![0usize; channels.len()];
+    // The sample period of each channel's last reading used: a sensor slower than the rows
+    // holds its reading over several rows, and a held reading is not a new measurement.
+    let mut last_period: Vec<Option<i64>> = vec![None; channels.len()];
+    let mut held = 0usize;
     let mut next_torque = 0usize;
     let mut torque = 0.0;
     let mut stats = NisStats::default();
@@ -417,11 +427,24 @@ pub fn estimate(cfg: &Config, args: &EstimateArgs) -> Result<Summary> {
         // The row's readings, one measurement per sensor delay, stamped when they were taken
         // (`t − delay_s`: a delayed reading is used late, at its stamp), the earliest first.
         let mut groups: Vec<Measurement> = Vec::new();
-        for ((channel, series), k) in channels.iter().zip(next.iter_mut()) {
+        for (((channel, series), k), last) in channels
+            .iter()
+            .zip(next.iter_mut())
+            .zip(last_period.iter_mut())
+        {
             if series.time.get(*k) == Some(&t) {
-                let stamp = t - settings.spec(*channel).delay_s;
+                let spec = settings.spec(*channel);
+                let stamp = t - spec.delay_s;
                 let value = series.value[*k];
                 *k += 1;
+                // The sensor samples on its own grid from the first row (as `simulate
+                // --sensors` reads it): one reading per period.
+                let period = ((t - series.time[0]) * spec.rate_hz + 1e-9).floor() as i64;
+                if *last == Some(period) {
+                    held += 1;
+                    continue;
+                }
+                *last = Some(period);
                 match groups.iter_mut().find(|m| m.stamp == stamp) {
                     Some(m) => *m = m.with(*channel, value),
                     None => groups.push(Measurement::new(stamp).with(*channel, value)),
@@ -486,6 +509,7 @@ pub fn estimate(cfg: &Config, args: &EstimateArgs) -> Result<Summary> {
         samples: times.len(),
         samples_used: counts.used,
         samples_refused: counts.refused(),
+        readings_held: held,
         nis_mean: stats.mean(),
         nis_degrees_of_freedom: if stats.updates > 0 {
             stats.degrees_of_freedom as f64 / stats.updates as f64
