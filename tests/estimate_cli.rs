@@ -5,7 +5,8 @@
 //! row per record time, and its tip deflection follows the twin's; the JSON summary has the
 //! filter's health. Bad input (a non-finite reading, a missing sensor column, an unknown
 //! sensor) is refused with one line naming it and exit status 2, as `identify` does, and
-//! nothing is written.
+//! nothing is written. A sensor slower than the rows is read once per sample, and an MCAP
+//! recording of the same encoder readings gives, row for row, the CSV's estimate.
 
 mod identify_common;
 
@@ -16,6 +17,8 @@ use identify_common::pulses;
 use serde_json::Value;
 use sff_twin::config::Config;
 use sff_twin::model::{Command as TwinCommand, SensorSuite, Twin, TwinSettings};
+use sff_twin::ros::msgs::{Header, JointState, Time};
+use sff_twin::ros::record::{RecordSettings, Recorder, Stream};
 
 const TWIN: &str = env!("CARGO_BIN_EXE_sff_twin");
 const RATE: f64 = 200.0;
@@ -427,4 +430,76 @@ fn a_sensor_slower_than_the_rows_is_read_once_per_sample() {
     let lo = json["nis_band_95"][0].as_f64().unwrap();
     let hi = json["nis_band_95"][1].as_f64().unwrap();
     assert!((lo..=hi).contains(&nis), "{json}");
+}
+
+#[test]
+fn an_mcap_recording_gives_the_estimate_of_the_same_csv() {
+    // The record's encoder readings and torque as a `--record` file of an arm in `/arm1`
+    // (joint_states: the readings as positions, the torque as effort[0]); estimate reads them
+    // there and writes, row for row, what it writes for the CSV with the encoders alone.
+    let (text, _) = record();
+    // The CSV's times as the recording's nanosecond stamps read back (`0.015` is
+    // 15 000 000 ns, read back as 0.015000000000000001 s).
+    let mut lines = text.lines();
+    let mut text = format!("{}\n", lines.next().unwrap());
+    for line in lines {
+        let (t, rest) = line.split_once(',').unwrap();
+        let t: f64 = t.parse().unwrap();
+        let back = Time::from_nanos((t * 1e9).round() as i64).as_secs_f64();
+        text.push_str(&format!("{back},{rest}\n"));
+    }
+    let csv = scratch("enc.csv");
+    std::fs::write(&csv, &text).unwrap();
+    let path = scratch("arm.mcap");
+    let recorder = Recorder::start(&RecordSettings {
+        namespace: "/arm1".into(),
+        overwrite: true,
+        ..RecordSettings::new(&path)
+    })
+    .unwrap();
+    let tap = recorder.tap();
+    for line in text.lines().skip(1) {
+        let v: Vec<f64> = line.split(',').map(|c| c.parse().unwrap()).collect();
+        let stamp = Time::from_nanos((v[0] * 1e9).round() as i64);
+        tap.record(
+            Stream::JointStates,
+            stamp,
+            &JointState {
+                header: Header {
+                    stamp,
+                    frame_id: String::new(),
+                },
+                name: vec!["motor_joint".into(), "hub_joint".into()],
+                position: vec![v[3], v[4]],
+                velocity: vec![0.0, 0.0],
+                effort: vec![v[1], 0.0],
+            },
+        );
+    }
+    recorder.finish().unwrap();
+    let run = |data: &Path, extra: &[&str], name: &str| {
+        let out_csv = scratch(name);
+        let mut args = vec!["--data", data.to_str().unwrap(), "--json", "--out"];
+        args.push(out_csv.to_str().unwrap());
+        args.extend_from_slice(extra);
+        let out = estimate(&args);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let json: Value = serde_json::from_slice(&out.stdout).unwrap();
+        (json, std::fs::read_to_string(&out_csv).unwrap())
+    };
+    let (from_mcap, mcap_rows) = run(&path, &["--namespace", "/arm1"], "mcap_est.csv");
+    let (from_csv, csv_rows) = run(&csv, &["--sensors", "motor_angle,hub_angle"], "csv_est.csv");
+    eprintln!("mcap: {from_mcap}\ncsv: {from_csv}");
+    assert_eq!(
+        from_mcap["sensors"],
+        serde_json::json!(["motor_angle", "hub_angle"])
+    );
+    assert_eq!(from_mcap["samples_used"], from_csv["samples_used"]);
+    // The same readings at the same times: the same numbers, to the bit.
+    assert_eq!(from_mcap["nis_mean"], from_csv["nis_mean"]);
+    assert_eq!(mcap_rows, csv_rows);
 }
