@@ -662,4 +662,52 @@ mod tests {
             );
         }
     }
+
+    #[test]
+    fn a_burst_after_a_stall_of_the_loop_is_worked_off_within_the_step_budget() {
+        let cfg = Config::default();
+        let mut arm = Twin::new(&cfg.twin_settings()).unwrap();
+        let (tx, rx) = sync_channel(INBOX_CAPACITY);
+        let mut shadow = Shadow::new(&cfg, rx, Arc::new(ShadowStats::default())).unwrap();
+        let wall = Arc::new(AtomicI64::new(0));
+        shadow.clock = WallClock::Manual(wall.clone());
+        let mut sent = 0;
+        let mut worst = 0.0f64;
+        let mut caught_up_after = None;
+        for k in 0..2000 {
+            let t = k as f64 * 1e-3;
+            wall.store(k as i64 * 1_000_000 + 300_000, Ordering::Relaxed);
+            let tau = (std::f64::consts::TAU * t).sin();
+            if k % 5 == 0 {
+                let o = arm.outputs();
+                tx.send(
+                    Measurement::new(o.time)
+                        .with(Channel::MotorAngle, o.motor_angle)
+                        .with(Channel::HubAngle, o.hub_angle),
+                )
+                .unwrap();
+                sent += 1;
+            }
+            // The loop stalls for 50 ms at 1 s: the measurements wait in the inbox.
+            if !(1000..1050).contains(&k) {
+                let before = shadow.time();
+                shadow.step(Command::Torque(tau)).unwrap();
+                worst = worst.max((shadow.time() - before) / 1e-3);
+                if k >= 1050 && caught_up_after.is_none() && shadow.pending.is_empty() {
+                    caught_up_after = Some(k - 1050);
+                }
+            }
+            arm.step(Command::Torque(tau)).unwrap();
+        }
+        assert!(worst <= STEP_BUDGET + 1e-6, "{worst} steps in one tick");
+        // 50 ms behind, catching up 5 ms of the arm's clock a tick: 10 ticks.
+        let ticks = caught_up_after.expect("caught up");
+        assert!((9..=12).contains(&ticks), "caught up after {ticks} ticks");
+        assert_eq!(
+            shadow.ekf.counts().used,
+            sent - 1,
+            "all but the one sent last"
+        );
+        assert_eq!(shadow.monitor.mismatches(), 0);
+    }
 }
