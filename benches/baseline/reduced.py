@@ -16,7 +16,6 @@ Two integrations of the bench's trajectory (3 N·m × 2 s, then 0.5 s free):
 import time
 
 import numpy as np
-import scipy.integrate
 
 
 class Model:
@@ -105,6 +104,8 @@ def fixed_step_rk4(model, y0, torques):
 
 def reference_solve_ivp(model, y0, torques, rtol=1e-10, atol=1e-13):
     """solve_ivp (DOP853) over each constant-torque segment, sampled at every physics step."""
+    # Imported here: the model alone needs numpy only (ekf.py's check runs on such a venv).
+    import scipy.integrate
     torques = np.asarray(torques)
     out = [np.array(y0, dtype=float)]
     y = out[0]
@@ -146,6 +147,8 @@ def one_step_errors(model, torques, ours_q, ours_qdot, scale_q, scale_v, samples
     """Same-model check, free of the scheme's accumulated phase error: from ``samples`` of our
     states, one physics step of the tight reference; the largest difference from our next state,
     per block, relative to the block's peak (the scheme's local error, O((hω)⁵))."""
+    import scipy.integrate
+
     d = model.n + 2
     worst = {"angles": 0.0, "modal": 0.0, "rates": 0.0, "modal_rates": 0.0}
     for i in np.linspace(0, len(torques) - 1, samples).astype(int):
