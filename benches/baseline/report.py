@@ -1,10 +1,10 @@
 """Assembles the comparison table (Markdown) from one ``scripts/bench`` run's results.
 
 Usage: report.py RESULTS_DIR CRITERION_DIR COMMAND
-Reads RESULTS_DIR/{offline.json, floor.json, floor_fifo.json, rt_ours.json, rt_rclpy.json}
-(the real-time ones optional) and criterion's medians for ``fem_spectrum_free_motor/N`` and
-``twin_step/4_modes``. Exits with status 1 when ours and the baseline disagree beyond the
-stated tolerances.
+Reads RESULTS_DIR/{offline.json, ekf.json, floor.json, floor_fifo.json, rt_ours.json,
+rt_rclpy.json} (the real-time ones and ekf.json optional) and criterion's medians for
+``fem_spectrum_free_motor/N``, ``twin_step/4_modes``, ``node_tick`` and ``estimator_tick/*``.
+Exits with status 1 when ours and the baseline disagree beyond the stated tolerances.
 """
 
 import datetime
@@ -114,6 +114,40 @@ def main():
       f"within {err(red['ours_one_step_vs_reference'])} of each block's peak (required < {TRAJ_TOL:g}, the scheme's local error: "
       f"{verdict(traj_ok)}). The whole-trajectory errors above are the schemes' accumulated phase error at h = 1 ms.")
     p("")
+    ekf = load(os.path.join(res, "ekf.json"))
+    est = {b: criterion_median(crit, "estimator_tick", b) for b in ("twin_step", "predict", "encoders", "all_sensors")}
+    if ekf is not None and est["predict"] is not None:
+        p(f"## Estimator (MODEL.md §7; EKF on the reduced model, {ekf['modes']} modes, one tick = one 1 ms step)")
+        p("")
+        p("| per tick | ours | ours vs `Twin::step` (same run) | filterpy EKF, same filter on the numpy model | ours faster by |")
+        p("|---|---|---|---|---|")
+        base = est["twin_step"]
+        rows = [
+            ("`Twin::step` (the transition the prediction repeats 27 times)", "twin_step", None),
+            ("prediction (Φ, F and G by central differences, F P Fᵀ + Q)", "predict", ekf["predict_s_median"]),
+            ("prediction + update with both encoders (Joseph form)", "encoders", ekf["tick_s_median"]),
+            ("prediction + update with every channel (encoders, root moment, accelerometer)", "all_sensors", None),
+        ]
+        for label, key, theirs in rows:
+            ours = est[key]
+            rel = f"{ours / base:.0f}×" if base and key != "twin_step" else "1×"
+            p(f"| {label} | {us(ours)} | {rel} | {ms(theirs) if theirs else '–'} | "
+              f"{f'{theirs / ours:,.0f}×' if theirs and ours else ''} |")
+        p("")
+        ekf_ok = ekf["state_diff_over_std"] < ekf["tolerance"] and ekf["std_rel_diff"] < ekf["tolerance"]
+        ok_all &= ekf_ok
+        floor_txt = ""
+        if "floor_state_diff_over_std" in ekf:
+            floor_txt = (f"; the rounding floor, two runs of the python filter differing only in the stage predictor: "
+                         f"{ekf['floor_state_diff_over_std']:.1e} / {ekf['floor_std_rel_diff']:.1e}")
+        p(f"Same filter: `benches/baseline/ekf.py` ({ekf['backend']}) builds the model from the tensors "
+          f"`examples/export_estimate.rs` exports, steps it with the twin's Gauss–Legendre scheme ({ekf['substeps']} sub-step, "
+          f"stage solve to rounding), takes the same central-difference Jacobians, Q, R, P₀ and Joseph update, and runs "
+          f"the exported {ekf['steps']} ticks (torque, noisy encoders). Largest difference from our estimates, relative to our σ: "
+          f"state {ekf['state_diff_over_std']:.1e}, σ {ekf['std_rel_diff']:.1e} (required < {ekf['tolerance']:g}: {verdict(ekf_ok)}"
+          f"{floor_txt}; one RK4 step instead moves the state {ekf['rk4_step_diff_over_std']:.0e} σ). "
+          f"The python times are medians over those ticks ({ekf['rhs_evaluations_per_tick']:.0f} model evaluations per tick).")
+        p("")
     floor, fifo = load(os.path.join(res, "floor.json")), load(os.path.join(res, "floor_fifo.json"))
     rt = {w: load(os.path.join(res, f"rt_{w}.json")) for w in ("ours", "rclpy")}
     if rt["ours"] or floor:
