@@ -20,6 +20,22 @@
 //! benches a counting allocator checks that no tick allocates once the filter's history is
 //! full (the filter allocates only for a step to a stamp between grid points, which these
 //! ticks never take).
+//!
+//! 2026-12-22, `scripts/bench --no-rt` twice on the 2-core machine while another build ran
+//! (load average ≈ 2.5, then ≈ 3), criterion medians:
+//!
+//! | tick | first run | ratio to `twin_step` | second run | ratio |
+//! |---|---|---|---|---|
+//! | `twin_step` | 1.38 µs | 1× | 1.66 µs | 1× |
+//! | `predict` | 61.7 µs | 45× | 75.3 µs | 45× |
+//! | `encoders` | 70.1 µs | 51× | 80.7 µs | 48× |
+//! | `all_sensors` | 106 µs | 77× | 104 µs | 62× |
+//!
+//! The prediction is 27 transitions at ≈ 2.2 µs each, more than a `Twin::step` (which
+//! predicts its stages from the previous step's and takes 3.2 iterations): the transition
+//! forgets its predictor so that it is a function of `(x, τ)` alone. The filterpy EKF of
+//! the same filter (`benches/baseline/ekf.py`) took 36.6 / 36.8 ms (prediction / with the
+//! encoders) in the first run, 37.4 / 37.6 ms in the second: 594× / 524× and 497× / 465×.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
