@@ -31,9 +31,10 @@
 //! | `encoders` | 70.1 µs | 51× | 80.7 µs | 48× |
 //! | `all_sensors` | 106 µs | 77× | 104 µs | 62× |
 //!
-//! The prediction is 27 transitions at ≈ 2.2 µs each, more than a `Twin::step` (which
-//! predicts its stages from the previous step's and takes 3.2 iterations): the transition
-//! forgets its predictor so that it is a function of `(x, τ)` alone. The filterpy EKF of
+//! The prediction is 27 transitions at ≈ 2.3 µs each, more than a `Twin::step`: each starts
+//! from velocities (momenta formed, velocities formed at the end) and forgets the stage
+//! predictor, so that it is a function of `(x, τ)` alone, where `Twin::step` predicts its
+//! stages from the previous step's. The filterpy EKF of
 //! the same filter (`benches/baseline/ekf.py`) took 36.6 / 36.8 ms (prediction / with the
 //! encoders) in the first run, 37.4 / 37.6 ms in the second: 594× / 524× and 497× / 465×.
 
