@@ -148,6 +148,14 @@ def main():
           f"{floor_txt}; one RK4 step instead moves the state {ekf['rk4_step_diff_over_std']:.0e} σ). "
           f"The python times are medians over those ticks ({ekf['rhs_evaluations_per_tick']:.0f} model evaluations per tick).")
         p("")
+    elif est["predict"] is not None:
+        # Our ticks were measured but the python filter left no result: it failed.
+        ok_all = False
+        p("## Estimator")
+        p("")
+        p(f"**`benches/baseline/ekf.py` wrote no result** (ours: prediction {us(est['predict'])}, "
+          f"with the encoders {us(est['encoders'])}): no comparison, the report fails.")
+        p("")
     floor, fifo = load(os.path.join(res, "floor.json")), load(os.path.join(res, "floor_fifo.json"))
     rt = {w: load(os.path.join(res, f"rt_{w}.json")) for w in ("ours", "rclpy")}
     if rt["ours"] or floor:
