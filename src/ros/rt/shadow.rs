@@ -703,11 +703,7 @@ mod tests {
         // 50 ms behind, catching up 5 ms of the arm's clock a tick: 10 ticks.
         let ticks = caught_up_after.expect("caught up");
         assert!((9..=12).contains(&ticks), "caught up after {ticks} ticks");
-        assert_eq!(
-            shadow.ekf.counts().used,
-            sent - 1,
-            "all but the one sent last"
-        );
+        assert_eq!(shadow.ekf.counts().used, sent, "every measurement used");
         assert_eq!(shadow.monitor.mismatches(), 0);
     }
 }
