@@ -12,11 +12,12 @@
 //! motion, the gauge raised the error from 0.72 % to 2.7 % of the true RMS, the truth inside
 //! 3σ in 73 % of the samples).
 //!
-//! The gauge does not halve the error at 4 modes: the encoder-only error (0.44 % of the true
-//! RMS) is already at the floor the modal truncation sets against the full FEM (6 modes:
-//! 0.21 % from the encoders alone), and the root curvature the gauge reads is more sensitive to
-//! the truncated modes than the tip deflection (measured: 0.40 % with it; at 8 modes 0.22 % →
-//! 0.16 %).
+//! The gauge halves the error only where the model keeps the modes it reads. At 4 modes it
+//! takes the error from 0.44 % to 0.40 %: 3 % of the truth's root moment (0.031 N·m RMS) is in
+//! the modes the model drops, six times the gauge's noise (checked here), while the tip
+//! deflection has 0.002 % there. A gauge of 1e-3 N·m at 4 modes made it worse (1.9 %, the truth
+//! within 3σ in 23 %). At 8 modes (0.0028 N·m dropped) a 1e-3 N·m gauge halves the encoders'
+//! 0.22 % to 0.11 %, which is checked.
 
 mod identify_common;
 
@@ -43,6 +44,8 @@ struct Sample {
     hub: f64,
     moment: f64,
     tip: f64,
+    /// The FEM coordinates of the link.
+    eta: Vec<f64>,
 }
 
 /// The full-FEM truth, sampled at 200 Hz.
@@ -77,6 +80,7 @@ fn truth() -> Vec<Sample> {
             hub: y[1],
             moment: model.root_moment(&y[2..d]),
             tip: model.tip(&y[..d], &rest).deflection,
+            eta: y[2..d].to_vec(),
         });
         for j in 0..per_sample {
             let at = time + j as f64 * STEP;
@@ -88,13 +92,17 @@ fn truth() -> Vec<Sample> {
     out
 }
 
-/// The filter's tip-deflection estimates and standard deviations at the samples.
-fn estimate(truth: &[Sample], root_moment: bool) -> Vec<(f64, f64)> {
-    let settings = EstimatorSettings::default();
-    let model = ReducedModel::new(&ArmParams::default(), 4, ELEMENTS).unwrap();
+/// The filter's tip-deflection estimates and standard deviations at the samples, with
+/// `modes` kept and, when given, the root strain gauge of that noise (N·m; the filter is told
+/// it).
+fn estimate(truth: &[Sample], modes: usize, gauge: Option<f64>) -> Vec<(f64, f64)> {
+    let mut settings = EstimatorSettings::default();
+    if let Some(noise) = gauge {
+        settings.sensors[2].noise_std = noise;
+    }
+    let model = ReducedModel::new(&ArmParams::default(), modes, ELEMENTS).unwrap();
     let mut ekf = Estimator::new(model, &Damping::default(), STEP, &settings, 0.0).unwrap();
     let mut gauss = Gauss::new(11);
-    let moment_noise = settings.sensors[2].noise_std;
     let mut out = Vec::with_capacity(truth.len());
     for s in truth {
         let mut m = Measurement::new(s.t)
@@ -103,11 +111,8 @@ fn estimate(truth: &[Sample], root_moment: bool) -> Vec<(f64, f64)> {
                 s.motor + ENCODER_NOISE * gauss.normal(),
             )
             .with(Channel::HubAngle, s.hub + ENCODER_NOISE * gauss.normal());
-        if root_moment {
-            m = m.with(
-                Channel::RootMoment,
-                s.moment + moment_noise * gauss.normal(),
-            );
+        if let Some(noise) = gauge {
+            m = m.with(Channel::RootMoment, s.moment + noise * gauss.normal());
         }
         ekf.measure(&m).unwrap();
         ekf.input(s.t, s.torque).unwrap();
@@ -116,6 +121,37 @@ fn estimate(truth: &[Sample], root_moment: bool) -> Vec<(f64, f64)> {
     }
     assert_eq!(ekf.counts().refused(), 0);
     out
+}
+
+/// The RMS, over the samples from 1 s on, of the part of the truth's root moment that a model
+/// keeping `modes` link modes cannot hold: the truth's FEM coordinates less their
+/// mass-orthogonal projection on the first `modes` modes of the link (the reduced model's
+/// basis), as a root moment.
+fn root_moment_truncation(truth: &[Sample], modes: usize) -> f64 {
+    let model = ReducedModel::with_full_fem_basis(&ArmParams::default(), ELEMENTS).unwrap();
+    let n = model.flexible_coordinates();
+    let t = model.tensors();
+    let (kz, mj) = (
+        DMatrix::from_row_slice(n, n, t.kz),
+        DMatrix::from_row_slice(n, n, t.mj),
+    );
+    // Mass-normalised modes: with Mj = L Lᵀ, the eigenvectors of L⁻¹ Kz L⁻ᵀ turned by L⁻ᵀ.
+    let l_inv = mj.clone().cholesky().unwrap().l().try_inverse().unwrap();
+    let eig = (&l_inv * &kz * l_inv.transpose()).symmetric_eigen();
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&i, &j| eig.eigenvalues[i].total_cmp(&eig.eigenvalues[j]));
+    let kept: Vec<DVector<f64>> = order[..modes]
+        .iter()
+        .map(|&i| l_inv.transpose() * eig.eigenvectors.column(i))
+        .collect();
+    rms(truth.iter().filter(|s| s.t >= 1.0).map(|s| {
+        let mut rest = DVector::from_column_slice(&s.eta);
+        let eta = rest.clone();
+        for phi in &kept {
+            rest -= phi * (phi.transpose() * &mj * &eta)[0];
+        }
+        model.root_moment(rest.as_slice())
+    }))
 }
 
 /// The open-loop reduced model: `simulate` from rest with the same torque.
@@ -147,17 +183,11 @@ fn the_filter_tracks_the_full_fem_tip_from_the_encoders_and_better_with_the_stra
     let truth = truth();
     let after = |k: usize| truth[k].t >= 1.0;
     let true_rms = rms((0..truth.len()).filter(|&k| after(k)).map(|k| truth[k].tip));
-    let error_of = |est: &[f64]| {
+    let error_of = |est: &[(f64, f64)]| {
         rms((0..truth.len())
             .filter(|&k| after(k))
-            .map(|k| est[k] - truth[k].tip))
+            .map(|k| est[k].0 - truth[k].tip))
     };
-    let encoders = estimate(&truth, false);
-    let with_gauge = estimate(&truth, true);
-    let open = open_loop(&truth);
-    let e_enc = error_of(&encoders.iter().map(|e| e.0).collect::<Vec<_>>());
-    let e_gauge = error_of(&with_gauge.iter().map(|e| e.0).collect::<Vec<_>>());
-    let e_open = error_of(&open);
     let inside = |est: &[(f64, f64)]| {
         let counted: Vec<bool> = (0..truth.len())
             .filter(|&k| after(k))
@@ -165,27 +195,65 @@ fn the_filter_tracks_the_full_fem_tip_from_the_encoders_and_better_with_the_stra
             .collect();
         counted.iter().filter(|&&b| b).count() as f64 / counted.len() as f64
     };
-    let (in_enc, in_gauge) = (inside(&encoders), inside(&with_gauge));
+    let default_gauge = EstimatorSettings::default().sensors[2].noise_std;
+    let report = |what: &str, est: &[(f64, f64)]| {
+        let (e, i) = (error_of(est), inside(est));
+        eprintln!(
+            "{what}: RMS error {e:.3e} m ({:.2} % of the true RMS), truth within 3σ in {:.1} %",
+            100.0 * e / true_rms,
+            100.0 * i
+        );
+        (e, i)
+    };
+    eprintln!("true tip deflection RMS after 1 s: {true_rms:.4e} m");
+    let (e_enc, in_enc) = report("4 modes, encoders", &estimate(&truth, 4, None));
+    let (e_gauge, in_gauge) = report(
+        "4 modes, encoders + the default gauge",
+        &estimate(&truth, 4, Some(default_gauge)),
+    );
+    let open: Vec<(f64, f64)> = open_loop(&truth).into_iter().map(|w| (w, 0.0)).collect();
+    let e_open = error_of(&open);
     eprintln!(
-        "true tip deflection RMS after 1 s: {true_rms:.4e} m\n\
-         encoders: RMS error {e_enc:.3e} m ({:.2} % of it), truth within 3σ in {:.1} %\n\
-         encoders + strain gauge: RMS error {e_gauge:.3e} m ({:.2} %), within 3σ in {:.1} %\n\
-         open loop (simulate from rest): RMS error {e_open:.3e} m ({:.1} %)",
-        100.0 * e_enc / true_rms,
-        100.0 * in_enc,
-        100.0 * e_gauge / true_rms,
-        100.0 * in_gauge,
-        100.0 * e_open / true_rms,
+        "open loop (simulate from rest): RMS error {e_open:.3e} m ({:.1} %)",
+        100.0 * e_open / true_rms
     );
     assert!(e_enc < 0.1 * true_rms, "encoders: {e_enc:.3e} m");
     assert!(in_enc >= 0.95, "encoders: truth within 3σ in {in_enc}");
+    assert!(e_open > 5.0 * e_enc, "open loop {e_open:.3e} m");
     assert!(
         in_gauge >= 0.95,
         "with the gauge: truth within 3σ in {in_gauge}"
     );
-    assert!(e_open > 5.0 * e_enc, "open loop {e_open:.3e} m");
     assert!(
         e_gauge < e_enc,
         "gauge {e_gauge:.3e} m against {e_enc:.3e} m"
+    );
+
+    // Why the gauge hardly helps at 4 modes: the truth's root moment holds 3 % of its RMS
+    // (0.031 N·m) in the modes the model drops, six times the default gauge's noise, so the
+    // filter reads a reading it cannot explain. At 8 modes that part is 0.0028 N·m.
+    let (cut4, cut8) = (
+        root_moment_truncation(&truth, 4),
+        root_moment_truncation(&truth, 8),
+    );
+    eprintln!("root moment beyond the modes kept: {cut4:.3e} N·m at 4, {cut8:.3e} N·m at 8");
+    assert!(
+        cut4 > 5.0 * default_gauge && cut8 < default_gauge,
+        "{cut4} {cut8}"
+    );
+    // With 8 modes, where the truncation is below the noise of a 1e-3 N·m gauge (a bridge of
+    // 0.24 µε on the default strip), the gauge halves the error of the encoders alone.
+    let (e_enc8, in_enc8) = report("8 modes, encoders", &estimate(&truth, 8, None));
+    let (e_gauge8, in_gauge8) = report(
+        "8 modes, encoders + a 1e-3 N·m gauge",
+        &estimate(&truth, 8, Some(1e-3)),
+    );
+    assert!(
+        in_enc8 >= 0.95 && in_gauge8 >= 0.95,
+        "{in_enc8} {in_gauge8}"
+    );
+    assert!(
+        e_gauge8 <= 0.5 * e_enc8,
+        "8 modes: gauge {e_gauge8:.3e} m against {e_enc8:.3e} m"
     );
 }
