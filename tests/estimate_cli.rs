@@ -61,6 +61,15 @@ fn record() -> (String, Vec<f64>) {
     (text, tip)
 }
 
+/// Fails with the command's stderr unless it exited with status 0.
+fn succeeded(out: &ProcOutput) {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 /// `sff_twin estimate` on the test's arm (the record's 10-element mesh).
 fn estimate(args: &[&str]) -> ProcOutput {
     Command::new(TWIN)
@@ -88,11 +97,7 @@ fn a_record_round_trips_through_estimate() {
         plot.to_str().unwrap(),
         "--json",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    succeeded(&out);
     let json: Value = serde_json::from_slice(&out.stdout).unwrap();
     eprintln!("{json:#}");
     for field in [
@@ -172,11 +177,7 @@ fn a_record_round_trips_through_estimate() {
         "--out",
         est.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    succeeded(&out);
     let written = std::fs::read_to_string(&est).unwrap();
     let header = written.lines().next().unwrap();
     assert!(header.contains("hub_angle_innovation") && !header.contains("root_moment_innovation"));
@@ -270,11 +271,7 @@ fn what_simulate_sensors_writes_estimate_reads_with_every_sensor() {
         .arg(&sim)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    succeeded(&out);
     let est = scratch("sim_est.csv");
     let out = Command::new(TWIN)
         .args(["estimate", "--data"])
@@ -284,11 +281,7 @@ fn what_simulate_sensors_writes_estimate_reads_with_every_sensor() {
         .arg("--json")
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    succeeded(&out);
     let json: Value = serde_json::from_slice(&out.stdout).unwrap();
     eprintln!("{json:#}");
     assert_eq!(
@@ -344,11 +337,7 @@ fn simulate_then_estimate(name: &str, simulate: &[&str], estimate: &[&str]) -> V
         .arg(&sim)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    succeeded(&out);
     let out = Command::new(TWIN)
         .args(estimate)
         .args(["estimate", "--json", "--data"])
@@ -357,11 +346,7 @@ fn simulate_then_estimate(name: &str, simulate: &[&str], estimate: &[&str]) -> V
         .arg(scratch(&format!("{name}_est.csv")))
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    succeeded(&out);
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
@@ -403,11 +388,7 @@ fn a_sensor_slower_than_the_rows_is_read_once_per_sample() {
         .arg(&sim)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    succeeded(&out);
     let out = Command::new(TWIN)
         .args(["estimate", "--json", "--sensors", "tip_acceleration"])
         .arg("--data")
@@ -416,11 +397,7 @@ fn a_sensor_slower_than_the_rows_is_read_once_per_sample() {
         .arg(scratch("held_est.csv"))
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    succeeded(&out);
     let json: Value = serde_json::from_slice(&out.stdout).unwrap();
     eprintln!("{json:#}");
     assert_eq!(json["readings_held"], 3000, "{json}");
@@ -483,11 +460,7 @@ fn an_mcap_recording_gives_the_estimate_of_the_same_csv() {
         args.push(out_csv.to_str().unwrap());
         args.extend_from_slice(extra);
         let out = estimate(&args);
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        succeeded(&out);
         let json: Value = serde_json::from_slice(&out.stdout).unwrap();
         (json, std::fs::read_to_string(&out_csv).unwrap())
     };
