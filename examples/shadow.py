@@ -13,10 +13,11 @@ told and its sensors as noisy and quantized as configured), ``/shadow`` runs wit
   gauge or the accelerometer);
 - drives both with the same torque, a sine of ``--amplitude`` N·m at ``--frequency`` Hz on
   ``torque_cmd`` (the controller commands the arm, the shadow hears the same command);
-- for ``--follow`` seconds compares the shadow's estimated tip deflection (``/shadow/estimate``)
-  with the arm's true one (``/arm/tip_deflection``, the same stamps), from ``--settle``
-  seconds on: the RMS error against the true RMS, the share of samples whose truth lies
-  within 3 standard deviations, and any mismatch reported (there should be none);
+- for ``--follow`` seconds compares the shadow's published tip deflection
+  (``/shadow/tip_deflection``, with its standard deviation from ``/shadow/estimate``) with the
+  arm's true one (``/arm/tip_deflection``, the same stamps), from ``--settle`` seconds on: the
+  RMS error against the true RMS, the share of samples whose truth lies within 3 standard
+  deviations, and any mismatch reported (there should be none);
 - then sets the arm's ``payload.mass`` to ``--new-payload`` kg live, without telling the
   shadow, and times the mismatch on ``/shadow/estimate`` and on ``/diagnostics``;
 - plots the true tip deflection against the estimate with its 2σ band (``--out``).
@@ -69,6 +70,8 @@ class Shadowing:
                                  self.on_truth, qos)
         node.create_subscription(Estimate, twinlib.name(shadow, "estimate"),
                                  self.on_estimate, qos)
+        node.create_subscription(TipDeflection, twinlib.name(shadow, "tip_deflection"),
+                                 self.on_shadow_tip, qos)
         node.create_subscription(DiagnosticArray, "/diagnostics", self.on_diagnostics, 50)
         self.set_params = node.create_client(
             SetParameters, twinlib.name(arm, f"{args.node}/set_parameters"))
@@ -76,6 +79,7 @@ class Shadowing:
         self.arm_id = twinlib.name(arm, args.node)
         self.arm_overruns = None
         self.truth = {}       # stamp (µs) -> tip deflection [m]
+        self.shadow_tips = {}  # stamp (µs) -> the shadow's published tip deflection [m]
         self.estimates = []   # (wall s, stamp s, message)
         self.diagnostics = []  # (wall s, level, {key: value}, message)
         self.relayed = 0
@@ -100,6 +104,9 @@ class Shadowing:
 
     def on_truth(self, m):
         self.truth[round(twinlib.stamp_s(m) * 1e6)] = m.deflection
+
+    def on_shadow_tip(self, m):
+        self.shadow_tips[round(twinlib.stamp_s(m) * 1e6)] = m.deflection
 
     def on_estimate(self, m):
         self.estimates.append((time.monotonic(), twinlib.stamp_s(m), m))
@@ -143,17 +150,23 @@ class Shadowing:
 
 
 def accuracy(sh, t_from, t_to):
-    """RMS error, true RMS and the share within 3σ over estimates stamped in [t_from, t_to)."""
-    rows = [(s, m.tip_deflection, m.tip_deflection_std, sh.truth[round(s * 1e6)])
-            for _, s, m in sh.estimates
-            if t_from <= s < t_to and round(s * 1e6) in sh.truth]
+    """Over the shadow's samples stamped in [t_from, t_to): the RMS error of its published
+    tip_deflection, the true RMS, the share within 3σ (the estimate's standard deviation of the
+    same stamp), and whether tip_deflection and estimate carry the same deflection."""
+    rows, same = [], True
+    for _, s, m in sh.estimates:
+        key = round(s * 1e6)
+        if t_from <= s < t_to and key in sh.truth and key in sh.shadow_tips:
+            same = same and sh.shadow_tips[key] == m.tip_deflection
+            rows.append((s, sh.shadow_tips[key], m.tip_deflection_std, sh.truth[key]))
     if len(rows) < 10:
         raise twinlib.TwinError(f"only {len(rows)} estimates matched the arm's samples")
     a = np.array(rows)
     err = a[:, 1] - a[:, 3]
     return dict(samples=len(rows), rms_error_m=float(np.sqrt(np.mean(err ** 2))),
                 true_rms_m=float(np.sqrt(np.mean(a[:, 3] ** 2))),
-                within_3_std_share=float(np.mean(np.abs(err) <= 3.0 * a[:, 2])))
+                within_3_std_share=float(np.mean(np.abs(err) <= 3.0 * a[:, 2])),
+                tip_deflection_is_the_estimate=same)
 
 
 def plot(sh, t_change, out):

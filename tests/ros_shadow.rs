@@ -55,6 +55,7 @@ fn the_shadow_follows_the_arm_and_reports_a_payload_change_within_a_second() {
     assert!(share < 0.10, "RMS error {} of the true RMS: {v}", share);
     assert!(num(&v["true_rms_m"]) > 0.01, "the arm hardly moved: {v}");
     assert!(num(&v["within_3_std_share"]) >= 0.95, "{v}");
+    assert_eq!(v["tip_deflection_is_the_estimate"], true, "{v}");
     assert!(
         num(&v["samples"]) > 0.9 * 59.0 * 200.0,
         "estimates missing: {v}"

@@ -13,10 +13,11 @@
 //! overrun. A measurement is used at its stamp taken to the nearest physics step (±h/2:
 //! ±0.5 ms at 1 kHz), so every prediction is a whole step and nothing allocates; one that
 //! arrives after the filter passed its stamp (another topic's, a reordered one) is used there
-//! by the filter's re-run of its history (`estimator.history_s`, see [`Estimator`]). A stamp
-//! more than the history behind or [`MAX_LEAD_S`] ahead of the filter is a jump of the arm's
-//! clock (a restarted driver or simulation): refused and counted, and after [`JUMP_RESTART`]
-//! of them on end the filter starts again at the new time base.
+//! by the filter's re-run of its history (`estimator.history_s`, see [`Estimator`]); an older
+//! one is refused as out of order. A stamp more than [`MAX_LEAD_S`] behind or ahead of the
+//! filter is a jump of the arm's clock (a restarted driver or simulation): refused and
+//! counted, and after [`JUMP_RESTART`] of them on end the filter starts again at the new time
+//! base.
 //!
 //! # Torque
 //! A command takes effect at the arm's clock's present time (the newest stamp plus the wall
@@ -45,8 +46,9 @@ use crate::config::Config;
 use crate::model::estimator::{Agreement, Counts, Estimator, Measurement, NisMonitor};
 use crate::model::{Command, Damping, ModelError, Outputs, Readings, ServoGains, SpeedServo, Twin};
 
-/// How far a stamp may run ahead of the filter before it counts as a jump of the arm's clock,
-/// s (a whole second of measurements lost in transit is not a gap but a new time base).
+/// How far a stamp may be from the filter's time, behind or ahead, before it counts as a jump
+/// of the arm's clock, s (a whole second of measurements held up or lost in transit is not a
+/// delay but a new time base).
 pub const MAX_LEAD_S: f64 = 1.0;
 
 /// Jumped stamps on end after which the filter restarts at the new time base.
@@ -335,8 +337,9 @@ impl Shadow {
         let mut m = m;
         m.stamp = self.on_grid(m.stamp);
         let t = self.ekf.time();
-        let history = self.ekf.settings().history_s;
-        if m.stamp < t - history || m.stamp > t + MAX_LEAD_S {
+        // Older than the history but within a second: a reading held up in transit, which the
+        // filter refuses as out of order; a second or more either way: another time base.
+        if (m.stamp - t).abs() > MAX_LEAD_S {
             self.jumps += 1;
             if self.jumps < JUMP_RESTART {
                 self.stats.refused_jump.fetch_add(1, Ordering::Relaxed);
@@ -705,5 +708,44 @@ mod tests {
         assert!((9..=12).contains(&ticks), "caught up after {ticks} ticks");
         assert_eq!(shadow.ekf.counts().used, sent, "every measurement used");
         assert_eq!(shadow.monitor.mismatches(), 0);
+    }
+
+    #[test]
+    fn readings_held_up_beyond_the_history_are_refused_and_never_restart_the_filter() {
+        let cfg = Config::default();
+        let (tx, rx) = sync_channel(INBOX_CAPACITY);
+        let stats = Arc::new(ShadowStats::default());
+        let mut shadow = Shadow::new(&cfg, rx, stats.clone()).unwrap();
+        let wall = Arc::new(AtomicI64::new(0));
+        shadow.clock = WallClock::Manual(wall.clone());
+        let at_rest = |t: f64| {
+            Measurement::new(t)
+                .with(Channel::MotorAngle, 0.0)
+                .with(Channel::HubAngle, 0.0)
+        };
+        // 1 s at 200 Hz, then 50 readings from 0.3 s before (held up in transit), then 5 s
+        // before (another time base, 19 of them: not yet a restart).
+        for k in 0..200 {
+            tx.send(at_rest(k as f64 * 0.005)).unwrap();
+            wall.store(k * 5_000_000, Ordering::Relaxed);
+            for _ in 0..5 {
+                shadow.step(Command::Torque(0.0)).unwrap();
+            }
+        }
+        for k in 0..50 {
+            tx.send(at_rest(0.695 + k as f64 * 0.001)).unwrap();
+        }
+        for _ in 0..19 {
+            tx.send(at_rest(-4.0)).unwrap();
+        }
+        for _ in 0..80 {
+            shadow.step(Command::Torque(0.0)).unwrap();
+        }
+        let load = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        assert_eq!(load(&stats.refused_stale), 50);
+        assert_eq!(load(&stats.refused_jump), 19);
+        assert_eq!(load(&stats.restarts), 0);
+        assert_eq!(load(&stats.used), 200);
+        assert!((shadow.time() - 0.995).abs() < 1e-9, "{}", shadow.time());
     }
 }
