@@ -148,6 +148,17 @@ class Shadowing:
         """The shadow's loop overruns in its latest /diagnostics, or None before any."""
         return int(self.diagnostics[-1][2]["loop_overruns"]) if self.diagnostics else None
 
+    def overruns_without_stall(self, first):
+        """The shadow's overruns, from its report number ``first`` on, in report intervals
+        whose worst wake-up was under a period (1 ms): overruns the machine did not cause by
+        waking the loop late, so the loop's own work did."""
+        count = 0
+        for (_, _, a, _), (_, _, b, _) in zip(self.diagnostics[first:], self.diagnostics[first + 1:]):
+            more = int(b["loop_overruns"]) - int(a["loop_overruns"])
+            if more > 0 and float(b["max_wake_latency_us"]) < 1000.0:
+                count += more
+        return count
+
 
 def accuracy(sh, t_from, t_to):
     """Over the shadow's samples stamped in [t_from, t_to): the RMS error of its published
@@ -204,6 +215,7 @@ def main(node, args):
                   args.timeout)
     start = sh.estimates[-1][1]
     overruns_before = sh.overruns()
+    first_report = len(sh.diagnostics) - 1
     arm_overruns_before = sh.arm_overruns or 0
     sh.spin_for(args.follow)
     follow_end = sh.estimates[-1][1]
@@ -212,6 +224,7 @@ def main(node, args):
                          if s >= start + args.settle and m.agreement == MISMATCH)
     false_diag = sum(1 for _, level, _, _ in sh.diagnostics if level >= 2)
     overruns_follow = sh.overruns() - overruns_before
+    unexplained = sh.overruns_without_stall(first_report)
     arm_overruns_follow = (sh.arm_overruns or 0) - arm_overruns_before
 
     n_diag = len(sh.diagnostics)
@@ -231,7 +244,8 @@ def main(node, args):
         follow_s=args.follow, settle_s=args.settle, **followed,
         rms_error_share=followed["rms_error_m"] / followed["true_rms_m"],
         false_mismatch_estimates=false_estimate, false_mismatch_diagnostics=false_diag,
-        shadow_overruns=overruns_follow, arm_overruns=arm_overruns_follow, relayed=sh.relayed,
+        shadow_overruns=overruns_follow, shadow_overruns_without_stall=unexplained,
+        arm_overruns=arm_overruns_follow, relayed=sh.relayed,
         mismatch_after_s_estimate=by_estimate - wall_change,
         mismatch_after_s_diagnostics=by_diag[0] - wall_change,
         mismatch_message=by_diag[3], png=args.out)
@@ -241,7 +255,8 @@ def main(node, args):
         f" ({100 * values['rms_error_share']:.1f} %), truth within 3 sigma in"
         f" {100 * followed['within_3_std_share']:.1f} % of {followed['samples']} samples",
         f"false mismatches: {false_estimate} estimates, {false_diag} diagnostics;"
-        f" loop overruns: shadow {overruns_follow}, arm {arm_overruns_follow}",
+        f" loop overruns: shadow {overruns_follow} ({unexplained} without a late wake-up),"
+        f" arm {arm_overruns_follow}",
         f"payload changed to {args.new_payload} kg: mismatch on estimate after"
         f" {values['mismatch_after_s_estimate']:.3f} s, on /diagnostics after"
         f" {values['mismatch_after_s_diagnostics']:.3f} s",

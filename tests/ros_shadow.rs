@@ -6,8 +6,9 @@
 //!   relay of the arm's encoder readings. Over 60 s the shadow's published tip deflection has
 //!   an RMS error under 10 % of the true RMS after the first second, the truth lies within
 //!   3 standard deviations in at least 95 % of the samples, no mismatch is reported and the
-//!   1 kHz loop does not overrun with the filter in it (no more often than the arm's plain
-//!   loop on the same machine, which only a stall of the machine makes overrun); then the
+//!   1 kHz loop does not overrun with the filter in it (an overrun counts against the filter
+//!   unless the loop was woken a period late in that report's interval, a stall of the
+//!   machine, which makes the arm's plain loop beside it overrun too); then the
 //!   arm's payload is set to 1.0 kg live and the shadow reports the mismatch, on `estimate`
 //!   and on `/diagnostics`, within 1 s.
 //! - Bad measurements from a scripted peer: a NaN reading, a repeated stamp, a stamp far in
@@ -62,10 +63,11 @@ fn the_shadow_follows_the_arm_and_reports_a_payload_change_within_a_second() {
     );
     assert_eq!(v["false_mismatch_estimates"], 0, "{v}");
     assert_eq!(v["false_mismatch_diagnostics"], 0, "{v}");
-    // The arm's plain loop on the same machine is the reference: a stall of the machine
-    // makes both overrun; the filter must add none of its own.
-    assert!(
-        num(&v["shadow_overruns"]) <= num(&v["arm_overruns"]),
+    // A stall of the machine wakes the loop late and makes it overrun, the arm's plain loop
+    // beside it too (the two counts are printed); the filter's own work must make it overrun
+    // never: no overrun in a report interval whose worst wake-up was under a period.
+    assert_eq!(
+        v["shadow_overruns_without_stall"], 0,
         "physics overruns with the filter: {v}"
     );
     let by_estimate = num(&v["mismatch_after_s_estimate"]);

@@ -5,10 +5,10 @@
 //! The estimate lives in the measurements' time base: the filter starts, at rest with its
 //! initial uncertainty, at the stamp of the first measurement, and steps on the physics grid
 //! from there, to each measurement's stamp as it comes: the estimate is published as soon
-//! as the measurement it rests on has arrived. Only when none has come for
+//! as the measurement it rests on has arrived (it never predicts past a stamp it has not
+//! seen, so no reading has to re-run the history for being a little late). Only when none has come for
 //! `shadow.measurement_timeout_s` does the filter predict on by itself, to where the arm's
-//! clock is now (the newest stamp plus the wall time since it arrived), so the estimate goes
-//! on through a gap. Each tick takes at most [`STEP_BUDGET`] prediction steps: a burst of
+//! clock is now (below), so the estimate goes on through a gap. Each tick takes at most [`STEP_BUDGET`] prediction steps: a burst of
 //! measurements after a stall is worked off over the next ticks, and the loop does not
 //! overrun. A measurement is used at its stamp taken to the nearest physics step (±h/2:
 //! ±0.5 ms at 1 kHz), so every prediction is a whole step and nothing allocates; one that
@@ -20,10 +20,11 @@
 //! base.
 //!
 //! # Torque
-//! A command takes effect at the arm's clock's present time (the newest stamp plus the wall
-//! time since it arrived, on the grid): the controller sends the same torque to the arm, which
-//! applies it on arrival. A speed set-point runs the twin's speed servo on the estimated motor
-//! speed.
+//! A command takes effect at the arm's clock's present time, on the grid: the controller
+//! sends the same torque to the arm, which applies it on arrival. The arm's clock is the
+//! stamp of the least-delayed reading plus the wall time since it arrived
+//! (`Shadow::arm_time_now`): a relay that stalls delays the readings, not the clock. A
+//! speed set-point runs the twin's speed servo on the estimated motor speed.
 //!
 //! # What the node does with it
 //! The outputs of the estimate (with their standard deviations, [`Estimate`]) are published
@@ -51,12 +52,17 @@ use crate::model::{Command, Damping, ModelError, Outputs, Readings, ServoGains, 
 /// delay but a new time base).
 pub const MAX_LEAD_S: f64 = 1.0;
 
+/// How fast the wall-to-arm clock mapping ages, s per s: the least-delayed reading keeps the
+/// mapping for as long as no later reading gives a later arm time, less 1 ms a second (see
+/// the module docs, "Torque").
+pub const CLOCK_DRIFT: f64 = 1e-3;
+
 /// Jumped stamps on end after which the filter restarts at the new time base.
 pub const JUMP_RESTART: u32 = 20;
 
-/// Prediction steps the filter may take per tick of the loop (≈ 0.3 ms at 4 modes): six
-/// times real time to catch up after a stall, never a tick long.
-pub const STEP_BUDGET: f64 = 6.0;
+/// Prediction steps the filter may take per tick of the loop (≈ 0.2 ms at 4 modes): three
+/// times real time to catch up after a stall, never near a tick long.
+pub const STEP_BUDGET: f64 = 3.0;
 
 /// Most measurements waiting for the loop (a second of three 1 kHz streams); a full inbox
 /// drops the newest, counted.
@@ -225,6 +231,9 @@ pub struct Shadow {
     started: bool,
     /// The newest stamp used and the wall time it arrived \[s, ns\].
     newest: Option<(f64, i64)>,
+    /// The stamp and arrival \[s, ns\] that map the wall clock on the arm's: the reading
+    /// with the least transport delay seen, aged by [`CLOCK_DRIFT`] (see `arm_time_now`).
+    anchor: Option<(f64, i64)>,
     /// Jumped stamps on end.
     jumps: u32,
     /// Measurements taken from the inbox, waiting for the step budget, with the wall time
@@ -266,6 +275,7 @@ impl Shadow {
             stats,
             started: false,
             newest: None,
+            anchor: None,
             jumps: 0,
             pending: VecDeque::with_capacity(INBOX_CAPACITY),
             timeout_ns: (cfg.shadow.measurement_timeout_s * 1e9) as i64,
@@ -313,6 +323,7 @@ impl Shadow {
             self.started = true;
             self.stats.started.store(true, Ordering::Relaxed);
             self.newest = None;
+            self.anchor = None;
             self.jumps = 0;
             self.observed = f64::NEG_INFINITY;
             self.monitor.clear();
@@ -364,6 +375,9 @@ impl Shadow {
             if self.newest.is_none_or(|(s, _)| m.stamp > s) {
                 self.newest = Some((m.stamp, now_ns));
             }
+            if self.anchor_time(now_ns).is_none_or(|t| m.stamp > t) {
+                self.anchor = Some((m.stamp, now_ns));
+            }
             self.stats
                 .last_measurement_ns
                 .store(now_ns, Ordering::Relaxed);
@@ -389,14 +403,24 @@ impl Shadow {
         self.stats.changed.notify_one();
     }
 
-    /// Where the arm's clock is now: the newest stamp plus the wall time since it arrived,
-    /// on the grid (rounded down: never a prediction past a stamp not yet seen by more than
-    /// a step).
+    /// The arm's clock at wall time `now_ns` by the anchor: its stamp plus the wall time
+    /// since it arrived, less [`CLOCK_DRIFT`] of that.
+    fn anchor_time(&self, now_ns: i64) -> Option<f64> {
+        let (stamp, at) = self.anchor?;
+        Some(stamp + (1.0 - CLOCK_DRIFT) * (now_ns - at) as f64 * 1e-9)
+    }
+
+    /// Where the arm's clock is now, on the grid (rounded down). A reading's stamp plus the
+    /// wall time since it arrived is the arm's clock less that reading's transport delay;
+    /// the anchor is the reading that gives the latest such time, the least delayed, so a
+    /// relay's stall or jitter does not hold the clock back (which would apply commands
+    /// early by the delay). Aged by [`CLOCK_DRIFT`], the anchor gives way to a newer
+    /// reading within seconds when the delay grows for good or the clocks drift apart.
     fn arm_time_now(&self, now_ns: i64) -> Option<f64> {
-        let (stamp, at) = self.newest?;
+        let t = self.anchor_time(now_ns)?;
         let h = self.ekf.step_size();
-        let ahead = ((now_ns - at) as f64 * 1e-9 / h).floor().max(0.0);
-        Some(stamp + ahead * h)
+        let base = self.ekf.time();
+        Some(base + ((t - base) / h + 1e-6).floor() * h)
     }
 }
 
@@ -526,7 +550,9 @@ impl Plant for Shadow {
         if self.started {
             let t = self.ekf.time();
             self.start_at(t);
-            self.newest = Some((t, self.clock.now_ns()));
+            let now = self.clock.now_ns();
+            self.newest = Some((t, now));
+            self.anchor = Some((t, now));
         }
     }
 
@@ -565,6 +591,11 @@ mod tests {
     /// deviation and the agreement.
     type Row = (f64, f64, f64, f64, u8);
 
+    thread_local! {
+        /// The most prediction steps one tick of [`follow`] took, after its first 0.1 s.
+        static MOST_STEPS: std::cell::Cell<f64> = const { std::cell::Cell::new(0.0) };
+    }
+
     /// A twin with payload `mass` played as the real arm, its payload changed to `then.1` at
     /// `then.0` s, sampled at 200 Hz by its default (noisy, quantized) encoders under a
     /// 1 N·m, 1 Hz sine; each sample handed to a shadow of `cfg`, stepped in lock-step.
@@ -578,6 +609,8 @@ mod tests {
         let wall = Arc::new(AtomicI64::new(0));
         shadow.clock = WallClock::Manual(wall.clone());
         let mut rows = Vec::new();
+        // The arm's true tip deflection at each step.
+        let mut truth = Vec::new();
         let steps = (seconds * 1000.0) as usize;
         for k in 0..steps {
             let t = k as f64 * 1e-3;
@@ -599,20 +632,21 @@ mod tests {
                 )
                 .unwrap();
             }
+            let before = shadow.time();
             shadow.step(Command::Torque(tau)).unwrap();
+            if t >= 0.1 {
+                MOST_STEPS.with(|m| m.set(m.get().max((shadow.time() - before) / 1e-3)));
+            }
+            truth.push(arm.outputs().tip_deflection);
             if shadow.observe() {
                 let o = shadow.outputs();
-                let truth = arm.outputs();
-                assert!(
-                    (o.time - truth.time).abs() < 1e-9,
-                    "{} {}",
-                    o.time,
-                    truth.time
-                );
+                // The estimate of an instant the arm has passed, at most a few steps ago.
+                let k = (o.time * 1000.0).round() as usize;
+                assert!((o.time - k as f64 * 1e-3).abs() < 1e-9, "{}", o.time);
                 let e = shadow.estimate().unwrap();
                 rows.push((
                     o.time,
-                    truth.tip_deflection,
+                    truth[k],
                     o.tip_deflection,
                     e.std.tip_deflection,
                     e.agreement,
@@ -644,6 +678,9 @@ mod tests {
         assert!(inside >= 0.95, "{inside}");
         assert_eq!(shadow.monitor.mismatches(), 0);
         assert_eq!(shadow.ekf.counts().refused(), 0);
+        // Never more than the budget in a tick (a reading 5 steps on is reached in two).
+        let most = MOST_STEPS.with(std::cell::Cell::get);
+        assert!(most <= STEP_BUDGET + 1e-6, "{most} steps in one tick");
     }
 
     #[test]
@@ -703,9 +740,9 @@ mod tests {
             arm.step(Command::Torque(tau)).unwrap();
         }
         assert!(worst <= STEP_BUDGET + 1e-6, "{worst} steps in one tick");
-        // 50 ms behind, catching up 5 ms of the arm's clock a tick: 10 ticks.
+        // 50 ms behind, gaining 2 ms on the arm's clock a tick: 25 ticks.
         let ticks = caught_up_after.expect("caught up");
-        assert!((9..=12).contains(&ticks), "caught up after {ticks} ticks");
+        assert!((22..=28).contains(&ticks), "caught up after {ticks} ticks");
         assert_eq!(shadow.ekf.counts().used, sent, "every measurement used");
         assert_eq!(shadow.monitor.mismatches(), 0);
     }
@@ -747,5 +784,42 @@ mod tests {
         assert_eq!(load(&stats.restarts), 0);
         assert_eq!(load(&stats.used), 200);
         assert!((shadow.time() - 0.995).abs() < 1e-9, "{}", shadow.time());
+    }
+
+    #[test]
+    fn a_command_lands_on_the_arm_s_clock_when_the_readings_come_late() {
+        // Readings arrive 0.3 ms after their stamps for 1 s, then 20 ms late (a relay fallen
+        // behind). A torque commanded at 1.3 s of wall time is applied at the arm's 1.3 s
+        // (within the aging of the least-delayed reading, 0.3 ms, and a step), not 20 ms
+        // early as the newest reading's stamp plus its age would put it.
+        let cfg = Config::default();
+        let (tx, rx) = sync_channel(INBOX_CAPACITY);
+        let mut shadow = Shadow::new(&cfg, rx, Arc::new(ShadowStats::default())).unwrap();
+        let wall = Arc::new(AtomicI64::new(0));
+        shadow.clock = WallClock::Manual(wall.clone());
+        let mut queue = std::collections::VecDeque::new();
+        for k in 0..1300_i64 {
+            let stamp = k as f64 * 1e-3;
+            if k % 5 == 0 {
+                let delay_us = if k < 1000 { 300 } else { 20_000 };
+                let reading = Measurement::new(stamp)
+                    .with(Channel::MotorAngle, 0.0)
+                    .with(Channel::HubAngle, 0.0);
+                queue.push_back((k * 1000 + delay_us, reading));
+            }
+            let now_us = k * 1000 + 500;
+            while queue.front().is_some_and(|(due, _)| *due <= now_us) {
+                tx.send(queue.pop_front().unwrap().1).unwrap();
+            }
+            wall.store(now_us * 1000, Ordering::Relaxed);
+            shadow.step(Command::Torque(0.0)).unwrap();
+        }
+        wall.store(1_300_500_000, Ordering::Relaxed);
+        shadow.step(Command::Torque(0.3)).unwrap();
+        assert!(
+            (shadow.last_input - 1.3).abs() <= 1.5e-3,
+            "applied at {}",
+            shadow.last_input
+        );
     }
 }
