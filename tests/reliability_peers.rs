@@ -361,11 +361,19 @@ fn a_torque_flood_holds_rates_and_memory_and_the_last_command_wins() {
         later.is_empty(),
         "a command overtook the last one: {later:?}"
     );
-    // The publisher holds the set rate on average (it catches up after a stall of the
-    // machine), and its writer never refused a command: the twin took them as fast.
+    // The publisher holds the set rate on average (it catches up after a short stall of the
+    // machine), and its writer never refused a command: the twin took them as fast. After a
+    // stall of more than `drive`'s 0.1 s it skips ahead instead of bursting the backlog (a
+    // resync): the time skipped, at most the worst lag per resync, sent nothing.
+    let seconds = done["seconds"].as_f64().expect("seconds");
+    let resyncs = done["resyncs"].as_f64().expect("resyncs");
+    let skipped = (resyncs * done["max_lag_s"].as_f64().expect("max_lag_s")).min(seconds);
+    let sending = achieved * seconds / (seconds - skipped);
     assert!(
-        (achieved - FLOOD_HZ).abs() <= RATE_TOLERANCE * FLOOD_HZ,
-        "the flood reached {achieved:.0} Hz, set {FLOOD_HZ} Hz: {done}"
+        achieved <= (1.0 + RATE_TOLERANCE) * FLOOD_HZ
+            && sending >= (1.0 - RATE_TOLERANCE) * FLOOD_HZ,
+        "the flood reached {achieved:.0} Hz ({sending:.0} Hz outside {skipped:.3} s skipped \
+         after stalls), set {FLOOD_HZ} Hz: {done}"
     );
     assert_eq!(done["refused"], 0, "commands refused by the writer: {done}");
     assert_rate_held(&stats, "under the torque flood");
