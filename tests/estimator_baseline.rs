@@ -5,9 +5,9 @@
 //! state estimates and standard deviations must land on ours after every step (its
 //! `STATE_TOL`, 2e-5 of each coordinate's standard deviation; the file says why not tighter).
 //!
-//! It runs with the Python of the provisioned venv (`<target>/rclpy/venv`, which has numpy:
-//! `scripts/provision_rclpy.sh`) and takes about 15 s; with no such venv it is skipped loudly,
-//! and fails under `CI=true`, where the venv always exists.
+//! It runs with the Python of the provisioned venv (`<target>/rclpy/venv`, which has numpy),
+//! provisioned on first use as for the ROS tests ([`common::ensure_rclpy`]), and takes about
+//! 15 s. No DDS process is started, so it needs no network namespace.
 
 #[path = "../examples/export_estimate.rs"]
 #[allow(
@@ -16,51 +16,19 @@
 )]
 mod export_estimate;
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use std::path::Path;
 use std::process::{Command, Stdio};
 
 use serde_json::Value;
 
-fn venv_python() -> PathBuf {
-    let tmp = Path::new(env!("CARGO_TARGET_TMPDIR"));
-    tmp.parent()
-        .unwrap_or(tmp)
-        .join("rclpy")
-        .join("venv")
-        .join("bin")
-        .join("python")
-}
-
-fn under_ci() -> bool {
-    std::env::var("CI").is_ok_and(|v| v == "true" || v == "1")
-}
-
-/// Whether `python` runs and imports numpy.
-fn has_numpy(python: &Path) -> bool {
-    Command::new(python)
-        .args(["-c", "import numpy"])
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .is_ok_and(|s| s.success())
-}
-
 #[test]
 fn the_python_ekf_lands_on_our_estimates() {
-    let python = venv_python();
-    if !has_numpy(&python) {
-        let why = format!(
-            "no Python with numpy at {} (scripts/provision_rclpy.sh makes it)",
-            python.display()
-        );
-        assert!(!under_ci(), "{why} (CI=true)");
-        eprintln!(
-            "\n########## SKIPPED: estimator baseline ##########\n{why}\n\
-             (set CI=true to make this a failure)\n#################################################\n"
-        );
+    let Some(rclpy) = common::ensure_rclpy() else {
         return;
-    }
+    };
+    let python = rclpy.python;
     let doc = export_estimate::document().expect("the export");
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("estimator_baseline");
     std::fs::create_dir_all(&dir).expect("scratch dir");

@@ -3,7 +3,8 @@
 //!
 //! - [`ensure_rclpy`] provisions the Python side with `scripts/provision_rclpy.sh` (once per
 //!   test binary; the script itself is locked and a cheap no-op when ready). When that fails
-//!   the test panics under `CI=true` and is skipped, loudly, otherwise.
+//!   the test fails with the script's reason: `cargo test` is the whole suite, with `CI=true`
+//!   or without. Only `SFF_TWIN_SKIP_PEERS=1`, set on purpose, skips such tests (loudly).
 //! - [`Bench::new`] starts a holder process in a fresh network namespace whose only interface
 //!   is `lo` (`unshare -n`, else `unshare -rn` in a user namespace), picks a ROS domain id
 //!   unique to this process and test, and starts every process of the test in that namespace
@@ -107,22 +108,35 @@ fn provision() -> Result<Rclpy, String> {
     Ok(Rclpy { python, env })
 }
 
+/// Whether the tests that need the provisioned Python were asked to skip themselves
+/// (`SFF_TWIN_SKIP_PEERS=1`; never under `CI=true`).
+fn peers_skipped_on_purpose() -> bool {
+    std::env::var("SFF_TWIN_SKIP_PEERS").is_ok_and(|v| v == "1") && !under_ci()
+}
+
 /// Provisions rclpy if needed and returns it.
 ///
-/// On failure: panics under `CI=true` (a CI run must not pass by skipping), otherwise prints
-/// a loud message and returns `None`, and the caller returns early (the test is skipped).
+/// With `SFF_TWIN_SKIP_PEERS=1` (and not under `CI=true`) it provisions nothing, prints a
+/// loud message and returns `None`, and the caller returns early (the test is skipped).
+/// Otherwise a failure to provision panics with the script's reason: a suite that could not
+/// bring up its peer has not passed.
 pub(crate) fn ensure_rclpy() -> Option<Rclpy> {
     static RCLPY: OnceLock<Result<Rclpy, String>> = OnceLock::new();
+    if peers_skipped_on_purpose() {
+        eprintln!(
+            "\n########## SKIPPED: SFF_TWIN_SKIP_PEERS=1 ##########\n\
+             this test needs the provisioned Python peer (scripts/provision_rclpy.sh)\n\
+             ###################################################\n"
+        );
+        return None;
+    }
     match RCLPY.get_or_init(provision) {
         Ok(r) => Some(r.clone()),
-        Err(e) if under_ci() => panic!("rclpy could not be provisioned (CI=true):\n{e}"),
-        Err(e) => {
-            eprintln!(
-                "\n########## SKIPPED: rclpy peer unavailable ##########\n{e}\n\
-                 (set CI=true to make this a failure)\n#####################################################\n"
-            );
-            None
-        }
+        Err(e) => panic!(
+            "the Python peer could not be provisioned:\n{e}\n\
+             (fix the cause above, or set SFF_TWIN_SKIP_PEERS=1 to run the suite without the \
+             tests that need it)"
+        ),
     }
 }
 
