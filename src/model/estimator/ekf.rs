@@ -4,7 +4,15 @@
 //! The filter steps on the twin's grid `t₀ + k h`, and also stops at every torque change and
 //! measurement stamp between grid points (with a partial step to it; the next step completes
 //! the interval to the grid point). The torque of a step is the last one given at or before
-//! its start (zero-order hold).
+//! its start (zero-order hold). A step from one grid point to the next is a whole physics
+//! step whatever the round-off of `t₀ + k h`, so a run of hours never takes it for a partial
+//! one.
+//!
+//! Its times are `f64` seconds of the caller's time base, which must keep them small: a
+//! driver's stamps (the ROS clock, ≈ 1.8e9 s, where an `f64` resolves only 0.24 µs) are given
+//! as seconds since an origin of their own, the integer difference of the stamps
+//! ([`TimeBase`](super::TimeBase)); the same readings then give the same estimates at any
+//! epoch.
 //!
 //! # Late measurements
 //! After each prediction step and each update the filter keeps a checkpoint (time, state,
@@ -121,6 +129,8 @@ impl Counts {
 #[derive(Debug, Clone)]
 struct Checkpoint {
     time: f64,
+    /// Whether `time` is a grid point.
+    on_grid: bool,
     /// Measurements of the log applied (a global index: the next to apply).
     applied: u64,
     x: Vec<f64>,
@@ -169,6 +179,8 @@ pub struct Estimator {
     /// Origin of the step grid, s.
     start: f64,
     time: f64,
+    /// Whether `time` is a grid point (to the time tolerance).
+    on_grid: bool,
     x: Vec<f64>,
     p: DMatrix<f64>,
     /// The initial covariance (the arm at rest, the settings' uncertainty).
@@ -251,6 +263,7 @@ impl Estimator {
         let kept = 2 * (settings.history_s / step).ceil() as usize + 8;
         let blank = Checkpoint {
             time: start,
+            on_grid: true,
             applied: 0,
             x: vec![0.0; s],
             p: DMatrix::zeros(s, s),
@@ -261,6 +274,7 @@ impl Estimator {
             settings: settings.clone(),
             start,
             time: start,
+            on_grid: true,
             x: vec![0.0; s],
             p0: p.clone(),
             p,
@@ -346,6 +360,7 @@ impl Estimator {
         }
         self.start = t;
         self.time = t;
+        self.on_grid = true;
         self.x.fill(0.0);
         self.p.copy_from(&self.p0);
         self.inputs.clear();
@@ -371,6 +386,7 @@ impl Estimator {
         }
         self.start = old.start;
         self.time = old.time;
+        self.on_grid = old.on_grid;
         self.x.copy_from_slice(&old.x);
         self.p.copy_from(&old.p);
         self.inputs.clear();
@@ -400,6 +416,16 @@ impl Estimator {
     /// The physics step the filter predicts by, s.
     pub fn step_size(&self) -> f64 {
         self.transition.step()
+    }
+
+    /// Where `t` (s) is on the step grid: `(t − t₀)/h`, in steps from its origin.
+    pub fn grid_index(&self, t: f64) -> f64 {
+        (t - self.start) / self.transition.step()
+    }
+
+    /// The time of step `k` of the grid, `t₀ + k h` (s): the grid points the filter steps to.
+    pub fn grid_time(&self, k: f64) -> f64 {
+        self.start + k * self.transition.step()
     }
 
     /// The state estimate `x = [q, q̇]`.
@@ -440,9 +466,10 @@ impl Estimator {
         self.last.as_ref()
     }
 
-    /// Tolerance on times, s.
+    /// Tolerance on times, s: a part in 1e9 of the step, or where the filter's time is so
+    /// large (days into its time base) that a few of its `f64` units are more, those.
     fn time_tolerance(&self) -> f64 {
-        STEP_TOLERANCE * self.transition.step()
+        (STEP_TOLERANCE * self.transition.step()).max(8.0 * f64::EPSILON * self.time.abs())
     }
 
     /// The torque given for time `t` (the last at or before it; 0 before the first).
@@ -504,27 +531,39 @@ impl Estimator {
     /// last finite step.
     pub fn advance_to(&mut self, t: f64) -> Result<(), ModelError> {
         let eps = self.time_tolerance();
-        let h = self.transition.step();
         while self.time < t - eps {
-            let k = ((self.time - self.start) / h + 1e-6).floor() + 1.0;
-            let mut next = (self.start + k * h).min(t);
+            let grid = self.grid_time((self.grid_index(self.time) + 1e-6).floor() + 1.0);
+            let mut next = grid.min(t);
             if let Some((ti, _)) = self.inputs.iter().find(|(ti, _)| *ti > self.time + eps) {
                 next = next.min(*ti);
             }
             let torque = self.torque_at(self.time);
-            self.predict(torque, next)?;
+            self.predict(torque, next, (next - grid).abs() <= eps)?;
             self.checkpoint();
         }
         Ok(())
     }
 
-    /// One prediction step from the filter's time to `next`.
-    fn predict(&mut self, torque: f64, next: f64) -> Result<(), ModelError> {
+    /// One prediction step from the filter's time to `next`, a grid point when `to_grid`.
+    fn predict(&mut self, torque: f64, next: f64, to_grid: bool) -> Result<(), ModelError> {
         let dt = next - self.time;
+        // Grid point to grid point is the whole physics step (the integrator built for it),
+        // even where the round-off of the times exceeds the time tolerance.
+        let length = if self.on_grid && to_grid {
+            self.transition.step()
+        } else {
+            dt
+        };
         self.x_prev.copy_from_slice(&self.x);
         self.p_prev.copy_from(&self.p);
-        self.transition
-            .linearise(&mut self.x, torque, dt, self.time, &mut self.f, &mut self.g)?;
+        self.transition.linearise(
+            &mut self.x,
+            torque,
+            length,
+            self.time,
+            &mut self.f,
+            &mut self.g,
+        )?;
         congruence(&self.f, &mut self.p, &mut self.tmp);
         self.transition.add_process_noise(&mut self.p, &self.g, dt);
         symmetrise(&mut self.p);
@@ -534,6 +573,7 @@ impl Estimator {
             return Err(ModelError::Diverged { t: self.time });
         }
         self.time = next;
+        self.on_grid = to_grid;
         Ok(())
     }
 
@@ -635,6 +675,7 @@ impl Estimator {
         }
         let c = &self.checkpoints[from];
         self.time = c.time;
+        self.on_grid = c.on_grid;
         self.applied = c.applied;
         self.x.copy_from_slice(&c.x);
         self.p.copy_from(&c.p);
@@ -774,11 +815,13 @@ impl Estimator {
         let s = self.x.len();
         let mut c = self.spare.pop().unwrap_or_else(|| Checkpoint {
             time: 0.0,
+            on_grid: true,
             applied: 0,
             x: vec![0.0; s],
             p: DMatrix::zeros(s, s),
         });
         c.time = self.time;
+        c.on_grid = self.on_grid;
         c.applied = self.applied;
         c.x.copy_from_slice(&self.x);
         c.p.copy_from(&self.p);

@@ -38,6 +38,8 @@
 //! - `transition`: `Φ`, `F`, `G` and `Q`;
 //! - `measurement`: [`Measurement`], `h` and `H`;
 //! - `ekf`: the filter ([`Estimator`]): time, update, history, refusals, outputs;
+//! - `time_base`: a driver's stamps (integer nanoseconds since 1970) as the filter's seconds
+//!   since an origin ([`TimeBase`]);
 //! - `consistency`: the NIS statistics and their χ² band ([`NisStats`]);
 //! - `monitor`: the sliding-window NIS test that says when the arm no longer behaves like the
 //!   model ([`NisMonitor`]).
@@ -47,6 +49,7 @@ mod ekf;
 mod measurement;
 mod monitor;
 mod settings;
+mod time_base;
 mod transition;
 
 pub use consistency::{NisStats, chi_square_quantile};
@@ -54,6 +57,7 @@ pub use ekf::{Counts, Estimator, Innovation, Refusal};
 pub use measurement::Measurement;
 pub use monitor::{Agreement, NisMonitor};
 pub use settings::{CHANNELS, Channel, EstimatorSettings};
+pub use time_base::TimeBase;
 
 #[cfg(test)]
 mod tests;

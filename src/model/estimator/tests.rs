@@ -517,3 +517,74 @@ fn the_filter_runs_at_every_mode_count() {
         assert_eq!(ekf.counts().refused(), 0, "{modes} modes");
     }
 }
+
+#[test]
+fn a_driver_s_stamps_give_the_same_estimates_at_any_epoch() {
+    // A driver's readings: angles at 200 Hz with up to ±0.2 ms of jitter (between grid
+    // points: partial steps), the strain gauge's 20 ms late, the torque at the angles' stamps;
+    // stamped in ns from 1970, 1e6 s, the present (2026-12-24) and 2100-01-01, on a time
+    // base at the first stamp.
+    let data = readings_of_a_pulse();
+    let jitter = |k: usize| ((k * 7919) % 400_001) as i64 - 200_000;
+    let run = |epoch_ns: i64| {
+        let stamp = |k: usize, m: &Measurement| {
+            epoch_ns + 123_456_789 + (m.stamp * 1e9).round() as i64 + jitter(k)
+        };
+        let base = TimeBase::at(stamp(0, &data[0].0));
+        let mut ekf = default_filter();
+        let mut out = Vec::new();
+        for (k, (angles, _, tau)) in data.iter().enumerate() {
+            let t = base.seconds(stamp(k, angles));
+            let angles = Measurement {
+                stamp: t,
+                ..*angles
+            };
+            out.push(ekf.measure(&angles).unwrap().values);
+            if k >= 4 {
+                let moment = &data[k - 4].1;
+                let late = Measurement {
+                    stamp: base.seconds(stamp(k - 4, moment)),
+                    ..*moment
+                };
+                let innovation = ekf.measure(&late).unwrap();
+                assert!(innovation.late);
+                out.push(innovation.values);
+            }
+            ekf.input(t, *tau).unwrap();
+        }
+        let (o, sd) = ekf.outputs();
+        (
+            out,
+            o.tip_deflection,
+            sd.tip_deflection,
+            ekf.state().to_vec(),
+        )
+    };
+    let reference = run(0);
+    assert!(
+        reference.1.abs() > 1e-4,
+        "the link is bent: {}",
+        reference.1
+    );
+    let close = |a: f64, b: f64, scale: f64| (a - b).abs() <= 1e-9 * b.abs().max(scale);
+    for epoch_s in [1_000_000_i64, 1_798_070_400, 4_102_444_800] {
+        let r = run(epoch_s * 1_000_000_000);
+        assert_eq!(r.0.len(), reference.0.len());
+        for (a, b) in r.0.iter().zip(&reference.0) {
+            assert!(
+                a.iter().zip(b).all(|(x, y)| close(*x, *y, 1e-6)),
+                "{a:?} {b:?}"
+            );
+        }
+        assert!(close(r.1, reference.1, 1e-9) && close(r.2, reference.2, 1e-12));
+        assert!(
+            r.3.iter()
+                .zip(&reference.3)
+                .all(|(x, y)| close(*x, *y, 1e-9))
+        );
+    }
+    // The same stamps as f64 seconds since 1970, as the filter once took them, are 0.24 µs
+    // apart at the present epoch: every step is one of another length.
+    let t0 = 1_798_070_400.0_f64 + 0.123_456_789;
+    assert_ne!((t0 + 0.005) - t0, 0.005);
+}
