@@ -2,7 +2,8 @@
 //! (`sensor_msgs/JointState`: the encoders, by the joint names `names.motor_joint` and
 //! `names.hub_joint`) and `measured/sensors` (`sff_twin_msgs/Sensors`: the root strain gauge
 //! and the tip accelerometer), turned into [`Measurement`]s of the sensors `shadow.sensors`
-//! names, stamped with their header's stamp, and handed to the loop's inbox without waiting.
+//! names, stamped with their header's stamp (exact, in ns: [`Stamped`]), and handed to the
+//! loop's inbox without waiting.
 //!
 //! Nothing is judged here but whether a message carries any sensor used: a non-finite reading
 //! or stamp, a repeat or a measurement out of order is refused by the filter, which counts it
@@ -19,7 +20,7 @@ use crate::model::Sensor;
 use crate::model::estimator::{Channel, Measurement};
 use crate::ros::commands::each_message;
 use crate::ros::msgs::{JointState, Sensors};
-use crate::ros::rt::shadow::{Inbox, ShadowStats};
+use crate::ros::rt::shadow::{Inbox, ShadowStats, Stamped};
 
 /// What the subscriptions need: where to hand the measurements and which to read.
 #[derive(Debug)]
@@ -48,8 +49,9 @@ impl MeasuredInputs {
     }
 
     /// The encoder readings of a joint state, `None` when it has none of those used.
-    pub(crate) fn read_joint_state(&self, m: &JointState) -> Option<Measurement> {
-        let mut out = Measurement::new(m.header.stamp.as_secs_f64());
+    pub(crate) fn read_joint_state(&self, m: &JointState) -> Option<Stamped> {
+        // The shadow puts the stamp on the filter's time base.
+        let mut out = Measurement::new(0.0);
         for (sensor, channel, name) in [
             (Sensor::MotorAngle, Channel::MotorAngle, &self.motor_joint),
             (Sensor::HubAngle, Channel::HubAngle, &self.hub_joint),
@@ -66,13 +68,16 @@ impl MeasuredInputs {
                 out = out.with(channel, p);
             }
         }
-        (!out.is_empty()).then_some(out)
+        (!out.is_empty()).then_some(Stamped {
+            stamp_ns: m.header.stamp.as_nanos(),
+            readings: out,
+        })
     }
 
     /// The strain gauge's and the accelerometer's readings of a sensors message, `None` when
     /// neither is used.
-    pub(crate) fn read_sensors(&self, m: &Sensors) -> Option<Measurement> {
-        let mut out = Measurement::new(m.header.stamp.as_secs_f64());
+    pub(crate) fn read_sensors(&self, m: &Sensors) -> Option<Stamped> {
+        let mut out = Measurement::new(0.0);
         if self.uses(Sensor::RootMoment) {
             out = out.with(Channel::RootMoment, m.root_moment);
         }
@@ -84,11 +89,14 @@ impl MeasuredInputs {
                 )
                 .with(Channel::TipAccelerationNormal, m.tip_acceleration_normal);
         }
-        (!out.is_empty()).then_some(out)
+        (!out.is_empty()).then_some(Stamped {
+            stamp_ns: m.header.stamp.as_nanos(),
+            readings: out,
+        })
     }
 
     /// Counts a message and hands its measurement, if any, to the loop.
-    fn hand_over(&self, m: Option<Measurement>) {
+    fn hand_over(&self, m: Option<Stamped>) {
         self.stats.received.fetch_add(1, Ordering::Relaxed);
         let Some(m) = m else {
             self.stats.unusable.fetch_add(1, Ordering::Relaxed);
@@ -130,9 +138,10 @@ mod tests {
         let i = MeasuredInputs::new(&cfg, tx, Arc::new(ShadowStats::default()));
         let js = JointState {
             header: Header {
+                // A driver's stamp: 2026-12-24T00:00:03.005000007Z.
                 stamp: Time {
-                    sec: 3,
-                    nanosec: 5_000_000,
+                    sec: 1_798_070_403,
+                    nanosec: 5_000_007,
                 },
                 frame_id: String::new(),
             },
@@ -141,8 +150,9 @@ mod tests {
             velocity: vec![],
             effort: vec![],
         };
-        let m = i.read_joint_state(&js).unwrap();
-        assert_eq!(m.stamp, 3.005);
+        let s = i.read_joint_state(&js).unwrap();
+        assert_eq!(s.stamp_ns, 1_798_070_403_005_000_007);
+        let m = s.readings;
         assert_eq!(m.values[Channel::HubAngle.index()], Some(0.25));
         assert_eq!(m.values[Channel::MotorAngle.index()], None);
         // No hub joint among the names: nothing to use, counted.
@@ -160,7 +170,10 @@ mod tests {
             ..Default::default()
         };
         let m = i.read_sensors(&s).unwrap();
-        assert_eq!(m.channels().collect::<Vec<_>>(), vec![Channel::RootMoment]);
+        assert_eq!(
+            m.readings.channels().collect::<Vec<_>>(),
+            vec![Channel::RootMoment]
+        );
         i.hand_over(Some(m));
         assert_eq!(rx.try_recv().unwrap(), m);
     }

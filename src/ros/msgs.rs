@@ -30,6 +30,12 @@ impl Time {
         }
     }
 
+    /// The time point in ns, exact (an `f64` of seconds resolves only 0.24 µs at the present
+    /// epoch).
+    pub fn as_nanos(&self) -> i64 {
+        i64::from(self.sec) * 1_000_000_000 + i64::from(self.nanosec)
+    }
+
     /// The time point in s.
     pub fn as_secs_f64(&self) -> f64 {
         f64::from(self.sec) + f64::from(self.nanosec) * 1e-9

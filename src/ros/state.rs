@@ -65,9 +65,10 @@ impl StateFrames {
 
     /// The messages the node publishes for `o`, the sensors' readings `sensed` and, in
     /// shadow mode, the estimate's standard deviations and health `e` at the same instant,
-    /// stamped with its simulation time (in shadow mode, the measurements' time base).
+    /// stamped with its simulation time (in shadow mode the estimate's stamp, exact in the
+    /// measurements' time base).
     pub fn messages(&self, o: &Outputs, sensed: &Readings, e: Option<&Estimate>) -> StateMessages {
-        let stamp = stamp_of(o.time);
+        let stamp = e.map_or_else(|| stamp_of(o.time), |e| Time::from_nanos(e.stamp_ns));
         let header = |frame: &str| Header {
             stamp,
             frame_id: frame.to_owned(),

@@ -4,7 +4,11 @@
 //! # Time
 //! The estimate lives in the measurements' time base: the filter starts, at rest with its
 //! initial uncertainty, at the stamp of the first measurement, and steps on the physics grid
-//! from there, to each measurement's stamp as it comes: the estimate is published as soon
+//! from there, to each measurement's stamp as it comes. A stamp is a driver's, integer
+//! nanoseconds of its clock (the ROS clock: ≈ 1.8e9 s since 1970); the filter runs on the
+//! seconds since the first stamp ([`TimeBase`]: the difference taken in integers), so
+//! every comparison of stamps below (late, stale, a clock jump, the arm's present time, the
+//! publish instants) is the same at any epoch. The estimate is published as soon
 //! as the measurement it rests on has arrived (it never predicts past a stamp it has not
 //! seen, so no reading has to re-run the history for being a little late). Only when none has come for
 //! `shadow.measurement_timeout_s` does the filter predict on by itself, to where the arm's
@@ -29,8 +33,9 @@
 //! # What the node does with it
 //! The outputs of the estimate (with their standard deviations, [`Estimate`]) are published
 //! as `joint_states`, `tip_deflection`, `tip_position` and `estimate`, stamped in the
-//! measurements' time base, once the filter has started, at the multiples of the publish
-//! period on the arm's clock (the loop offers every step, [`Plant::observe`] picks); the
+//! measurements' time base to the nanosecond ([`Estimate::stamp_ns`]), once the filter has
+//! started, at the multiples of the publish period from the first stamp (the instants of the
+//! arm's own samples at that rate; the loop offers every step, [`Plant::observe`] picks); the
 //! filter's health ([`ShadowStats`]) goes to `/diagnostics`, which is woken at once when the
 //! arm's agreement with the model changes.
 
@@ -44,7 +49,7 @@ use tokio::sync::Notify;
 use super::os::monotonic_ns;
 use super::protocol::Plant;
 use crate::config::Config;
-use crate::model::estimator::{Agreement, Counts, Estimator, Measurement, NisMonitor};
+use crate::model::estimator::{Agreement, Counts, Estimator, Measurement, NisMonitor, TimeBase};
 use crate::model::{Command, Damping, ModelError, Outputs, Readings, ServoGains, SpeedServo, Twin};
 
 /// How far a stamp may be from the filter's time, behind or ahead, before it counts as a jump
@@ -68,8 +73,18 @@ pub const STEP_BUDGET: f64 = 3.0;
 /// drops the newest, counted.
 pub const INBOX_CAPACITY: usize = 3000;
 
+/// A measurement as the subscriptions hand it to the loop: its stamp exact, and its readings
+/// (whose own `stamp` the shadow sets, on the filter's time base).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stamped {
+    /// The header's stamp, ns of the arm's clock (`sec·10⁹ + nanosec`).
+    pub stamp_ns: i64,
+    /// The readings.
+    pub readings: Measurement,
+}
+
 /// Where the measurement subscriptions hand the arm's readings to the loop.
-pub type Inbox = SyncSender<Measurement>;
+pub type Inbox = SyncSender<Stamped>;
 
 /// The filter's health, shared with `/diagnostics` and the measurement subscriptions.
 #[derive(Debug, Default)]
@@ -110,7 +125,7 @@ pub struct ShadowStats {
     pub window_dof: AtomicU64,
     /// [`Agreement::code`] of the arm with the model.
     pub agreement: AtomicU8,
-    /// Filter time the agreement last left consistent \[s\], as `f64` bits.
+    /// Time on the arm's clock the agreement last left consistent \[s\], as `f64` bits.
     pub agreement_since_bits: AtomicU64,
     /// Times the agreement turned to mismatch.
     pub mismatches: AtomicU64,
@@ -185,6 +200,8 @@ impl ShadowStats {
 /// the filter's health at the same instant.
 #[derive(Debug, Clone)]
 pub struct Estimate {
+    /// The estimate's stamp, ns of the arm's clock (exact: the outputs' `time` is an `f64`).
+    pub stamp_ns: i64,
     /// The standard deviation of each output (`time` and `torque` are the estimate's).
     pub std: Outputs,
     /// The last update's NIS.
@@ -225,10 +242,12 @@ pub struct Shadow {
     clock: WallClock,
     ekf: Estimator,
     servo: SpeedServo,
-    inbox: Receiver<Measurement>,
+    inbox: Receiver<Stamped>,
     monitor: NisMonitor,
     stats: Arc<ShadowStats>,
     started: bool,
+    /// The arm's clock as the filter's seconds: since the stamp it started at.
+    base: TimeBase,
     /// The newest stamp used and the wall time it arrived \[s, ns\].
     newest: Option<(f64, i64)>,
     /// The stamp and arrival \[s, ns\] that map the wall clock on the arm's: the reading
@@ -238,7 +257,7 @@ pub struct Shadow {
     jumps: u32,
     /// Measurements taken from the inbox, waiting for the step budget, with the wall time
     /// \[ns\] they were taken at.
-    pending: VecDeque<(Measurement, i64)>,
+    pending: VecDeque<(Stamped, i64)>,
     /// `shadow.measurement_timeout_s`, in ns.
     timeout_ns: i64,
     /// Time of the last torque given to the filter \[s\].
@@ -261,7 +280,7 @@ impl Shadow {
     /// The model's or the estimator's refusal of the configuration.
     pub fn new(
         cfg: &Config,
-        inbox: Receiver<Measurement>,
+        inbox: Receiver<Stamped>,
         stats: Arc<ShadowStats>,
     ) -> Result<Self, ModelError> {
         let ekf = Self::prepare_filter(cfg)?;
@@ -274,6 +293,7 @@ impl Shadow {
             monitor: NisMonitor::new(cfg.shadow.nis_window_s, cfg.shadow.mismatch_window_s),
             stats,
             started: false,
+            base: TimeBase::default(),
             newest: None,
             anchor: None,
             jumps: 0,
@@ -285,6 +305,7 @@ impl Shadow {
             observed: f64::NEG_INFINITY,
             outputs: Outputs::zeros(modes),
             estimate: Estimate {
+                stamp_ns: 0,
                 std: Outputs::zeros(modes),
                 nis: 0.0,
                 nis_degrees_of_freedom: 0,
@@ -309,12 +330,16 @@ impl Shadow {
 
     /// The stamp taken to the nearest step of the filter's grid.
     fn on_grid(&self, stamp: f64) -> f64 {
-        let h = self.ekf.step_size();
-        let t = self.ekf.time();
-        t + ((stamp - t) / h).round() * h
+        self.ekf.grid_time(self.ekf.grid_index(stamp).round())
     }
 
-    /// Starts (again) at `stamp`.
+    /// Starts (again) with the time base at the stamp `stamp_ns`.
+    fn start_on(&mut self, stamp_ns: i64) {
+        self.base = TimeBase::at(stamp_ns);
+        self.start_at(0.0);
+    }
+
+    /// Starts (again) at `stamp`, s of the time base.
     fn start_at(&mut self, stamp: f64) {
         if self.ekf.restart(stamp).is_ok() {
             if self.started {
@@ -334,18 +359,20 @@ impl Shadow {
         }
     }
 
-    /// The measurement with its stamp on the grid, or `None` for a jump of the arm's clock
-    /// (refused and counted; the filter restarts after [`JUMP_RESTART`] on end). Starts the
-    /// filter on the first finite one.
-    fn admit(&mut self, m: Measurement) -> Option<Measurement> {
+    /// The measurement with its stamp on the time base's grid, or `None` for a jump of the
+    /// arm's clock (refused and counted; the filter restarts after [`JUMP_RESTART`] on end).
+    /// Starts the filter on the first finite one.
+    fn admit(&mut self, s: Stamped) -> Option<Measurement> {
+        let mut m = s.readings;
+        m.stamp = self.base.seconds(s.stamp_ns);
         if !m.is_finite() {
             // The filter refuses it and counts it.
             return Some(m);
         }
         if !self.started {
-            self.start_at(m.stamp);
+            self.start_on(s.stamp_ns);
+            m.stamp = 0.0;
         }
-        let mut m = m;
         m.stamp = self.on_grid(m.stamp);
         let t = self.ekf.time();
         // Older than the history but within a second: a reading held up in transit, which the
@@ -356,7 +383,8 @@ impl Shadow {
                 self.stats.refused_jump.fetch_add(1, Ordering::Relaxed);
                 return None;
             }
-            self.start_at(m.stamp);
+            self.start_on(s.stamp_ns);
+            m.stamp = 0.0;
         } else {
             self.jumps = 0;
         }
@@ -396,7 +424,10 @@ impl Shadow {
             Agreement::Suspect { since } | Agreement::Mismatch { since } => since,
         };
         self.stats.agreement.store(a.code(), Ordering::Relaxed);
-        store_f64(&self.stats.agreement_since_bits, since);
+        store_f64(
+            &self.stats.agreement_since_bits,
+            self.base.clock_seconds(since),
+        );
         self.stats
             .mismatches
             .store(self.monitor.mismatches(), Ordering::Relaxed);
@@ -418,9 +449,7 @@ impl Shadow {
     /// reading within seconds when the delay grows for good or the clocks drift apart.
     fn arm_time_now(&self, now_ns: i64) -> Option<f64> {
         let t = self.anchor_time(now_ns)?;
-        let h = self.ekf.step_size();
-        let base = self.ekf.time();
-        Some(base + ((t - base) / h + 1e-6).floor() * h)
+        Some(self.ekf.grid_time((self.ekf.grid_index(t) + 1e-6).floor()))
     }
 }
 
@@ -503,7 +532,7 @@ impl Plant for Shadow {
     }
 
     fn time(&self) -> f64 {
-        self.ekf.time()
+        self.base.clock_seconds(self.ekf.time())
     }
 
     fn outputs(&self) -> &Outputs {
@@ -511,9 +540,11 @@ impl Plant for Shadow {
     }
 
     fn observe(&mut self) -> bool {
-        // Publish instants on the arm's clock: the multiples of the publish period, so the
-        // estimates carry the stamps the arm's own samples of the same rate carry.
-        let period = (self.ekf.time() * self.publish_rate_hz + 1e-6).floor();
+        // Publish instants on the arm's clock: the multiples of the publish period from the
+        // first stamp, so the estimates carry the stamps the arm's own samples of the same
+        // rate carry.
+        let t = self.ekf.time();
+        let period = (t * self.publish_rate_hz + 1e-6).floor();
         if !self.started || period <= self.observed {
             return false;
         }
@@ -521,6 +552,10 @@ impl Plant for Shadow {
         let (estimate, std) = self.ekf.outputs();
         self.outputs.copy_from(estimate);
         self.estimate.std.copy_from(std);
+        let clock = self.base.clock_seconds(t);
+        self.outputs.time = clock;
+        self.estimate.std.time = clock;
+        self.estimate.stamp_ns = self.base.stamp_ns(t);
         self.estimate.window_nis = self.monitor.window_nis();
         self.estimate.window_nis_bound = self.monitor.bound();
         self.estimate.agreement = self.monitor.agreement().code();
@@ -587,19 +622,53 @@ mod tests {
     use crate::model::{SensorSuite, Twin};
     use std::sync::mpsc::sync_channel;
 
-    /// One publish instant: time, the arm's true tip deflection, the estimate, its standard
-    /// deviation and the agreement.
+    /// One publish instant: time since the first stamp, the arm's true tip deflection, the
+    /// estimate, its standard deviation and the agreement.
     type Row = (f64, f64, f64, f64, u8);
+
+    /// A driver's clock at the present epoch: 2026-12-24T00:00:00Z (`date -u +%s`) and an odd
+    /// fraction of a second, in ns since 1970.
+    const PRESENT_NS: i64 = 1_798_070_400_123_456_789;
+    /// 2100-01-01T00:00:00Z, in ns since 1970.
+    const Y2100_NS: i64 = 4_102_444_800_000_000_000;
+
+    /// `m` stamped `t` s after the driver's clock read `epoch_ns`, to the nanosecond.
+    fn stamped(epoch_ns: i64, t: f64, m: Measurement) -> Stamped {
+        Stamped {
+            stamp_ns: epoch_ns + (t * 1e9).round() as i64,
+            readings: m,
+        }
+    }
+
+    /// Encoder readings of an arm at rest (the readings' own stamp is the shadow's to set).
+    fn at_rest() -> Measurement {
+        Measurement::new(0.0)
+            .with(Channel::MotorAngle, 0.0)
+            .with(Channel::HubAngle, 0.0)
+    }
 
     thread_local! {
         /// The most prediction steps one tick of [`follow`] took, after its first 0.1 s.
         static MOST_STEPS: std::cell::Cell<f64> = const { std::cell::Cell::new(0.0) };
     }
 
+    /// [`follow_from`] a driver's clock at the present epoch.
+    fn follow(cfg: &Config, mass: f64, then: (f64, f64), seconds: f64) -> (Shadow, Vec<Row>) {
+        follow_from(PRESENT_NS, cfg, mass, then, seconds)
+    }
+
     /// A twin with payload `mass` played as the real arm, its payload changed to `then.1` at
     /// `then.0` s, sampled at 200 Hz by its default (noisy, quantized) encoders under a
-    /// 1 N·m, 1 Hz sine; each sample handed to a shadow of `cfg`, stepped in lock-step.
-    fn follow(cfg: &Config, mass: f64, then: (f64, f64), seconds: f64) -> (Shadow, Vec<Row>) {
+    /// 1 N·m, 1 Hz sine, stamped as a driver does from its clock at `epoch_ns`; each sample
+    /// handed to a shadow of `cfg`, stepped in lock-step. Every estimate is checked to be
+    /// stamped, to the nanosecond, at an instant of the arm's samples the arm has passed.
+    fn follow_from(
+        epoch_ns: i64,
+        cfg: &Config,
+        mass: f64,
+        then: (f64, f64),
+        seconds: f64,
+    ) -> (Shadow, Vec<Row>) {
         let mut arm_cfg = Config::default();
         arm_cfg.arm.payload_mass = mass;
         let mut arm = Twin::new(&arm_cfg.twin_settings()).unwrap();
@@ -625,27 +694,33 @@ mod tests {
             if k % 5 == 0 {
                 let exact = arm.readings().unwrap();
                 let r = sensors.observe(arm.time(), &exact);
-                tx.send(
-                    Measurement::new(arm.time())
-                        .with(Channel::MotorAngle, r.motor_angle)
-                        .with(Channel::HubAngle, r.hub_angle),
-                )
-                .unwrap();
+                let m = Measurement::new(0.0)
+                    .with(Channel::MotorAngle, r.motor_angle)
+                    .with(Channel::HubAngle, r.hub_angle);
+                tx.send(stamped(epoch_ns, arm.time(), m)).unwrap();
             }
-            let before = shadow.time();
+            let before = shadow.ekf.time();
             shadow.step(Command::Torque(tau)).unwrap();
             if t >= 0.1 {
-                MOST_STEPS.with(|m| m.set(m.get().max((shadow.time() - before) / 1e-3)));
+                MOST_STEPS.with(|m| m.set(m.get().max((shadow.ekf.time() - before) / 1e-3)));
             }
             truth.push(arm.outputs().tip_deflection);
             if shadow.observe() {
                 let o = shadow.outputs();
-                // The estimate of an instant the arm has passed, at most a few steps ago.
-                let k = (o.time * 1000.0).round() as usize;
-                assert!((o.time - k as f64 * 1e-3).abs() < 1e-9, "{}", o.time);
                 let e = shadow.estimate().unwrap();
+                // The estimate of an instant of the arm's 200 Hz samples it has passed, at
+                // most a few steps ago, stamped to the nanosecond on the driver's clock.
+                let since = e.stamp_ns - epoch_ns;
+                assert_eq!(since % 5_000_000, 0, "stamp {} ns", e.stamp_ns);
+                let k = (since / 1_000_000) as usize;
+                assert!(k < truth.len(), "{since} ns after the first stamp");
+                assert!(
+                    (o.time - (epoch_ns as f64 * 1e-9 + k as f64 * 1e-3)).abs() < 1e-6,
+                    "{}",
+                    o.time
+                );
                 rows.push((
-                    o.time,
+                    k as f64 * 1e-3,
                     truth[k],
                     o.tip_deflection,
                     e.std.tip_deflection,
@@ -681,6 +756,33 @@ mod tests {
         // Never more than the budget in a tick (a reading 5 steps on is reached in two).
         let most = MOST_STEPS.with(std::cell::Cell::get);
         assert!(most <= STEP_BUDGET + 1e-6, "{most} steps in one tick");
+    }
+
+    #[test]
+    fn the_same_readings_stamped_from_any_epoch_give_the_same_estimates() {
+        // 1970, 1e6 s, the present and 2100 (an f64 of seconds since 1970 resolves 0.95 µs
+        // there): the filter's time base is the seconds since the first stamp.
+        let cfg = Config::default();
+        let epochs = [0, 1_000_000_000_000_000, PRESENT_NS, Y2100_NS];
+        let runs: Vec<Vec<Row>> = epochs
+            .iter()
+            .map(|&e| follow_from(e, &cfg, 0.55, (1.0, 0.8), 2.0).1)
+            .collect();
+        let reference = &runs[0];
+        assert!(reference.len() > 350, "{} estimates", reference.len());
+        for (epoch, rows) in epochs.iter().zip(&runs) {
+            assert_eq!(rows.len(), reference.len(), "epoch {epoch} ns");
+            for (a, b) in rows.iter().zip(reference) {
+                assert_eq!((a.0, a.1, a.4), (b.0, b.1, b.4), "epoch {epoch} ns");
+                for (x, y) in [(a.2, b.2), (a.3, b.3)] {
+                    assert!(
+                        (x - y).abs() <= 1e-9 * y.abs().max(1e-6),
+                        "epoch {epoch} ns, at {} s: {x} against {y}",
+                        a.0
+                    );
+                }
+            }
+        }
     }
 
     #[test]
@@ -720,19 +822,17 @@ mod tests {
             let tau = (std::f64::consts::TAU * t).sin();
             if k % 5 == 0 {
                 let o = arm.outputs();
-                tx.send(
-                    Measurement::new(o.time)
-                        .with(Channel::MotorAngle, o.motor_angle)
-                        .with(Channel::HubAngle, o.hub_angle),
-                )
-                .unwrap();
+                let m = Measurement::new(0.0)
+                    .with(Channel::MotorAngle, o.motor_angle)
+                    .with(Channel::HubAngle, o.hub_angle);
+                tx.send(stamped(PRESENT_NS, o.time, m)).unwrap();
                 sent += 1;
             }
             // The loop stalls for 50 ms at 1 s: the measurements wait in the inbox.
             if !(1000..1050).contains(&k) {
-                let before = shadow.time();
+                let before = shadow.ekf.time();
                 shadow.step(Command::Torque(tau)).unwrap();
-                worst = worst.max((shadow.time() - before) / 1e-3);
+                worst = worst.max((shadow.ekf.time() - before) / 1e-3);
                 if k >= 1050 && caught_up_after.is_none() && shadow.pending.is_empty() {
                     caught_up_after = Some(k - 1050);
                 }
@@ -748,18 +848,14 @@ mod tests {
     }
 
     #[test]
-    fn readings_held_up_beyond_the_history_are_refused_and_never_restart_the_filter() {
+    fn readings_held_up_beyond_the_history_are_refused_and_only_a_lasting_jump_restarts() {
         let cfg = Config::default();
         let (tx, rx) = sync_channel(INBOX_CAPACITY);
         let stats = Arc::new(ShadowStats::default());
         let mut shadow = Shadow::new(&cfg, rx, stats.clone()).unwrap();
         let wall = Arc::new(AtomicI64::new(0));
         shadow.clock = WallClock::Manual(wall.clone());
-        let at_rest = |t: f64| {
-            Measurement::new(t)
-                .with(Channel::MotorAngle, 0.0)
-                .with(Channel::HubAngle, 0.0)
-        };
+        let at_rest = |t: f64| stamped(PRESENT_NS, t, at_rest());
         // 1 s at 200 Hz, then 50 readings from 0.3 s before (held up in transit), then 5 s
         // before (another time base, 19 of them: not yet a restart).
         for k in 0..200 {
@@ -783,7 +879,25 @@ mod tests {
         assert_eq!(load(&stats.refused_jump), 19);
         assert_eq!(load(&stats.restarts), 0);
         assert_eq!(load(&stats.used), 200);
-        assert!((shadow.time() - 0.995).abs() < 1e-9, "{}", shadow.time());
+        assert!(
+            (shadow.ekf.time() - 0.995).abs() < 1e-9,
+            "{}",
+            shadow.ekf.time()
+        );
+        // Twenty on end are a new time base: the filter starts again at it.
+        for _ in 0..20 {
+            tx.send(at_rest(-4.0)).unwrap();
+        }
+        for _ in 0..20 {
+            shadow.step(Command::Torque(0.0)).unwrap();
+        }
+        // The twentieth restarts the filter and is used there; the rest repeat its stamp.
+        assert_eq!(load(&stats.restarts), 1);
+        assert_eq!(load(&stats.refused_jump), 19);
+        assert_eq!(load(&stats.refused_stale), 50 + 19);
+        assert_eq!(load(&stats.used), 201);
+        assert_eq!(shadow.base.origin_ns(), PRESENT_NS - 4_000_000_000);
+        assert_eq!(shadow.ekf.time(), 0.0);
     }
 
     #[test]
@@ -802,10 +916,7 @@ mod tests {
             let stamp = k as f64 * 1e-3;
             if k % 5 == 0 {
                 let delay_us = if k < 1000 { 300 } else { 20_000 };
-                let reading = Measurement::new(stamp)
-                    .with(Channel::MotorAngle, 0.0)
-                    .with(Channel::HubAngle, 0.0);
-                queue.push_back((k * 1000 + delay_us, reading));
+                queue.push_back((k * 1000 + delay_us, stamped(PRESENT_NS, stamp, at_rest())));
             }
             let now_us = k * 1000 + 500;
             while queue.front().is_some_and(|(due, _)| *due <= now_us) {
