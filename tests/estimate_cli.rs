@@ -476,3 +476,107 @@ fn an_mcap_recording_gives_the_estimate_of_the_same_csv() {
     assert_eq!(from_mcap["nis_mean"], from_csv["nis_mean"]);
     assert_eq!(mcap_rows, csv_rows);
 }
+
+/// `text` with each `t_s` cell (the first column) rewritten by `f` from its row's index and
+/// text.
+fn restamped(text: &str, f: impl Fn(usize, &str) -> String) -> String {
+    let mut lines = text.lines();
+    let mut out = format!("{}\n", lines.next().unwrap());
+    for (k, line) in lines.enumerate() {
+        let (t, rest) = line.split_once(',').unwrap();
+        out.push_str(&format!("{},{rest}\n", f(k, t)));
+    }
+    out
+}
+
+#[test]
+fn the_same_readings_stamped_from_any_epoch_give_the_same_estimates() {
+    // A driver stamps with the ROS clock, seconds since 1970: the record's times from 0, 1e6 s,
+    // the present (2026-12-24) and 2100-01-01 (where an f64 of seconds resolves 0.95 µs), and
+    // from the present and an odd fraction of a second, written to the nanosecond as a bag
+    // exported with its stamps has them.
+    let (text, _) = record();
+    let from = |epoch_s: i64| {
+        restamped(&text, move |_, t| {
+            let (whole, fraction) = t.split_once('.').unwrap_or((t, "0"));
+            format!("{}.{fraction}", whole.parse::<i64>().unwrap() + epoch_s)
+        })
+    };
+    let present = 1_798_070_400_i64;
+    let odd = restamped(&text, |k, _| {
+        let ns = present * 1_000_000_000 + 123_456_789 + k as i64 * 5_000_000;
+        format!("{}.{:09}", ns / 1_000_000_000, ns % 1_000_000_000)
+    });
+    let records = [
+        ("0", text.clone()),
+        ("1e6", from(1_000_000)),
+        ("present", from(present)),
+        ("2100", from(4_102_444_800)),
+        ("present+0.123456789", odd),
+    ];
+    let mut outputs = Vec::new();
+    for (name, data) in &records {
+        let csv = scratch(&format!("epoch_{name}.csv"));
+        std::fs::write(&csv, data).unwrap();
+        let est = scratch(&format!("epoch_{name}_est.csv"));
+        let out = estimate(&[
+            "--data",
+            csv.to_str().unwrap(),
+            "--out",
+            est.to_str().unwrap(),
+            "--json",
+        ]);
+        succeeded(&out);
+        let json: Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(json["samples_refused"], 0, "{name}: {json}");
+        let written = std::fs::read_to_string(&est).unwrap();
+        // The times written are the record's.
+        let times: Vec<&str> = data
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').next().unwrap())
+            .collect();
+        let echoed: Vec<f64> = column(&written, "t_s");
+        assert_eq!(echoed.len(), times.len(), "{name}");
+        for (t, e) in times.iter().zip(&echoed) {
+            assert_eq!(t.parse::<f64>().unwrap(), *e, "{name}");
+        }
+        outputs.push((name, written));
+    }
+    let (_, reference) = &outputs[0];
+    let header: Vec<&str> = reference.lines().next().unwrap().split(',').collect();
+    // A value near zero (a quantity crossing it) is judged against a millionth of its
+    // column's largest.
+    let largest: Vec<f64> = header
+        .iter()
+        .map(|c| {
+            reference
+                .lines()
+                .skip(1)
+                .filter_map(|l| {
+                    l.split(',')
+                        .nth(header.iter().position(|h| h == c).unwrap())
+                })
+                .filter_map(|v| v.parse::<f64>().ok())
+                .fold(0.0f64, |m, v| m.max(v.abs()))
+        })
+        .collect();
+    let mut worst = 0.0f64;
+    for (name, written) in &outputs[1..] {
+        assert_eq!(written.lines().count(), reference.lines().count(), "{name}");
+        for (row, (a, b)) in written.lines().zip(reference.lines()).enumerate().skip(1) {
+            let cells = a.split(',').zip(b.split(',')).zip(&header).zip(&largest);
+            for (((x, y), column), scale) in cells.skip(1) {
+                if x.is_empty() || y.is_empty() {
+                    assert_eq!(x, y, "{name}, row {row}, {column}");
+                    continue;
+                }
+                let (x, y): (f64, f64) = (x.parse().unwrap(), y.parse().unwrap());
+                let off = (x - y).abs() / y.abs().max(1e-6 * scale).max(f64::MIN_POSITIVE);
+                worst = worst.max(off);
+                assert!(off <= 1e-9, "{name}, row {row}, {column}: {x} against {y}");
+            }
+        }
+    }
+    eprintln!("estimates from five clocks: largest relative difference {worst:.1e}");
+}

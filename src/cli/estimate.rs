@@ -14,9 +14,18 @@
 //! samples, on its own grid from the first row: only the first row of each sample period is a
 //! new reading, the held repeats are left out and counted (`readings_held`).
 //!
+//! Times: the filter runs on the seconds since the record's first time, so a record stamped
+//! by a driver's clock (seconds since 1970, ≈ 1.8e9, where an `f64` resolves only 0.24 µs)
+//! gives the estimates the same readings stamped from 0 give. A CSV's `t_s` is taken as
+//! written: decimals to the nanosecond (a driver's stamps) as integer nanoseconds less the
+//! first's; longer ones (an `f64`'s shortest digits) as their whole seconds less the first's
+//! in integers, then the remainder as the number its text says. A record from 0 gives its
+//! times to the bit. The `t_s` column written is the record's time.
+//!
 //! Exit status: 0 when the filter ran, 2 for unusable data or arguments (nothing written), 1
 //! for a prediction that diverged.
 
+use std::collections::HashMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -27,7 +36,7 @@ use crate::identify::IdentifyError;
 use crate::identify::data::{McapOptions, read_csv, read_mcap};
 use crate::identify::record::check_series;
 use crate::identify::{Output, Record, Series};
-use crate::model::estimator::{CHANNELS, Channel, Estimator, Measurement, NisStats};
+use crate::model::estimator::{CHANNELS, Channel, Estimator, Measurement, NisStats, TimeBase};
 use crate::model::{Sensor, Twin};
 use crate::plot::HistoryPlot;
 use crate::{Error, Result};
@@ -233,15 +242,117 @@ fn channel_series(
     Ok(out)
 }
 
-/// Reads the record and the channels to use.
-fn read_data(cfg: &Config, args: &EstimateArgs) -> Result<(Record, Vec<(Channel, Series)>)> {
+/// The record's times on the filter's time base (see the module docs, "Times").
+#[derive(Debug, Default)]
+struct RecordTimes {
+    /// The CSV's times, by the bits of the `f64` its `t_s` text parses to.
+    exact: HashMap<u64, f64>,
+    /// The origin of a time not among them, s.
+    origin_s: f64,
+}
+
+impl RecordTimes {
+    /// For a record whose first time is `first` (s), and a CSV's `t_s` texts: a driver's
+    /// stamps (decimals to the nanosecond) as the seconds since the first, their difference
+    /// in integer nanoseconds; other decimals as the seconds since the first one's whole
+    /// second.
+    fn new(first: f64, texts: &[&str]) -> Self {
+        let ns: Option<Vec<i64>> = texts.iter().map(|t| nanoseconds(t)).collect();
+        let parsed = |text: &str| text.parse::<f64>().ok().map(f64::to_bits);
+        if let Some(ns) = ns.filter(|ns| !ns.is_empty()) {
+            let base = TimeBase::at(ns.iter().copied().min().unwrap_or(0));
+            let exact = texts
+                .iter()
+                .zip(&ns)
+                .filter_map(|(text, &n)| Some((parsed(text)?, base.seconds(n))))
+                .collect();
+            return Self {
+                exact,
+                origin_s: first,
+            };
+        }
+        let origin = texts
+            .first()
+            .and_then(|t| whole_seconds(t))
+            .unwrap_or(first.floor() as i64);
+        let exact = texts
+            .iter()
+            .filter_map(|text| Some((parsed(text)?, seconds_since(text, origin)?)))
+            .collect();
+        Self {
+            exact,
+            origin_s: origin as f64,
+        }
+    }
+
+    /// The record's time `t` (s) on the time base.
+    fn seconds(&self, t: f64) -> f64 {
+        self.exact
+            .get(&t.to_bits())
+            .copied()
+            .unwrap_or(t - self.origin_s)
+    }
+}
+
+/// The whole and fractional digits of a plain decimal `digits[.digits]`, `None` for any
+/// other text.
+fn decimal(text: &str) -> Option<(i64, &str)> {
+    let (whole, fraction) = text.split_once('.').unwrap_or((text, ""));
+    let digits = |s: &str| s.bytes().all(|b| b.is_ascii_digit());
+    if whole.is_empty() || !digits(whole) || !digits(fraction) {
+        return None;
+    }
+    Some((whole.parse().ok()?, fraction))
+}
+
+/// The whole seconds of a plain decimal.
+fn whole_seconds(text: &str) -> Option<i64> {
+    decimal(text).map(|(whole, _)| whole)
+}
+
+/// A plain decimal of seconds with at most nine decimals, in integer nanoseconds.
+fn nanoseconds(text: &str) -> Option<i64> {
+    let (whole, fraction) = decimal(text)?;
+    if fraction.len() > 9 {
+        return None;
+    }
+    let part: i64 = format!("{fraction:0<9}").parse().ok()?;
+    whole.checked_mul(1_000_000_000)?.checked_add(part)
+}
+
+/// A plain decimal `text` of seconds less `origin_s` whole seconds, in decimal: the number
+/// the text of the difference says. `None` for any other text or a time before the origin.
+fn seconds_since(text: &str, origin_s: i64) -> Option<f64> {
+    let (whole, fraction) = decimal(text)?;
+    let whole = whole.checked_sub(origin_s).filter(|w| *w >= 0)?;
+    let fraction = if fraction.is_empty() { "0" } else { fraction };
+    format!("{whole}.{fraction}").parse().ok()
+}
+
+/// The `t_s` cells of a CSV text, one per row (the file has passed [`read_csv`]).
+fn csv_times(text: &str) -> Vec<&str> {
+    let mut lines = text.lines().filter(|l| !l.trim().is_empty());
+    let column = lines
+        .next()
+        .and_then(|h| h.split(',').map(str::trim).position(|n| n == "t_s"))
+        .unwrap_or(0);
+    lines
+        .filter_map(|l| l.split(',').nth(column).map(str::trim))
+        .collect()
+}
+
+/// A record, the readings of each channel to use, and the record's time base.
+type Data = (Record, Vec<(Channel, Series)>, RecordTimes);
+
+/// Reads the record and the channels to use, and the record's time base.
+fn read_data(cfg: &Config, args: &EstimateArgs) -> Result<Data> {
     let sensors = parse_sensors(&args.sensors)?;
     let is_mcap = args
         .data
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
     let source = args.data.display().to_string();
-    let (record, columns, at, hint) = if is_mcap {
+    let (record, columns, at, hint, base) = if is_mcap {
         let record = read_mcap(
             &args.data,
             &McapOptions {
@@ -252,7 +363,8 @@ fn read_data(cfg: &Config, args: &EstimateArgs) -> Result<(Record, Vec<(Channel,
             },
         )?;
         let hint = " (a recording gives only the encoders, from joint_states)";
-        (record, vec![None; CHANNELS], source, hint)
+        let base = RecordTimes::new(record.start_time(), &[]);
+        (record, vec![None; CHANNELS], source, hint, base)
     } else {
         let record = read_csv(&args.data)?;
         let text = std::fs::read_to_string(&args.data).map_err(|e| Error::Io {
@@ -260,10 +372,11 @@ fn read_data(cfg: &Config, args: &EstimateArgs) -> Result<(Record, Vec<(Channel,
             source: e,
         })?;
         let columns = read_sensor_columns(&text, &source)?;
-        (record, columns, format!("{source}, row 1"), "")
+        let base = RecordTimes::new(record.start_time(), &csv_times(&text));
+        (record, columns, format!("{source}, row 1"), "", base)
     };
     let channels = channel_series(&record, &columns, sensors.as_deref(), &at, hint)?;
-    Ok((record, channels))
+    Ok((record, channels, base))
 }
 
 /// One estimated quantity of the CSV: its name and unit, as `simulate` writes them.
@@ -383,10 +496,10 @@ fn row_values(ekf: &mut Estimator, model: &crate::model::ReducedModel) -> (Vec<f
 /// prediction that diverged; [`Error::Io`] if a file cannot be read or written.
 pub fn estimate(cfg: &Config, args: &EstimateArgs) -> Result<Summary> {
     let mut plot = args.plot.as_deref().map(HistoryPlot::new).transpose()?;
-    let (record, channels) = read_data(cfg, args)?;
+    let (record, channels, base) = read_data(cfg, args)?;
     let twin = Twin::new(&cfg.twin_settings())?;
     let settings = cfg.estimator_settings();
-    let start_time = record.start_time();
+    let start_time = base.seconds(record.start_time());
     let mut ekf = Estimator::new(
         twin.model().clone(),
         &twin.damping(),
@@ -424,6 +537,7 @@ pub fn estimate(cfg: &Config, args: &EstimateArgs) -> Result<Summary> {
     let mut stats = NisStats::default();
     let started = Instant::now();
     for &t in &times {
+        let at = base.seconds(t);
         // The row's readings, one measurement per sensor delay, stamped when they were taken
         // (`t − delay_s`: a delayed reading is used late, at its stamp), the earliest first.
         let mut groups: Vec<Measurement> = Vec::new();
@@ -434,12 +548,13 @@ pub fn estimate(cfg: &Config, args: &EstimateArgs) -> Result<Summary> {
         {
             if series.time.get(*k) == Some(&t) {
                 let spec = settings.spec(*channel);
-                let stamp = t - spec.delay_s;
+                let stamp = at - spec.delay_s;
                 let value = series.value[*k];
                 *k += 1;
                 // The sensor samples on its own grid from the first row (as `simulate
                 // --sensors` reads it): one reading per period.
-                let period = ((t - series.time[0]) * spec.rate_hz + 1e-9).floor() as i64;
+                let first = base.seconds(series.time[0]);
+                let period = ((at - first) * spec.rate_hz + 1e-9).floor() as i64;
                 if *last == Some(period) {
                     held += 1;
                     continue;
@@ -460,11 +575,11 @@ pub fn estimate(cfg: &Config, args: &EstimateArgs) -> Result<Summary> {
                 innovations.push(i);
             }
         }
-        ekf.advance_to(t)?;
+        ekf.advance_to(at)?;
         if record.torque.time.get(next_torque) == Some(&t) {
             torque = record.torque.value[next_torque];
             next_torque += 1;
-            ekf.input(t, torque)?;
+            ekf.input(at, torque)?;
         }
         let (values, stds) = row_values(&mut ekf, &model);
         let mut line = format!("{t},{torque}");
