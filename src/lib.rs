@@ -10,6 +10,7 @@
 //! - [`config`]: the ROS-parameter-file configuration, its validation and `-p` overrides.
 //! - [`ros`]: the ROS 2 node (topics, services, parameters, the real-time loop).
 //! - [`identify`]: fitting the parameters to a recording of a real arm (MODEL.md §7).
+//! - [`recording`]: reading recordings of the arm (CSV files, MCAP, sqlite3 and rosbag2 bags).
 //! - [`plot`]: Campbell diagrams, mode shapes and time histories as SVG or PNG.
 //! - [`cli`]: the command line of the `sff_twin` binary.
 //! - [`error`]: the crate's error type.
@@ -21,6 +22,7 @@ pub mod identify;
 pub mod model;
 pub mod plot;
 pub mod profile;
+pub mod recording;
 pub mod ros;
 
 pub use error::{Error, Result};

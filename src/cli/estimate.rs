@@ -1,5 +1,5 @@
 //! `sff_twin estimate`: runs the state estimator (MODEL.md §7) over a recording of the arm
-//! (CSV or MCAP) and writes the estimated outputs with their standard deviations, the
+//! (CSV or a ROS 2 bag) and writes the estimated outputs with their standard deviations, the
 //! innovations and the NIS as CSV; optionally a JSON summary of the filter's health and a plot.
 //!
 //! Input: the torque and the angles `identify` reads (the angles count as the encoders), and
@@ -24,19 +24,19 @@ use std::time::Instant;
 use crate::cli::simulate::SENSOR_COLUMNS;
 use crate::config::Config;
 use crate::identify::IdentifyError;
-use crate::identify::data::{McapOptions, read_csv, read_mcap};
 use crate::identify::record::check_series;
 use crate::identify::{Output, Record, Series};
 use crate::model::estimator::{CHANNELS, Channel, Estimator, Measurement, NisStats};
 use crate::model::{Sensor, Twin};
 use crate::plot::HistoryPlot;
+use crate::recording::read_record;
 use crate::{Error, Result};
 
 /// Arguments of `sff_twin estimate`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct EstimateArgs {
-    /// The recording: a CSV file (the columns `identify` reads, plus the sensor columns) or an
-    /// MCAP recording (`.mcap`: `joint_states`).
+    /// The recording: a CSV file (the columns `identify` reads, plus the sensor columns), or a
+    /// ROS 2 bag (`joint_states`): a rosbag2 directory, an `.mcap` or a `.db3` file.
     #[arg(long, value_name = "FILE")]
     pub data: PathBuf,
     /// The sensors to use, comma-separated: motor_angle, hub_angle, root_moment,
@@ -53,11 +53,11 @@ pub struct EstimateArgs {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
-    /// MCAP: the torque topic (`std_msgs/msg/Float64`, relative to `--namespace`); default
+    /// Bags: the torque topic (`std_msgs/msg/Float64`, relative to `--namespace`); default
     /// `effort[0]` of `joint_states`.
     #[arg(long, value_name = "TOPIC")]
     pub torque_topic: Option<String>,
-    /// MCAP: the namespace of the arm's topics (e.g. `/arm1`).
+    /// Bags: the namespace of the arm's topics (e.g. `/arm1`).
     #[arg(long, value_name = "NS", default_value = "/")]
     pub namespace: String,
 }
@@ -125,7 +125,8 @@ fn parse_sensors(items: &[String]) -> Result<Option<Vec<Sensor>>> {
 }
 
 /// The sensor columns present in a CSV text, as series on its `t_s` (`None` where absent), in
-/// [`Channel::ALL`] order. The file has passed [`read_csv`], so its rows are complete.
+/// [`Channel::ALL`] order. The file has passed [`crate::recording::csv::read_csv`], so its
+/// rows are complete.
 fn read_sensor_columns(
     text: &str,
     source: &str,
@@ -236,31 +237,17 @@ fn channel_series(
 /// Reads the record and the channels to use.
 fn read_data(cfg: &Config, args: &EstimateArgs) -> Result<(Record, Vec<(Channel, Series)>)> {
     let sensors = parse_sensors(&args.sensors)?;
-    let is_mcap = args
-        .data
-        .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
+    let topics =
+        crate::cli::identify::arm_topics(cfg, &args.namespace, args.torque_topic.as_deref());
+    let recording = read_record(&args.data, &topics)?;
     let source = args.data.display().to_string();
-    let (record, columns, at, hint) = if is_mcap {
-        let record = read_mcap(
-            &args.data,
-            &McapOptions {
-                namespace: args.namespace.clone(),
-                torque_topic: args.torque_topic.clone(),
-                motor_joint: cfg.names.motor_joint.clone(),
-                hub_joint: cfg.names.hub_joint.clone(),
-            },
-        )?;
+    let (record, columns, at, hint) = if recording.format.is_bag() {
         let hint = " (a recording gives only the encoders, from joint_states)";
-        (record, vec![None; CHANNELS], source, hint)
+        (recording.record, vec![None; CHANNELS], source, hint)
     } else {
-        let record = read_csv(&args.data)?;
-        let text = std::fs::read_to_string(&args.data).map_err(|e| Error::Io {
-            path: args.data.clone(),
-            source: e,
-        })?;
+        let text = crate::recording::csv::read_text(&args.data)?;
         let columns = read_sensor_columns(&text, &source)?;
-        (record, columns, format!("{source}, row 1"), "")
+        (recording.record, columns, format!("{source}, row 1"), "")
     };
     let channels = channel_series(&record, &columns, sensors.as_deref(), &at, hint)?;
     Ok((record, channels))

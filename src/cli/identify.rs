@@ -1,5 +1,5 @@
-//! `sff_twin identify`: fits chosen physical parameters to a recording of the arm (CSV or
-//! MCAP) and prints the estimates with their standard errors; optionally writes the fitted
+//! `sff_twin identify`: fits chosen physical parameters to a recording of the arm (CSV or a
+//! ROS 2 bag) and prints the estimates with their standard errors; optionally writes the fitted
 //! parameter file, a JSON report and a plot of measured against fitted outputs.
 //!
 //! Exit status: 0 for a converged fit, 2 for unusable data or arguments (nothing written), 1
@@ -9,17 +9,17 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use crate::config::{Config, ParamValue};
-use crate::identify::data::{McapOptions, read_csv, read_mcap};
 use crate::identify::{Fit, FitOptions, Output, Record, fit};
 use crate::model::ModelError;
 use crate::plot::{FitFigure, FitSeries};
+use crate::recording::{ArmTopics, read_record as read_recording};
 use crate::{Error, Result};
 
 /// Arguments of `sff_twin identify`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct IdentifyArgs {
-    /// The recording: a CSV file (the columns `simulate --out` writes) or an MCAP recording
-    /// (`.mcap`: `joint_states`, `tip_deflection`).
+    /// The recording: a CSV file (the columns `simulate --out` writes), or a ROS 2 bag
+    /// (`joint_states`, `tip_deflection`): a rosbag2 directory, an `.mcap` or a `.db3` file.
     #[arg(long, value_name = "FILE")]
     pub data: PathBuf,
     /// The parameters to fit, by configuration name, comma-separated (e.g.
@@ -40,11 +40,11 @@ pub struct IdentifyArgs {
     /// arm starts at rest; the initial angle is always fitted).
     #[arg(long)]
     pub fit_initial_state: bool,
-    /// MCAP: the torque topic (`std_msgs/msg/Float64`, relative to `--namespace`); default
+    /// Bags: the torque topic (`std_msgs/msg/Float64`, relative to `--namespace`); default
     /// `effort[0]` of `joint_states`.
     #[arg(long, value_name = "TOPIC")]
     pub torque_topic: Option<String>,
-    /// MCAP: the namespace of the arm's topics (e.g. `/arm1`).
+    /// Bags: the namespace of the arm's topics (e.g. `/arm1`).
     #[arg(long, value_name = "NS", default_value = "/")]
     pub namespace: String,
     /// Iteration limit of the final Levenberg–Marquardt stage.
@@ -184,28 +184,24 @@ fn parse_noise(items: &[String]) -> Result<Vec<(Output, f64)>> {
         .collect()
 }
 
-/// Reads the record `args.data` names (by its extension: `.mcap` or CSV).
+/// The arm's topics and joints in a bag, from the arguments and the configuration.
+pub fn arm_topics(cfg: &Config, namespace: &str, torque_topic: Option<&str>) -> ArmTopics {
+    ArmTopics {
+        namespace: namespace.to_string(),
+        torque_topic: torque_topic.map(str::to_string),
+        motor_joint: cfg.names.motor_joint.clone(),
+        hub_joint: cfg.names.hub_joint.clone(),
+    }
+}
+
+/// Reads the record `args.data` names (a CSV file, an MCAP or sqlite3 bag file, or a rosbag2
+/// directory: [`crate::recording::reader`]).
 ///
 /// # Errors
-/// As [`read_csv`] and [`read_mcap`].
+/// As [`crate::recording::read_record`].
 pub fn read_record(cfg: &Config, args: &IdentifyArgs) -> Result<Record> {
-    let is_mcap = args
-        .data
-        .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
-    if is_mcap {
-        read_mcap(
-            &args.data,
-            &McapOptions {
-                namespace: args.namespace.clone(),
-                torque_topic: args.torque_topic.clone(),
-                motor_joint: cfg.names.motor_joint.clone(),
-                hub_joint: cfg.names.hub_joint.clone(),
-            },
-        )
-    } else {
-        read_csv(&args.data)
-    }
+    let topics = arm_topics(cfg, &args.namespace, args.torque_topic.as_deref());
+    Ok(read_recording(&args.data, &topics)?.record)
 }
 
 /// The configuration with the fitted values in.

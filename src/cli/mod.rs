@@ -75,10 +75,12 @@ enum Command {
     /// Receive rate, gaps and jitter of a running twin's joint_states, from a real-time Rust
     /// subscriber, with the machine's own stalls beside them.
     Hz(hz::HzArgs),
-    /// Fit physical parameters to a recording of the arm (CSV or MCAP), with standard errors.
+    /// Fit physical parameters to a recording of the arm (CSV or a ROS 2 bag), with standard
+    /// errors.
     Identify(identify::IdentifyArgs),
     /// Estimate the arm's state and outputs, with standard deviations, from a recording of its
-    /// torque and sensors (CSV or MCAP), with an extended Kalman filter on the twin's model.
+    /// torque and sensors (CSV or a ROS 2 bag), with an extended Kalman filter on the twin's
+    /// model.
     Estimate(estimate::EstimateArgs),
     /// Play a torque profile into a running twin's torque_cmd at a fixed rate, from a
     /// real-time publisher (up to 100 kHz).

@@ -5,9 +5,9 @@
 //! - [`simulate`]: the model's prediction of a record.
 //! - [`lm`]: the bounded Levenberg–Marquardt solver.
 //! - [`fit`](mod@fit): the staged, weighted fit and its covariance.
-//! - [`data`]: readers for CSV files and MCAP recordings (the only I/O here).
+//!
+//! The recordings are read by [`crate::recording`].
 
-pub mod data;
 pub mod fit;
 pub mod lm;
 mod params;

@@ -4,9 +4,12 @@
 //! file is written with those messages, in the same chunks, followed by the summary, the
 //! indexes and the footer that the original lacks.
 //!
+//! Chunks are read uncompressed or with the codecs [`crate::recording::mcap_file`] reads (zstd,
+//! lz4); the recovered file is written uncompressed.
+//!
 //! Reading stops at the first record that is not all there (the file ends inside it, or its
 //! length is still the placeholder a seeking writer puts there while it fills a chunk), that
-//! cannot be parsed, or whose chunk fails its CRC; at the data end record of a finished
+//! cannot be parsed, or whose chunk fails its CRC or has a codec not read; at the data end record of a finished
 //! file; or at the footer. What follows is discarded and counted: its bytes and, for an
 //! uncompressed incomplete chunk, the complete messages inside it.
 
@@ -353,11 +356,7 @@ pub fn scan(path: &Path, mut each: impl FnMut(Piece) -> Result<()>) -> Result<Sc
                 })
             }
             Record::Chunk { header, data } => {
-                let records = mcap::read::ChunkReader::new(header.clone(), &data).and_then(|r| {
-                    r.map(|x| x.map(Record::into_owned))
-                        .collect::<mcap::McapResult<Vec<_>>>()
-                });
-                match records {
+                match crate::recording::mcap_file::chunk_records(header.clone(), &data) {
                     Ok(records) => {
                         if let Err(why) = known.admit(&records) {
                             end.reason =
@@ -366,8 +365,8 @@ pub fn scan(path: &Path, mut each: impl FnMut(Piece) -> Result<()>) -> Result<Sc
                         }
                         Some(Piece::Chunk { header, records })
                     }
-                    Err(e) => {
-                        end.reason = format!("the chunk at byte {offset} is damaged: {e}");
+                    Err(why) => {
+                        end.reason = format!("the chunk at byte {offset} cannot be read: {why}");
                         break;
                     }
                 }
@@ -811,6 +810,79 @@ mod tests {
         );
         let e = recover(&RecoverOptions::new(&input, Some(input.clone()))).unwrap_err();
         assert!(e.to_string().contains("another file than the input"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn compressed_chunks_are_kept_up_to_the_cut_and_an_unknown_codec_is_named() {
+        // What `ros2 bag record` writes by default: zstd chunks (and lz4 where told), cut
+        // inside the last chunk by a crash.
+        let dir =
+            std::env::temp_dir().join(format!("sff_twin_recover_zstd_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for (name, codec) in [
+            ("zstd", mcap::Compression::Zstd),
+            ("lz4", mcap::Compression::Lz4),
+        ] {
+            let whole = dir.join(format!("{name}.mcap"));
+            let mut w = mcap::WriteOptions::new()
+                .profile("ros2")
+                .compression(Some(codec))
+                .chunk_size(None)
+                .create(BufWriter::new(File::create(&whole).unwrap()))
+                .unwrap();
+            let schema = w.add_schema("a/msg/B", "ros2msg", b"int32 x\n").unwrap();
+            let channel = w
+                .add_channel(schema, "/b", "cdr", &BTreeMap::new())
+                .unwrap();
+            for k in 0..30_u32 {
+                let t = u64::from(k) * 100_000_000;
+                let header = MessageHeader {
+                    channel_id: channel,
+                    sequence: k,
+                    log_time: t,
+                    publish_time: t,
+                };
+                w.write_to_known_channel(&header, &[0, 1, 0, 0, 7, 0, 0, 0])
+                    .unwrap();
+                if k % 10 == 9 {
+                    w.flush().unwrap();
+                }
+            }
+            w.finish().unwrap();
+            drop(w);
+            // Cut inside the third chunk: the first two are kept.
+            let bytes = std::fs::read(&whole).unwrap();
+            let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+            let third = &summary.chunk_indexes[2];
+            assert_eq!(third.compression, name);
+            let cut = dir.join(format!("{name}_cut.mcap"));
+            let at = usize::try_from(third.chunk_start_offset).unwrap() + 20;
+            std::fs::write(&cut, &bytes[..at]).unwrap();
+            let r = recover(&RecoverOptions::new(&cut, None)).unwrap();
+            assert_eq!((r.messages, r.chunks), (20, 2), "{name}: {r:?}");
+            // A codec the reader does not have stops the reading at that chunk, by name.
+            let mut odd = bytes.clone();
+            let label = name.as_bytes();
+            let mut patched = 0;
+            for i in 0..odd.len() - label.len() {
+                if &odd[i..i + label.len()] == label {
+                    odd[i..i + 1].copy_from_slice(b"q");
+                    patched += 1;
+                }
+            }
+            assert!(patched > 0);
+            let odd_path = dir.join(format!("{name}_odd.mcap"));
+            std::fs::write(&odd_path, &odd).unwrap();
+            let r = recover(&RecoverOptions::new(&odd_path, None)).unwrap();
+            assert_eq!(r.messages, 0, "{name}: {r:?}");
+            let want = format!("compressed with `q{}`", &name[1..]);
+            assert!(
+                r.stopped_because.contains(&want) && r.stopped_because.contains("zstd, lz4"),
+                "{name}: {}",
+                r.stopped_because
+            );
+        }
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
