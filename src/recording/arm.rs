@@ -230,24 +230,7 @@ pub fn read_arm(
         entry.1 += 1;
         let log_t = secs(m.log_time_ns);
         let at_log = || at(log_t);
-        if topic.name == js_topic {
-            declared(path, topic, &[JOINT_STATE])?;
-            let js: JointState = decode(m.data, topic, &at_log)?;
-            c.joint_state(&js, &topic.name, options, &at)?;
-        } else if topic.name == tip_topic {
-            match declared(path, topic, &[TIP_DEFLECTION, FLOAT64])? {
-                TIP_DEFLECTION => {
-                    let td: TipDeflection = decode(m.data, topic, &at_log)?;
-                    c.tip.time.push(td.header.stamp.as_secs_f64());
-                    c.tip.value.push(td.deflection);
-                }
-                _ => {
-                    let f: Float64 = decode(m.data, topic, &at_log)?;
-                    c.tip.time.push(log_t);
-                    c.tip.value.push(f.data);
-                }
-            }
-        } else if tau_topic.as_deref() == Some(topic.name.as_str()) {
+        if tau_topic.as_deref() == Some(topic.name.as_str()) {
             let value = match declared(path, topic, &[FLOAT64, FLOAT64_ARRAY])? {
                 FLOAT64 => decode::<Float64>(m.data, topic, &at_log)?.data,
                 _ => {
@@ -270,6 +253,23 @@ pub fn read_arm(
             };
             c.torque.time.push(log_t);
             c.torque.value.push(value);
+        } else if topic.name == js_topic {
+            declared(path, topic, &[JOINT_STATE])?;
+            let js: JointState = decode(m.data, topic, &at_log)?;
+            c.joint_state(&js, &topic.name, options, &at)?;
+        } else if topic.name == tip_topic {
+            match declared(path, topic, &[TIP_DEFLECTION, FLOAT64])? {
+                TIP_DEFLECTION => {
+                    let td: TipDeflection = decode(m.data, topic, &at_log)?;
+                    c.tip.time.push(td.header.stamp.as_secs_f64());
+                    c.tip.value.push(td.deflection);
+                }
+                _ => {
+                    let f: Float64 = decode(m.data, topic, &at_log)?;
+                    c.tip.time.push(log_t);
+                    c.tip.value.push(f.data);
+                }
+            }
         }
         Ok(())
     })?;

@@ -26,7 +26,7 @@ pub fn error(file: &Path, what: &str, e: ::mcap::McapError) -> RecordingError {
         },
         E::UnsupportedCompression(codec) => RecordingError::UnknownCompression {
             file: file.to_path_buf(),
-            what: format!("{what}: a chunk"),
+            what: "a chunk".into(),
             codec,
             allowed: CODECS,
         },
