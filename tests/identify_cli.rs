@@ -491,3 +491,94 @@ fn fit_initial_state_recovers_a_moving_start_that_the_rest_start_cannot_fit() {
         other => panic!("exit {other:?}: {stderr}"),
     }
 }
+
+#[test]
+fn the_fitted_file_carries_the_noise_the_encoders_were_weighed_with() {
+    // Readings with 2e-4 rad of noise and no quantization: the fitted file's encoders take
+    // the σ the fit weighed them with as their reading variance, `noise_std² + resolution²/12`
+    // (the configured quantization taken out), so a shadow started on it weighs them alike.
+    let csv = scratch("noise.csv");
+    write_csv(
+        &csv,
+        &record(&[(Output::MotorAngle, NOISE), (Output::HubAngle, NOISE)]),
+    );
+    let yaml = scratch("noise.yaml");
+    let base = [
+        "--data",
+        csv.to_str().unwrap(),
+        "--fit",
+        FIT,
+        "-p",
+        "model.elements:=6",
+        "--out",
+        yaml.to_str().unwrap(),
+    ];
+    let report = identify_json(&[&base[..], &["--json"]].concat());
+    let cfg = Config::load(Some(&yaml), &[]).unwrap();
+    let defaults = Config::load(None, &[]).unwrap();
+    for (column, spec, default) in [
+        (
+            "motor_angle_rad",
+            cfg.sensors.motor_angle,
+            defaults.sensors.motor_angle,
+        ),
+        (
+            "hub_angle_rad",
+            cfg.sensors.hub_angle,
+            defaults.sensors.hub_angle,
+        ),
+    ] {
+        let sigma = report["noise"][column]["sigma"].as_f64().unwrap();
+        assert_eq!(report["noise"][column]["estimated"], true);
+        assert!((sigma / NOISE - 1.0).abs() < 0.1, "{column}: σ {sigma}");
+        assert_eq!(spec.resolution, default.resolution);
+        let variance = spec.noise_std.powi(2) + spec.resolution.powi(2) / 12.0;
+        eprintln!(
+            "{column}: σ {sigma:.4e}, written noise_std {:.4e} (default {:.4e}), resolution \
+             {:.4e}",
+            spec.noise_std, default.noise_std, spec.resolution
+        );
+        assert!(
+            (variance / (sigma * sigma) - 1.0).abs() < 1e-12,
+            "{column}: noise_std {} for σ {sigma}",
+            spec.noise_std
+        );
+        // The defaults' reading variance is that of 1.57e-4 rad, well below these readings'.
+        let default_variance = default.noise_std.powi(2) + default.resolution.powi(2) / 12.0;
+        assert!(variance > 1.3 * default_variance, "{column}");
+    }
+    // A σ given with --noise is written as given where the encoder is configured without
+    // quantization; a resolution coarser than the readings' scatter leaves noise_std at 0,
+    // and the table says so.
+    let out = identify(
+        &[
+            &base[..],
+            &[
+                "--noise",
+                "hub_angle_rad=2e-4",
+                "-p",
+                "sensors.hub_angle.resolution:=0.0",
+                "-p",
+                "sensors.motor_angle.resolution:=0.01",
+            ],
+        ]
+        .concat(),
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let cfg = Config::load(Some(&yaml), &[]).unwrap();
+    assert_eq!(cfg.sensors.hub_angle.noise_std, 2e-4);
+    assert_eq!(cfg.sensors.motor_angle.noise_std, 0.0);
+    assert_eq!(cfg.sensors.motor_angle.resolution, 0.01);
+    for needle in [
+        "written: sensors.hub_angle.noise_std = 2.0000e-4",
+        "written: sensors.motor_angle.noise_std = 0.0000e0",
+        "warning: σ of motor_angle is below the quantization",
+    ] {
+        assert!(text.contains(needle), "`{needle}` not in\n{text}");
+    }
+}

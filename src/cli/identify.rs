@@ -10,7 +10,7 @@ use std::time::Instant;
 
 use crate::config::{Config, ParamValue};
 use crate::identify::{Fit, FitOptions, Output, Record, fit};
-use crate::model::ModelError;
+use crate::model::{ModelError, Sensor};
 use crate::plot::{FitFigure, FitSeries};
 use crate::recording::{ArmTopics, read_record as read_recording};
 use crate::{Error, Result};
@@ -204,7 +204,34 @@ pub fn read_record(cfg: &Config, args: &IdentifyArgs) -> Result<Record> {
     Ok(read_recording(&args.data, &topics)?.record)
 }
 
-/// The configuration with the fitted values in.
+/// The `sensors.*` noise a fit implies for each encoder it weighed: the sensor, the
+/// `noise_std` to write and the σ it weighed the angle with (estimated or given with
+/// `--noise`).
+///
+/// The σ is the whole scatter of the readings about the model, quantization included; the
+/// estimator takes a reading's variance as `noise_std² + resolution²/12`, so the configured
+/// quantization is taken out (`noise_std = √(σ² − resolution²/12)`, 0 where σ is below it) and
+/// a twin started on the fitted file weighs the readings as the fit found them.
+pub fn fitted_noise(cfg: &Config, f: &Fit) -> Vec<(Sensor, f64, f64)> {
+    f.noise
+        .iter()
+        .filter_map(|&(output, sigma, _)| {
+            let sensor = match output {
+                Output::MotorAngle => Sensor::MotorAngle,
+                Output::HubAngle => Sensor::HubAngle,
+                _ => return None,
+            };
+            let resolution = cfg.sensors.spec(sensor).resolution;
+            let noise_std = (sigma * sigma - resolution * resolution / 12.0)
+                .max(0.0)
+                .sqrt();
+            Some((sensor, noise_std, sigma))
+        })
+        .collect()
+}
+
+/// The configuration with the fitted values in, and the encoders' noise the fit weighed them
+/// with ([`fitted_noise`]).
 ///
 /// # Errors
 /// [`Error::Config`] if a fitted value falls outside its range (the fit keeps them inside).
@@ -213,8 +240,34 @@ pub fn fitted_config(cfg: &Config, f: &Fit) -> Result<Config> {
     for e in &f.parameters {
         out.set_value(&e.name, ParamValue::Double(e.value))?;
     }
+    for (sensor, noise_std, _) in fitted_noise(cfg, f) {
+        out.set_value(
+            &format!("sensors.{}.noise_std", sensor.name()),
+            ParamValue::Double(noise_std),
+        )?;
+    }
     out.validate()?;
     Ok(out)
+}
+
+/// The lines `identify --out` adds to the table: the noise it wrote for each encoder.
+pub fn noise_lines(cfg: &Config, f: &Fit) -> String {
+    let mut s = String::new();
+    for (sensor, noise_std, sigma) in fitted_noise(cfg, f) {
+        let name = sensor.name();
+        let resolution = cfg.sensors.spec(sensor).resolution;
+        s.push_str(&format!(
+            "written: sensors.{name}.noise_std = {noise_std:.4e} (σ = {sigma:.4e} less the \
+             quantization of sensors.{name}.resolution = {resolution:.4e})\n"
+        ));
+        if noise_std == 0.0 && resolution > 0.0 {
+            s.push_str(&format!(
+                "warning: σ of {name} is below the quantization of its configured resolution: \
+                 sensors.{name}.resolution is coarser than these readings\n"
+            ));
+        }
+    }
+    s
 }
 
 /// The human-readable table of a fit.
@@ -356,6 +409,9 @@ pub fn run(cfg: &Config, args: &IdentifyArgs) -> Result<()> {
             path: path.clone(),
             source,
         })?;
+        if !args.json {
+            print!("{}", noise_lines(cfg, &f));
+        }
     }
     if let Some(path) = &args.plot {
         plot(&record, &f, path)?;
