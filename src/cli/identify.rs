@@ -1,5 +1,5 @@
-//! `sff_twin identify`: fits chosen physical parameters to a recording of the arm (CSV or
-//! MCAP) and prints the estimates with their standard errors; optionally writes the fitted
+//! `sff_twin identify`: fits chosen physical parameters to a recording of the arm (CSV or a
+//! ROS 2 bag) and prints the estimates with their standard errors; optionally writes the fitted
 //! parameter file, a JSON report and a plot of measured against fitted outputs.
 //!
 //! Exit status: 0 for a converged fit, 2 for unusable data or arguments (nothing written), 1
@@ -9,17 +9,17 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use crate::config::{Config, ParamValue};
-use crate::identify::data::{McapOptions, read_csv, read_mcap};
 use crate::identify::{Fit, FitOptions, Output, Record, fit};
-use crate::model::ModelError;
+use crate::model::{ModelError, Sensor};
 use crate::plot::{FitFigure, FitSeries};
+use crate::recording::{ArmTopics, read_record as read_recording};
 use crate::{Error, Result};
 
 /// Arguments of `sff_twin identify`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct IdentifyArgs {
-    /// The recording: a CSV file (the columns `simulate --out` writes) or an MCAP recording
-    /// (`.mcap`: `joint_states`, `tip_deflection`).
+    /// The recording: a CSV file (the columns `simulate --out` writes), or a ROS 2 bag
+    /// (`joint_states`, `tip_deflection`): a rosbag2 directory, an `.mcap` or a `.db3` file.
     #[arg(long, value_name = "FILE")]
     pub data: PathBuf,
     /// The parameters to fit, by configuration name, comma-separated (e.g.
@@ -40,11 +40,11 @@ pub struct IdentifyArgs {
     /// arm starts at rest; the initial angle is always fitted).
     #[arg(long)]
     pub fit_initial_state: bool,
-    /// MCAP: the torque topic (`std_msgs/msg/Float64`, relative to `--namespace`); default
+    /// Bags: the torque topic (`std_msgs/msg/Float64`, relative to `--namespace`); default
     /// `effort[0]` of `joint_states`.
     #[arg(long, value_name = "TOPIC")]
     pub torque_topic: Option<String>,
-    /// MCAP: the namespace of the arm's topics (e.g. `/arm1`).
+    /// Bags: the namespace of the arm's topics (e.g. `/arm1`).
     #[arg(long, value_name = "NS", default_value = "/")]
     pub namespace: String,
     /// Iteration limit of the final Levenberg–Marquardt stage.
@@ -184,31 +184,54 @@ fn parse_noise(items: &[String]) -> Result<Vec<(Output, f64)>> {
         .collect()
 }
 
-/// Reads the record `args.data` names (by its extension: `.mcap` or CSV).
-///
-/// # Errors
-/// As [`read_csv`] and [`read_mcap`].
-pub fn read_record(cfg: &Config, args: &IdentifyArgs) -> Result<Record> {
-    let is_mcap = args
-        .data
-        .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
-    if is_mcap {
-        read_mcap(
-            &args.data,
-            &McapOptions {
-                namespace: args.namespace.clone(),
-                torque_topic: args.torque_topic.clone(),
-                motor_joint: cfg.names.motor_joint.clone(),
-                hub_joint: cfg.names.hub_joint.clone(),
-            },
-        )
-    } else {
-        read_csv(&args.data)
+/// The arm's topics and joints in a bag, from the arguments and the configuration.
+pub fn arm_topics(cfg: &Config, namespace: &str, torque_topic: Option<&str>) -> ArmTopics {
+    ArmTopics {
+        namespace: namespace.to_string(),
+        torque_topic: torque_topic.map(str::to_string),
+        motor_joint: cfg.names.motor_joint.clone(),
+        hub_joint: cfg.names.hub_joint.clone(),
     }
 }
 
-/// The configuration with the fitted values in.
+/// Reads the record `args.data` names (a CSV file, an MCAP or sqlite3 bag file, or a rosbag2
+/// directory: [`crate::recording::reader`]).
+///
+/// # Errors
+/// As [`crate::recording::read_record`].
+pub fn read_record(cfg: &Config, args: &IdentifyArgs) -> Result<Record> {
+    let topics = arm_topics(cfg, &args.namespace, args.torque_topic.as_deref());
+    Ok(read_recording(&args.data, &topics)?.record)
+}
+
+/// The `sensors.*` noise a fit implies for each encoder it weighed: the sensor, the
+/// `noise_std` to write and the σ it weighed the angle with (estimated or given with
+/// `--noise`).
+///
+/// The σ is the whole scatter of the readings about the model, quantization included; the
+/// estimator takes a reading's variance as `noise_std² + resolution²/12`, so the configured
+/// quantization is taken out (`noise_std = √(σ² − resolution²/12)`, 0 where σ is below it) and
+/// a twin started on the fitted file weighs the readings as the fit found them.
+pub fn fitted_noise(cfg: &Config, f: &Fit) -> Vec<(Sensor, f64, f64)> {
+    f.noise
+        .iter()
+        .filter_map(|&(output, sigma, _)| {
+            let sensor = match output {
+                Output::MotorAngle => Sensor::MotorAngle,
+                Output::HubAngle => Sensor::HubAngle,
+                _ => return None,
+            };
+            let resolution = cfg.sensors.spec(sensor).resolution;
+            let noise_std = (sigma * sigma - resolution * resolution / 12.0)
+                .max(0.0)
+                .sqrt();
+            Some((sensor, noise_std, sigma))
+        })
+        .collect()
+}
+
+/// The configuration with the fitted values in, and the encoders' noise the fit weighed them
+/// with ([`fitted_noise`]).
 ///
 /// # Errors
 /// [`Error::Config`] if a fitted value falls outside its range (the fit keeps them inside).
@@ -217,8 +240,34 @@ pub fn fitted_config(cfg: &Config, f: &Fit) -> Result<Config> {
     for e in &f.parameters {
         out.set_value(&e.name, ParamValue::Double(e.value))?;
     }
+    for (sensor, noise_std, _) in fitted_noise(cfg, f) {
+        out.set_value(
+            &format!("sensors.{}.noise_std", sensor.name()),
+            ParamValue::Double(noise_std),
+        )?;
+    }
     out.validate()?;
     Ok(out)
+}
+
+/// The lines `identify --out` adds to the table: the noise it wrote for each encoder.
+pub fn noise_lines(cfg: &Config, f: &Fit) -> String {
+    let mut s = String::new();
+    for (sensor, noise_std, sigma) in fitted_noise(cfg, f) {
+        let name = sensor.name();
+        let resolution = cfg.sensors.spec(sensor).resolution;
+        s.push_str(&format!(
+            "written: sensors.{name}.noise_std = {noise_std:.4e} (σ = {sigma:.4e} less the \
+             quantization of sensors.{name}.resolution = {resolution:.4e})\n"
+        ));
+        if noise_std == 0.0 && resolution > 0.0 {
+            s.push_str(&format!(
+                "warning: σ of {name} is below the quantization of its configured resolution: \
+                 sensors.{name}.resolution is coarser than these readings\n"
+            ));
+        }
+    }
+    s
 }
 
 /// The human-readable table of a fit.
@@ -360,6 +409,9 @@ pub fn run(cfg: &Config, args: &IdentifyArgs) -> Result<()> {
             path: path.clone(),
             source,
         })?;
+        if !args.json {
+            print!("{}", noise_lines(cfg, &f));
+        }
     }
     if let Some(path) = &args.plot {
         plot(&record, &f, path)?;
