@@ -51,6 +51,14 @@ sff_twin:
       hub_joint: hub_joint     # JointState name of the hub
       base_frame: base_link    # frame id of the base (inertial) frame
       link_frame: link         # frame id of the link (hub) frame
+    # ros2_control's topic hardware interface (joint_state_topic_hardware_interface/
+    # JointStateTopicSystem): commands and states as sensor_msgs/JointState, names relative to
+    # the namespace. examples/ros2_control/ has a matching <ros2_control> block.
+    topic_hardware:
+      enabled: false                       # subscribe to command_topic, publish state_topic
+      command_topic: robot_joint_commands  # effort (torque) or velocity (speed servo) of names.motor_joint
+      state_topic: robot_joint_states      # position, velocity, effort of the motor, hub and tip joints
+      tip_joint: tip_joint                 # state-only joint: tip deflection [m], its rate [m/s], effort 0
     frequencies:
       republish_step: 0.1      # re-publish natural_frequencies after this hub-speed change [rad/s] (live)
     record:

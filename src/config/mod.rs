@@ -178,6 +178,20 @@ pub struct Names {
     pub link_frame: String,
 }
 
+/// The topic hardware interface's contract (ros2_control's `JointStateTopicSystem`): a
+/// command `JointState` in, a state `JointState` out.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TopicHardwareSettings {
+    /// Subscribe to the commands and publish the states (default `false`).
+    pub enabled: bool,
+    /// Command topic, relative to the node's namespace (default `robot_joint_commands`).
+    pub command_topic: String,
+    /// State topic, relative to the node's namespace (default `robot_joint_states`).
+    pub state_topic: String,
+    /// Name of the state-only joint that carries the tip deflection (default `tip_joint`).
+    pub tip_joint: String,
+}
+
 /// The `natural_frequencies` topic.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FrequencySettings {
@@ -280,6 +294,8 @@ pub struct Config {
     pub command: CommandSettings,
     /// Names in messages.
     pub names: Names,
+    /// The topic hardware interface.
+    pub topic_hardware: TopicHardwareSettings,
     /// Frequency topic.
     pub frequencies: FrequencySettings,
     /// `--record` files.
@@ -326,6 +342,12 @@ impl Default for Config {
                 hub_joint: "hub_joint".into(),
                 base_frame: "base_link".into(),
                 link_frame: "link".into(),
+            },
+            topic_hardware: TopicHardwareSettings {
+                enabled: false,
+                command_topic: "robot_joint_commands".into(),
+                state_topic: "robot_joint_states".into(),
+                tip_joint: "tip_joint".into(),
             },
             frequencies: FrequencySettings {
                 republish_step: 0.1,
@@ -378,6 +400,32 @@ impl Config {
                     format_f64(self.sim.real_time_factor)
                 ),
             });
+        }
+        let th = &self.topic_hardware;
+        if th.enabled {
+            let taken = [&self.names.motor_joint, &self.names.hub_joint];
+            if taken.contains(&&th.tip_joint) {
+                // A state message naming one joint twice would give the interface two
+                // values for it.
+                return Err(ConfigError::OutOfRange {
+                    name: "topic_hardware.tip_joint".into(),
+                    range: format!(
+                        "a joint name other than names.motor_joint ({}) and names.hub_joint ({})",
+                        self.names.motor_joint, self.names.hub_joint
+                    ),
+                    given: th.tip_joint.clone(),
+                });
+            }
+            if th.command_topic == th.state_topic {
+                return Err(ConfigError::OutOfRange {
+                    name: "topic_hardware.state_topic".into(),
+                    range: format!(
+                        "a topic other than topic_hardware.command_topic ({})",
+                        th.command_topic
+                    ),
+                    given: th.state_topic.clone(),
+                });
+            }
         }
         if self.sim.publish_rate_hz > self.sim.physics_rate_hz {
             return Err(ConfigError::OutOfRange {

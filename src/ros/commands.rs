@@ -87,7 +87,7 @@ pub(crate) struct RateLimited {
 }
 
 impl RateLimited {
-    fn ready(&self) -> bool {
+    pub(crate) fn ready(&self) -> bool {
         let now = monotonic_ns();
         let last = self.last_ns.load(Ordering::Relaxed);
         (last == 0 || now - last >= 1_000_000_000)

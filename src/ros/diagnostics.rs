@@ -298,7 +298,8 @@ fn values(
     let load = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::Relaxed);
     let paused = st.paused.load(Ordering::Relaxed);
     let deadman = st.deadman_active.load(Ordering::Relaxed);
-    let rejected = load(&st.rejected_non_finite) + load(&st.rejected_length);
+    let rejected =
+        load(&st.rejected_non_finite) + load(&st.rejected_length) + load(&st.rejected_joint);
     let mode = match st.speed_setpoint() {
         Some(_) => "speed",
         None => "torque",
@@ -326,6 +327,10 @@ fn values(
         kv(
             "rejected_wrong_length",
             load(&st.rejected_length).to_string(),
+        ),
+        kv(
+            "rejected_joint_command",
+            load(&st.rejected_joint).to_string(),
         ),
         kv("saturated_commands", load(&st.saturated).to_string()),
         kv(
@@ -478,6 +483,7 @@ mod tests {
         let st = Stats::default();
         st.rejected_non_finite.store(2, Ordering::Relaxed);
         st.rejected_length.store(1, Ordering::Relaxed);
+        st.rejected_joint.store(4, Ordering::Relaxed);
         st.deadman_active.store(true, Ordering::Relaxed);
         let mut prev = Previous::at(monotonic_ns());
         let d = diagnostics(
@@ -492,9 +498,10 @@ mod tests {
         let s = &d.status[0];
         assert_eq!(s.level, DiagnosticStatus::WARN);
         let get = |k: &str| value_of(s, k);
-        assert_eq!(get("rejected_commands"), "3");
+        assert_eq!(get("rejected_commands"), "7");
         assert_eq!(get("rejected_non_finite"), "2");
         assert_eq!(get("rejected_wrong_length"), "1");
+        assert_eq!(get("rejected_joint_command"), "4");
         assert_eq!(get("deadman"), "active");
     }
 

@@ -5,6 +5,8 @@
 //! - [`state`]: the loop's outputs as `joint_states`, `tip_deflection`, `tip_position`, `/clock`;
 //! - [`measured`]: shadow mode's inputs, the real arm's `measured/joint_states` and
 //!   `measured/sensors`;
+//! - [`topic_hardware`]: the twin as the hardware of ros2_control's topic hardware interface
+//!   (`topic_hardware.command_topic` in, `topic_hardware.state_topic` out);
 //! - [`commands`]: the command path (validation, saturation, hold) of the topics and `set_torque`;
 //! - [`diagnostics`]: `/diagnostics`, the twin's status and figures once a second;
 //! - [`natural_frequencies`]: the spectrum at the current hub speed, republished as it moves;
@@ -32,6 +34,7 @@ pub mod rt;
 pub mod services;
 pub mod state;
 pub mod tools;
+pub mod topic_hardware;
 pub mod topics;
 
 pub use node::{RunOptions, run, run_with};

@@ -3,12 +3,14 @@
 //! services of ROS_INTERFACE.md (`topics::Endpoints`), and then runs:
 //!
 //! - the real-time loop ([`RtLoop`]) on a thread of its own, publishing `joint_states`,
-//!   `tip_deflection`, `tip_position`, `sensors` (and `/clock`) at each publish instant; in
+//!   `tip_deflection`, `tip_position`, `sensors` (and `/clock`, and with
+//!   `topic_hardware.enabled` the topic hardware interface's state topic) at each publish
+//!   instant; in
 //!   shadow mode (`twin.mode: shadow`) it advances the state estimator ([`Shadow`]) instead of
 //!   the twin, fed by the `measured/*` subscriptions ([`measured`]), and publishes the
 //!   estimate (`estimate` in place of `sensors`);
 //! - on a small tokio runtime: the spinner (discovery, parameter services), one task per
-//!   command subscription ([`commands`]) and per service, each request handed to its handler
+//!   command subscription ([`commands`], [`topic_hardware`]) and per service, each request handed to its handler
 //!   in [`services`], `/diagnostics` at 1 Hz ([`diagnostics`]) and `natural_frequencies`
 //!   ([`natural_frequencies`](mod@crate::ros::natural_frequencies));
 //! - a rebuild thread that prepares a new model after a payload change, for the loop to swap in.
@@ -44,6 +46,7 @@ use crate::ros::rt::protocol::{
 use crate::ros::rt::shadow::{INBOX_CAPACITY, Inbox, Shadow, ShadowStats};
 use crate::ros::services::{self, Frequencies, Solver};
 use crate::ros::state::{RosSink, StateFrames};
+use crate::ros::topic_hardware::{self, HardwareJoints};
 use crate::ros::topics::{Endpoints, Servers};
 use crate::ros::{guard, ros_err};
 use crate::{Error, Result};
@@ -290,6 +293,8 @@ async fn serve_node<P: Plant + 'static>(
         torque_cmd,
         effort_cmd,
         hub_speed_cmd,
+        hardware_commands,
+        hardware_states,
         joint_states,
         tip_deflection,
         tip_position,
@@ -304,6 +309,7 @@ async fn serve_node<P: Plant + 'static>(
     } = Endpoints::create(&mut node, &opts.namespace, &cfg)?;
     let sink = RosSink {
         joint_states,
+        hardware_states,
         tip_deflection,
         tip_position,
         sensors,
@@ -351,6 +357,14 @@ async fn serve_node<P: Plant + 'static>(
         tokio::spawn(commands::follow_effort(effort_cmd, commands.clone())),
         tokio::spawn(commands::follow_speed(hub_speed_cmd, commands.clone())),
     ]);
+    if let Some(sub) = hardware_commands {
+        tasks.push(tokio::spawn(topic_hardware::follow_commands(
+            sub,
+            commands.clone(),
+            HardwareJoints::of(&cfg),
+            cfg.topic_hardware.command_topic.clone(),
+        )));
+    }
 
     let shadow_stats = shadow.as_ref().map(|s| s.stats.clone());
     if let Some(link) = shadow {

@@ -1,6 +1,6 @@
 //! The state topics: what the loop's outputs become on the wire at each publish instant
 //! (`joint_states`, `tip_deflection`, `tip_position`, `sensors` or in shadow mode
-//! `estimate`, and `/clock`), and
+//! `estimate`, the topic hardware interface's state topic, and `/clock`), and
 //! `RosSink`, the loop's [`Sink`] that publishes them (and hands each to the recording, when
 //! there is one).
 //!
@@ -21,6 +21,7 @@ use crate::ros::msgs::{
 use crate::ros::record::{Stream, Tap};
 use crate::ros::rt::protocol::{Sink, Stats};
 use crate::ros::rt::shadow::Estimate;
+use crate::ros::topic_hardware::HardwareJoints;
 
 /// The ROS stamp of simulation time `t` \[s\].
 pub(crate) fn stamp_of(t: f64) -> Time {
@@ -36,6 +37,9 @@ pub struct StateFrames {
     pub base_frame: String,
     /// Frame of `tip_deflection` and `sensors`.
     pub link_frame: String,
+    /// The topic hardware interface's state names, motor, hub and tip joint (when
+    /// `topic_hardware.enabled`).
+    pub hardware_joints: Option<Vec<String>>,
 }
 
 /// The state messages of one publish instant.
@@ -51,6 +55,8 @@ pub struct StateMessages {
     pub sensors: Sensors,
     /// `estimate` (shadow mode).
     pub estimate: Option<msgs::Estimate>,
+    /// The topic hardware interface's state (when `topic_hardware.enabled`).
+    pub hardware_states: Option<JointState>,
 }
 
 impl StateFrames {
@@ -60,6 +66,10 @@ impl StateFrames {
             joint_names: vec![cfg.names.motor_joint.clone(), cfg.names.hub_joint.clone()],
             base_frame: cfg.names.base_frame.clone(),
             link_frame: cfg.names.link_frame.clone(),
+            hardware_joints: cfg
+                .topic_hardware
+                .enabled
+                .then(|| HardwareJoints::of(cfg).names()),
         }
     }
 
@@ -105,6 +115,15 @@ impl StateFrames {
                 tip_acceleration_tangential: sensed.tip_acceleration[0],
                 tip_acceleration_normal: sensed.tip_acceleration[1],
             },
+            // Every name with its position, velocity and effort: the interface's read()
+            // indexes all three arrays by the name's place without checking their lengths.
+            hardware_states: self.hardware_joints.as_ref().map(|names| JointState {
+                header: header(""),
+                name: names.clone(),
+                position: vec![o.motor_angle, o.hub_angle, o.tip_deflection],
+                velocity: vec![o.motor_speed, o.hub_speed, o.tip_deflection_rate],
+                effort: vec![o.torque, o.spring_torque, 0.0],
+            }),
             estimate: e.map(|e| {
                 let sd = &e.std;
                 msgs::Estimate {
@@ -151,6 +170,10 @@ impl Sink for RosSink {
         self.tee(Stream::JointStates, stamp, &m.joint_states);
         let r = self.joint_states.publish(m.joint_states);
         self.count(r);
+        if let (Some(p), Some(msg)) = (&self.hardware_states, m.hardware_states) {
+            let r = p.publish(msg);
+            self.count(r);
+        }
         self.tee(Stream::TipDeflection, stamp, &m.tip_deflection);
         let r = self.tip_deflection.publish(m.tip_deflection);
         self.count(r);
@@ -183,6 +206,8 @@ impl Sink for RosSink {
 /// The loop's publishers.
 pub(crate) struct RosSink {
     pub joint_states: Publisher<JointState>,
+    /// `topic_hardware.state_topic` (when `topic_hardware.enabled`).
+    pub hardware_states: Option<Publisher<JointState>>,
     pub tip_deflection: Publisher<TipDeflection>,
     pub tip_position: Publisher<PointStamped>,
     /// `sensors` (simulate mode: shadow mode has the arm's own on `measured/sensors`).

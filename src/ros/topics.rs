@@ -49,6 +49,10 @@ struct Qos {
     diagnostics: QosProfile,
     /// Service requests and responses: reliable, volatile, depth 10.
     service: QosProfile,
+    /// The topic hardware interface's state topic: reliable (so that both its `SensorDataQoS`
+    /// reader, best effort, and reliable readers match), volatile, depth 5 (`SensorDataQoS`'s
+    /// depth), refusing when full like the state topics.
+    hardware_state: QosProfile,
     /// The real arm's measurements (shadow mode): best effort, so that both reliable and
     /// best-effort publishers match, volatile, depth 50 (a burst of a quarter second at
     /// 200 Hz waits for the loop instead of being lost).
@@ -66,6 +70,7 @@ impl Qos {
             ),
             state: qos(true, Durability::Volatile, 10, WhenFull::Fail),
             clock: qos(true, Durability::Volatile, 1, WhenFull::Fail),
+            hardware_state: qos(true, Durability::Volatile, 5, WhenFull::Fail),
             latched: qos(true, Durability::TransientLocal, 1, WhenFull::DEFAULT),
             diagnostics: qos(true, Durability::Volatile, 10, WhenFull::DEFAULT),
             service: qos(true, Durability::Volatile, 10, WhenFull::DEFAULT),
@@ -158,6 +163,10 @@ pub(crate) struct Endpoints {
     pub effort_cmd: Subscription<Float64MultiArray>,
     /// `hub_speed_cmd`.
     pub hub_speed_cmd: Subscription<Float64>,
+    /// `topic_hardware.command_topic` (when `topic_hardware.enabled`).
+    pub hardware_commands: Option<Subscription<JointState>>,
+    /// `topic_hardware.state_topic` (when `topic_hardware.enabled`).
+    pub hardware_states: Option<Publisher<JointState>>,
     /// `joint_states`.
     pub joint_states: Publisher<JointState>,
     /// `tip_deflection`.
@@ -210,6 +219,7 @@ impl Endpoints {
         let joint_state = ("sensor_msgs", "JointState");
         let sensors = ("sff_twin_msgs", "Sensors");
         let shadow = cfg.mode == TwinMode::Shadow;
+        let hardware = &cfg.topic_hardware;
         let reads_sensors_topic = cfg
             .shadow
             .sensors
@@ -224,6 +234,28 @@ impl Endpoints {
                 &q.command,
             )?,
             hub_speed_cmd: subscription(node, &n.rel("hub_speed_cmd")?, float64, &q.command)?,
+            hardware_commands: hardware
+                .enabled
+                .then(|| {
+                    subscription(
+                        node,
+                        &n.rel(&hardware.command_topic)?,
+                        joint_state,
+                        &q.command,
+                    )
+                })
+                .transpose()?,
+            hardware_states: hardware
+                .enabled
+                .then(|| {
+                    publisher(
+                        node,
+                        &n.rel(&hardware.state_topic)?,
+                        joint_state,
+                        &q.hardware_state,
+                    )
+                })
+                .transpose()?,
             joint_states: publisher(node, &n.rel("joint_states")?, joint_state, &q.state)?,
             tip_deflection: publisher(
                 node,

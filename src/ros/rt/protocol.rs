@@ -253,6 +253,10 @@ pub struct Stats {
     pub rejected_non_finite: AtomicU64,
     /// Wrong-length array commands rejected.
     pub rejected_length: AtomicU64,
+    /// Topic-hardware command messages refused for their joints or interfaces (unknown,
+    /// repeated or state-only joint, no motor joint, position, arrays of neither form, both
+    /// effort and velocity, or neither).
+    pub rejected_joint: AtomicU64,
     /// Commands saturated to the torque limit.
     pub saturated: AtomicU64,
     /// Times the deadman zeroed the torque.
