@@ -5,14 +5,13 @@
 //! - the real-time loop ([`RtLoop`]) on a thread of its own, publishing `joint_states`,
 //!   `tip_deflection`, `tip_position`, `sensors` (and `/clock`, and with
 //!   `topic_hardware.enabled` the topic hardware interface's state topic) at each publish
-//!   instant; in
-//!   shadow mode (`twin.mode: shadow`) it advances the state estimator ([`Shadow`]) instead of
-//!   the twin, fed by the `measured/*` subscriptions ([`measured`]), and publishes the
-//!   estimate (`estimate` in place of `sensors`);
+//!   instant; in shadow mode (`twin.mode: shadow`) it advances the state estimator
+//!   ([`Shadow`]) instead of the twin, fed by the `measured/*` subscriptions ([`measured`]),
+//!   and publishes the estimate (`estimate` in place of `sensors`);
 //! - on a small tokio runtime: the spinner (discovery, parameter services), one task per
-//!   command subscription ([`commands`], [`topic_hardware`]) and per service, each request handed to its handler
-//!   in [`services`], `/diagnostics` at 1 Hz ([`diagnostics`]) and `natural_frequencies`
-//!   ([`natural_frequencies`](mod@crate::ros::natural_frequencies));
+//!   command subscription ([`commands`], [`topic_hardware`]) and per service, each request
+//!   handed to its handler in [`services`], `/diagnostics` at 1 Hz ([`diagnostics`]) and
+//!   `natural_frequencies` ([`natural_frequencies`](mod@crate::ros::natural_frequencies));
 //! - a rebuild thread that prepares a new model after a payload change, for the loop to swap in.
 //!
 //! Nothing on the tokio side ever waits for the loop longer than a channel send, and nothing
