@@ -7,7 +7,9 @@ told and its sensors as noisy and quantized as configured), ``/shadow`` runs wit
 ``twin.mode:=shadow``. The example
 
 - relays what the arm's sensors read (``/arm/sensors``) the way a real arm's driver would
-  publish it: the encoder readings as a ``sensor_msgs/JointState`` of ``motor_joint`` and
+  publish it: stamped by the wall clock (the ROS clock, seconds since 1970) at the arm's
+  sample instants (the arm's simulation time plus the wall clock's lead on it at the first
+  reading), the encoder readings as a ``sensor_msgs/JointState`` of ``motor_joint`` and
   ``hub_joint`` on ``/shadow/measured/joint_states``, the message itself on
   ``/shadow/measured/sensors`` (used when the shadow's ``shadow.sensors`` names the strain
   gauge or the accelerometer);
@@ -15,7 +17,8 @@ told and its sensors as noisy and quantized as configured), ``/shadow`` runs wit
   ``torque_cmd`` (the controller commands the arm, the shadow hears the same command);
 - for ``--follow`` seconds compares the shadow's published tip deflection
   (``/shadow/tip_deflection``, with its standard deviation from ``/shadow/estimate``) with the
-  arm's true one (``/arm/tip_deflection``, the same stamps), from ``--settle`` seconds on: the
+  arm's true one (``/arm/tip_deflection``, the same instants: the shadow's stamps less the
+  wall clock's lead), from ``--settle`` seconds on: the
   RMS error against the true RMS, the share of samples whose truth lies within 3 standard
   deviations, and any mismatch reported (there should be none);
 - then sets the arm's ``payload.mass`` to ``--new-payload`` kg live, without telling the
@@ -40,8 +43,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 import rclpy  # noqa: E402
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
+from builtin_interfaces.msg import Time  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Header  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 
 from sff_twin_msgs.msg import Estimate, Sensors, TipDeflection  # noqa: E402
@@ -83,17 +88,29 @@ class Shadowing:
         self.estimates = []   # (wall s, stamp s, message)
         self.diagnostics = []  # (wall s, level, {key: value}, message)
         self.relayed = 0
+        self.lead_ns = None   # the wall clock less the arm's simulation time [ns]
         self.t0 = time.monotonic()
         node.create_timer(1.0 / args.command_rate, self.command)
 
     def relay(self, m):
+        arm_ns = stamp_ns(m)
+        if self.lead_ns is None:
+            self.lead_ns = time.time_ns() - arm_ns
+        ns = arm_ns + self.lead_ns
+        header = Header(frame_id=m.header.frame_id,
+                        stamp=Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000))
         js = JointState()
-        js.header = m.header
+        js.header = header
         js.name = ["motor_joint", "hub_joint"]
         js.position = [m.motor_angle, m.hub_angle]
         self.measured_js.publish(js)
+        m.header = header
         self.measured_sensors.publish(m)
         self.relayed += 1
+
+    def arm_time(self, m):
+        """The arm's simulation time [s] of a stamp of the shadow's (the driver's clock)."""
+        return (stamp_ns(m) - self.lead_ns) * 1e-9
 
     def command(self):
         t = time.monotonic() - self.t0
@@ -106,10 +123,12 @@ class Shadowing:
         self.truth[round(twinlib.stamp_s(m) * 1e6)] = m.deflection
 
     def on_shadow_tip(self, m):
-        self.shadow_tips[round(twinlib.stamp_s(m) * 1e6)] = m.deflection
+        if self.lead_ns is not None:
+            self.shadow_tips[round(self.arm_time(m) * 1e6)] = m.deflection
 
     def on_estimate(self, m):
-        self.estimates.append((time.monotonic(), twinlib.stamp_s(m), m))
+        if self.lead_ns is not None:
+            self.estimates.append((time.monotonic(), self.arm_time(m), m))
 
     def on_diagnostics(self, m):
         for s in m.status:
@@ -158,6 +177,11 @@ class Shadowing:
             if more > 0 and float(b["max_wake_latency_us"]) < 1000.0:
                 count += more
         return count
+
+
+def stamp_ns(m):
+    """A message's header stamp in ns, exact (a float of seconds since 1970 is not)."""
+    return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
 
 
 def accuracy(sh, t_from, t_to):

@@ -11,10 +11,12 @@
 //!   machine, which makes the arm's plain loop beside it overrun too); then the
 //!   arm's payload is set to 1.0 kg live and the shadow reports the mismatch, on `estimate`
 //!   and on `/diagnostics`, within 1 s.
-//! - Bad measurements from a scripted peer: a NaN reading, a repeated stamp, a stamp far in
-//!   the past; each is refused and counted on `/diagnostics`, a late one inside the history is
-//!   used, the estimate goes on and nothing published is non-finite. Before the first
-//!   measurement `/diagnostics` says it waits for one; pause and step refuse with the reason.
+//! - Bad measurements from a scripted peer stamping as a driver does, from the wall clock
+//!   (seconds since 1970): a NaN reading, a repeated stamp, a stamp far in the past; each is
+//!   refused and counted on `/diagnostics`, a late one inside the history is used, the
+//!   estimate goes on, is published at the arm's 200 Hz instants to the nanosecond, and
+//!   nothing published is non-finite. Before the first measurement `/diagnostics` says it
+//!   waits for one; pause and step refuse with the reason.
 
 mod common;
 mod node_support;
@@ -83,11 +85,20 @@ fn the_shadow_follows_the_arm_and_reports_a_payload_change_within_a_second() {
     assert!(size > 10_000, "plot {} has {size} bytes", png.display());
 }
 
-/// A `measured/joint_states` message at `stamp` s with these positions.
-fn measured(stamp: f64, positions: [Value; 2]) -> Value {
-    let ns = (stamp * 1e9).round() as i64;
+/// A header stamp in ns, exact (an `f64` of seconds resolves 0.24 µs at the present epoch).
+fn stamp_ns(msg: &Value) -> i64 {
+    let s = &msg["header"]["stamp"];
+    s["sec"].as_i64().expect("sec") * 1_000_000_000 + s["nanosec"].as_i64().expect("nanosec")
+}
+
+/// A `measured/joint_states` message stamped `ns` ns after the first (the peer adds the wall
+/// clock) with these positions.
+fn measured(ns: i64, positions: [Value; 2]) -> Value {
     json!({
-        "header": {"stamp": {"sec": ns / 1_000_000_000, "nanosec": ns % 1_000_000_000}},
+        "header": {"stamp": {
+            "sec": ns.div_euclid(1_000_000_000),
+            "nanosec": ns.rem_euclid(1_000_000_000),
+        }},
         "name": ["motor_joint", "hub_joint"],
         "position": positions,
     })
@@ -98,12 +109,12 @@ fn bad_measurements_are_refused_and_counted_and_the_estimate_goes_on() {
     let Some(rclpy) = ensure_rclpy() else { return };
     let bench = Bench::new(rclpy);
     let _shadow = start_twin(&bench, &["-p", "twin.mode:=shadow"]);
-    // 1 s of an arm at rest at 200 Hz from t = 10 s, with a NaN reading at 10.25 s, a repeat
-    // of the 10.295 s stamp, a stamp 5 s in the past (a clock jump, refused) and a reading
-    // 15 ms late (inside the 0.1 s history: used).
+    // 1 s of an arm at rest at 200 Hz stamped from the wall clock, with a NaN reading at
+    // 0.25 s, a repeat of the 0.295 s stamp, a stamp 5 s before the first (a clock jump,
+    // refused) and a reading 15 ms late (inside the 0.1 s history: used).
     let mut msgs = Vec::new();
     for k in 0..200 {
-        let t = 10.0 + 0.005 * k as f64;
+        let t = 5_000_000 * k;
         msgs.push(measured(
             t,
             if k == 50 {
@@ -114,8 +125,8 @@ fn bad_measurements_are_refused_and_counted_and_the_estimate_goes_on() {
         ));
         match k {
             59 => msgs.push(measured(t, [json!(0.0), json!(0.0)])),
-            70 => msgs.push(measured(5.0, [json!(0.0), json!(0.0)])),
-            80 => msgs.push(measured(t - 0.015 + 0.001, [json!(0.0), json!(0.0)])),
+            70 => msgs.push(measured(-5_000_000_000, [json!(0.0), json!(0.0)])),
+            80 => msgs.push(measured(t - 14_000_000, [json!(0.0), json!(0.0)])),
             _ => {}
         }
     }
@@ -130,7 +141,7 @@ fn bad_measurements_are_refused_and_counted_and_the_estimate_goes_on() {
         step(10),
         json!({"op": "publish", "topic": "/measured/joint_states",
                "type": "sensor_msgs/msg/JointState", "messages": msgs, "period": 0.005,
-               "reliability": "best_effort"}),
+               "reliability": "best_effort", "stamps_from_wall_clock": true}),
         spin(1.5),
         json!({"op": "dump", "topic": "/estimate"}),
         json!({"op": "dump", "topic": "/joint_states"}),
@@ -158,15 +169,30 @@ fn bad_measurements_are_refused_and_counted_and_the_estimate_goes_on() {
             "{name}: {reply}"
         );
     }
+    let first = events
+        .iter()
+        .find(|e| e["event"] == "published")
+        .and_then(|e| e["wall_clock_ns"].as_i64())
+        .expect("the wall clock of the first stamp");
     let estimates = dump(&events, "/estimate", 0);
     assert!(estimates.len() > 100, "{} estimates", estimates.len());
-    // Published at the arm's 200 Hz instants, on its clock, past every measurement.
-    let stamps: Vec<f64> = estimates.iter().map(|m| stamp(m)).collect();
-    assert!(stamps.windows(2).all(|w| w[1] > w[0]));
+    // Published on the arm's clock to the nanosecond: once a 5 ms period, on the 1 ms physics
+    // grid from the first stamp, past every measurement; while the readings come in order,
+    // at the instants of the arm's 200 Hz samples (after a refused or missing one, at the
+    // first step of the filter past the instant).
+    let stamps: Vec<i64> = estimates.iter().map(|m| stamp_ns(m) - first).collect();
+    let periods: Vec<i64> = stamps.iter().map(|s| s.div_euclid(5_000_000)).collect();
+    assert!(periods.windows(2).all(|w| w[1] > w[0]), "{stamps:?}");
     assert!(
-        stamps[0] >= 10.0 && *stamps.last().unwrap() > 10.995,
-        "{stamps:?}"
+        stamps.iter().all(|s| s % 1_000_000 == 0),
+        "off the physics grid: {stamps:?}"
     );
+    let in_order: Vec<i64> = (0..50).map(|k| k * 5_000_000).collect();
+    assert_eq!(stamps[..50], in_order[..], "{stamps:?}");
+    assert!(*stamps.last().unwrap() >= 995_000_000, "{stamps:?}");
+    let states = dump(&events, "/joint_states", 0);
+    let state_stamps: Vec<i64> = states.iter().map(|m| stamp_ns(m) - first).collect();
+    assert_eq!(state_stamps[..50], in_order[..], "{state_stamps:?}");
     for m in &estimates {
         for key in [
             "motor_angle",
@@ -180,7 +206,6 @@ fn bad_measurements_are_refused_and_counted_and_the_estimate_goes_on() {
         }
         assert!(num(&m["hub_angle_std"]) > 0.0, "{m}");
     }
-    let states = dump(&events, "/joint_states", 0);
     assert!(states.iter().all(|m| {
         m["position"]
             .as_array()

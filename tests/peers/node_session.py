@@ -10,6 +10,9 @@
   event ``reply`` with the response fields and the call's duration;
 - ``{"op": "publish", "topic": T, "type": ..., "messages": [{...}, ...], "period": s}``:
   waits for the twin's subscription to match, settles ``settle`` s, publishes each message;
+  with ``"stamps_from_wall_clock": true`` each ``header.stamp`` is taken as an offset from
+  the wall clock (the ROS clock a driver stamps with) at the first publication, and the
+  ``published`` event carries that instant as ``wall_clock_ns``;
 - ``{"op": "spin", "seconds": s}``: processes callbacks for s seconds;
 - ``{"op": "last", "topic": T}``: event ``message`` with the latest message of T and the
   peer's monotonic time ``t``;
@@ -138,10 +141,17 @@ class Session:
                 self.publishers[topic] = pub
                 peerlib.wait_for_subscribers(self.node, pub, timeout)
                 peerlib.settle(self.node, step.get("settle", 0.5))
+            wall_clock_ns = time.time_ns() if step.get("stamps_from_wall_clock") else None
             for fields in step["messages"]:
+                if wall_clock_ns is not None:
+                    offset = fields["header"]["stamp"]
+                    ns = wall_clock_ns + offset["sec"] * 1_000_000_000 + offset["nanosec"]
+                    stamp = {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000}
+                    fields = {**fields, "header": {**fields["header"], "stamp": stamp}}
                 pub.publish(peerlib.fill(cls(), fields))
                 peerlib.settle(self.node, step.get("period", 0.02))
-            peerlib.emit("published", topic=topic, count=len(step["messages"]))
+            peerlib.emit("published", topic=topic, count=len(step["messages"]),
+                         wall_clock_ns=wall_clock_ns)
         elif op == "spin":
             peerlib.settle(self.node, step["seconds"])
             peerlib.emit("spun", seconds=step["seconds"])
