@@ -798,6 +798,7 @@ mod tests {
             let before = rows.iter().filter(|r| r.0 < change).all(|r| r.4 != 2);
             let first = rows.iter().find(|r| r.0 >= change && r.4 == 2);
             let delay = first.map_or(f64::INFINITY, |r| r.0 - change);
+            eprintln!("payload doubled at {change} s: mismatch after {delay:.3} s");
             assert!(
                 before && delay < 1.0,
                 "change at {change} s: mismatch after {delay} s"
