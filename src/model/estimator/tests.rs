@@ -566,7 +566,12 @@ fn a_driver_s_stamps_give_the_same_estimates_at_any_epoch() {
         "the link is bent: {}",
         reference.1
     );
-    let close = |a: f64, b: f64, scale: f64| (a - b).abs() <= 1e-9 * b.abs().max(scale);
+    let worst = std::cell::Cell::new(0.0f64);
+    let close = |a: f64, b: f64, scale: f64| {
+        let off = (a - b).abs() / b.abs().max(scale);
+        worst.set(worst.get().max(off));
+        off <= 1e-9
+    };
     for epoch_s in [1_000_000_i64, 1_798_070_400, 4_102_444_800] {
         let r = run(epoch_s * 1_000_000_000);
         assert_eq!(r.0.len(), reference.0.len());
@@ -583,6 +588,10 @@ fn a_driver_s_stamps_give_the_same_estimates_at_any_epoch() {
                 .all(|(x, y)| close(*x, *y, 1e-9))
         );
     }
+    eprintln!(
+        "estimates from four epochs: largest relative difference {:e}",
+        worst.get()
+    );
     // The same stamps as f64 seconds since 1970, as the filter once took them, are 0.24 µs
     // apart at the present epoch: every step is one of another length.
     let t0 = 1_798_070_400.0_f64 + 0.123_456_789;

@@ -770,11 +770,13 @@ mod tests {
             .collect();
         let reference = &runs[0];
         assert!(reference.len() > 350, "{} estimates", reference.len());
+        let mut worst = 0.0f64;
         for (epoch, rows) in epochs.iter().zip(&runs) {
             assert_eq!(rows.len(), reference.len(), "epoch {epoch} ns");
             for (a, b) in rows.iter().zip(reference) {
                 assert_eq!((a.0, a.1, a.4), (b.0, b.1, b.4), "epoch {epoch} ns");
                 for (x, y) in [(a.2, b.2), (a.3, b.3)] {
+                    worst = worst.max((x - y).abs() / y.abs().max(1e-6));
                     assert!(
                         (x - y).abs() <= 1e-9 * y.abs().max(1e-6),
                         "epoch {epoch} ns, at {} s: {x} against {y}",
@@ -783,6 +785,7 @@ mod tests {
                 }
             }
         }
+        eprintln!("estimates from four epochs: largest relative difference {worst:e}");
     }
 
     #[test]
