@@ -150,6 +150,53 @@ pub enum JointCommandError {
         /// The motor joint.
         joint: String,
     },
+    /// Stamped before the last command taken: delivered out of order.
+    #[error(
+        "stamped {stamp_s} s, before the last command taken ({last_s} s): an older command \
+         delivered late"
+    )]
+    Stale {
+        /// The message's stamp \[s\].
+        stamp_s: f64,
+        /// The stamp of the last command taken \[s\].
+        last_s: f64,
+    },
+}
+
+/// The stamp of the last command taken: the interface stamps each command with its clock's
+/// now, so a message stamped before it is an older command that arrived late (a reliable
+/// repair behind a newer sample), and applying it would undo the newer one.
+#[derive(Debug, Default, Clone, Copy, PartialEq)]
+pub struct CommandOrder {
+    last: Option<(i32, u32)>,
+}
+
+impl CommandOrder {
+    /// Checks `msg`'s stamp against the last command taken, then reads it
+    /// ([`parse_command`]); the stamp of a command taken becomes the last.
+    ///
+    /// # Errors
+    /// [`JointCommandError::Stale`] for a stamp before the last command taken, else the
+    /// errors of [`parse_command`].
+    pub fn take(
+        &mut self,
+        msg: &JointState,
+        joints: &HardwareJoints,
+    ) -> Result<JointCommand, JointCommandError> {
+        let stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec);
+        let seconds = |(s, ns): (i32, u32)| f64::from(s) + f64::from(ns) * 1e-9;
+        if let Some(last) = self.last
+            && stamp < last
+        {
+            return Err(JointCommandError::Stale {
+                stamp_s: seconds(stamp),
+                last_s: seconds(last),
+            });
+        }
+        let command = parse_command(msg, joints)?;
+        self.last = Some(stamp);
+        Ok(command)
+    }
 }
 
 /// The motor's value in `values` (`field` of a message naming `names`; the motor at index
@@ -260,7 +307,8 @@ pub fn parse_command(
 
 /// Follows the command topic `topic`: an effort is a torque held until the next command or
 /// the deadman (as on `torque_cmd`), a velocity a set-point of the speed servo (as on
-/// `hub_speed_cmd`); a refused message is counted (non-finite commands with the other
+/// `hub_speed_cmd`); a message stamped before the last command taken is dropped
+/// ([`CommandOrder`]); a refused message is counted (non-finite commands with the other
 /// non-finite commands, the rest as `rejected_joint_command`) and logged at most once a
 /// second.
 pub(crate) async fn follow_commands<M>(
@@ -269,7 +317,8 @@ pub(crate) async fn follow_commands<M>(
     joints: HardwareJoints,
     topic: String,
 ) {
-    each_message(sub, &topic, |m| match parse_command(&m, &joints) {
+    let mut order = CommandOrder::default();
+    each_message(sub, &topic, |m| match order.take(&m, &joints) {
         Ok(JointCommand::Effort(tau)) => {
             let _ = c.torque(&topic, tau, Hold::UntilTimeout);
         }
@@ -401,5 +450,33 @@ mod tests {
         ));
         let text = err(msg(&ALL, &[], &[], &[f64::NAN])).to_string();
         assert!(text.contains("effort") && text.contains("NaN"), "{text}");
+    }
+
+    #[test]
+    fn a_command_stamped_before_the_last_one_taken_is_dropped() {
+        let j = joints();
+        let at = |sec: i32, nanosec: u32, tau: f64| {
+            let mut m = msg(&ALL, &[], &[], &[tau]);
+            m.header.stamp.sec = sec;
+            m.header.stamp.nanosec = nanosec;
+            m
+        };
+        let mut order = CommandOrder::default();
+        assert_eq!(
+            order.take(&at(5, 20, 0.1), &j),
+            Ok(JointCommand::Effort(0.1))
+        );
+        let late = order.take(&at(5, 10, 0.2), &j).unwrap_err();
+        assert!(matches!(late, JointCommandError::Stale { .. }), "{late}");
+        // A refused message does not move the mark; an equal stamp is not older.
+        assert!(order.take(&at(6, 0, f64::NAN), &j).is_err());
+        assert_eq!(
+            order.take(&at(5, 20, 0.3), &j),
+            Ok(JointCommand::Effort(0.3))
+        );
+        assert_eq!(
+            order.take(&at(5, 30, 0.4), &j),
+            Ok(JointCommand::Effort(0.4))
+        );
     }
 }

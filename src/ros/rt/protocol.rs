@@ -255,7 +255,7 @@ pub struct Stats {
     pub rejected_length: AtomicU64,
     /// Topic-hardware command messages refused for their joints or interfaces (unknown,
     /// repeated or state-only joint, no motor joint, position, arrays of neither form, both
-    /// effort and velocity, or neither).
+    /// effort and velocity, or neither), or stamped before the last command taken.
     pub rejected_joint: AtomicU64,
     /// Commands saturated to the torque limit.
     pub saturated: AtomicU64,
