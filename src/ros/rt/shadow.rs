@@ -872,6 +872,11 @@ mod tests {
         for k in 0..50 {
             tx.send(at_rest(0.695 + k as f64 * 0.001)).unwrap();
         }
+        // Within the history: a reading between two samples, 9 ms behind on the grid (used
+        // late, there), and a
+        // repeat of the 0.99 s sample (stale).
+        tx.send(at_rest(0.9856)).unwrap();
+        tx.send(at_rest(0.99)).unwrap();
         for _ in 0..19 {
             tx.send(at_rest(-4.0)).unwrap();
         }
@@ -879,10 +884,11 @@ mod tests {
             shadow.step(Command::Torque(0.0)).unwrap();
         }
         let load = |a: &AtomicU64| a.load(Ordering::Relaxed);
-        assert_eq!(load(&stats.refused_stale), 50);
+        assert_eq!(load(&stats.refused_stale), 50 + 1);
         assert_eq!(load(&stats.refused_jump), 19);
         assert_eq!(load(&stats.restarts), 0);
-        assert_eq!(load(&stats.used), 200);
+        assert_eq!(load(&stats.used), 201);
+        assert_eq!(load(&stats.late), 1);
         assert!(
             (shadow.ekf.time() - 0.995).abs() < 1e-9,
             "{}",
@@ -898,8 +904,8 @@ mod tests {
         // The twentieth restarts the filter and is used there; the rest repeat its stamp.
         assert_eq!(load(&stats.restarts), 1);
         assert_eq!(load(&stats.refused_jump), 19);
-        assert_eq!(load(&stats.refused_stale), 50 + 19);
-        assert_eq!(load(&stats.used), 201);
+        assert_eq!(load(&stats.refused_stale), 51 + 19);
+        assert_eq!(load(&stats.used), 202);
         assert_eq!(shadow.base.origin_ns(), PRESENT_NS - 4_000_000_000);
         assert_eq!(shadow.ekf.time(), 0.0);
     }
