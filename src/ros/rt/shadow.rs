@@ -873,8 +873,7 @@ mod tests {
             tx.send(at_rest(0.695 + k as f64 * 0.001)).unwrap();
         }
         // Within the history: a reading between two samples, 9 ms behind on the grid (used
-        // late, there), and a
-        // repeat of the 0.99 s sample (stale).
+        // late, there), and a repeat of the 0.99 s sample (stale).
         tx.send(at_rest(0.9856)).unwrap();
         tx.send(at_rest(0.99)).unwrap();
         for _ in 0..19 {
