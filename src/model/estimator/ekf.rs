@@ -51,7 +51,7 @@ use super::transition::{RELATIVE_STEP, STEP_TOLERANCE, Transition, mode_omegas};
 /// What one update did: the innovation, its covariance and the NIS.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Innovation {
-    /// The measurement's stamp, s.
+    /// The measurement's stamp, s of the filter's time base.
     pub stamp: f64,
     /// The channels read, the first [`Innovation::len`] entries in [`Channel::ALL`] order.
     pub channels: [Channel; CHANNELS],

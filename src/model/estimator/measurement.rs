@@ -20,7 +20,8 @@ use super::transition::RELATIVE_STEP;
 /// Readings of some of the channels at one stamp.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Measurement {
-    /// When the readings were taken, s (the twin's time base).
+    /// When the readings were taken, s of the filter's time base (a driver's stamps as
+    /// seconds since an origin: [`TimeBase`](super::TimeBase)).
     pub stamp: f64,
     /// The reading of each channel in [`Channel::ALL`] order, `None` where not read, as the
     /// sensor reported it (bias included; the filter subtracts the configured bias).
