@@ -3,7 +3,8 @@
 //! - `examples/shadow.py` against two nodes: `/arm`, a twin in simulate mode played as the
 //!   real arm with a payload of 0.55 kg the shadow is not told and its default (noisy,
 //!   quantized) encoders; `/shadow`, the default arm in shadow mode, fed by the example's
-//!   relay of the arm's encoder readings. Over 60 s the shadow's published tip deflection has
+//!   relay of the arm's encoder readings, stamped as a driver does, by the wall clock
+//!   (seconds since 1970) at the arm's sample instants. Over 60 s the shadow's published tip deflection has
 //!   an RMS error under 10 % of the true RMS after the first second, the truth lies within
 //!   3 standard deviations in at least 95 % of the samples, no mismatch is reported and the
 //!   1 kHz loop does not overrun with the filter in it (an overrun counts against the filter
