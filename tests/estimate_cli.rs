@@ -6,7 +6,9 @@
 //! filter's health. Bad input (a non-finite reading, a missing sensor column, an unknown
 //! sensor) is refused with one line naming it and exit status 2, as `identify` does, and
 //! nothing is written. A sensor slower than the rows is read once per sample, and an MCAP
-//! recording of the same encoder readings gives, row for row, the CSV's estimate.
+//! recording of the same encoder readings gives, row for row, the CSV's estimate. The same
+//! readings stamped by a driver's clock (from 1e6 s, the present, 2100-01-01, or the present
+//! and an odd fraction of a second) give the estimates they give stamped from 0.
 
 mod identify_common;
 
