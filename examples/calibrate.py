@@ -96,8 +96,8 @@ def drive(twin, command, duration, per_sample, on_sample=None):
 def record_bag(arm, path, ns, duration, per_sample):
     """Drives the arm through the pulses and writes the bag; returns the sample count."""
     with open(path, "wb") as f:
-        # Uncompressed chunks, as `ros2 bag record --storage-preset-profile none` writes.
-        w = Writer(f, compression=CompressionType.NONE)
+        # zstd chunks, as `ros2 bag record` writes by default on Jazzy and Kilted.
+        w = Writer(f, compression=CompressionType.ZSTD)
         w.start(profile="ros2", library="sff_twin examples/calibrate.py")
         js_schema = w.register_schema(
             "sensor_msgs/msg/JointState", "ros2msg",
