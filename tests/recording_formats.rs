@@ -2,8 +2,9 @@
 //! `estimate`: one noisy arm record (a twin of other parameter values, 4 s at 200 Hz, stamps
 //! from 100 s) written as a CSV here and as bags by `tests/peers/write_bags.py` with the
 //! `rosbags` library (rosbag2 directories: MCAP storage plain, with zstd chunks, split in two
-//! files, compressed as a file; sqlite3 storage plain and with each message compressed) and
-//! the `mcap` + `mcap-ros2-support` writer (its defaults: zstd chunks; and lz4 chunks).
+//! files, compressed as a file; sqlite3 storage plain, compressed as a file and with each
+//! message compressed) and the `mcap` + `mcap-ros2-support` writer (its defaults: zstd
+//! chunks; and lz4 chunks).
 //!
 //! Every bag gives the CSV's fit to 1e-9 relative (parameters, standard errors, residuals and
 //! noise) and the CSV's estimate, row for row; the torque read from `torque_cmd`
@@ -32,13 +33,14 @@ const FIT: &str = "joint.stiffness,link.flexural_rigidity,payload.mass";
 const START_NS: i64 = 100_000_000_000;
 
 /// The bags of the same record, by the name `write_bags.py` gives them.
-const GOOD: [&str; 8] = [
+const GOOD: [&str; 9] = [
     "mcap_default.mcap",
     "mcap_lz4.mcap",
     "rosbags_mcap",
     "rosbags_mcap_zstd",
     "rosbags_sqlite3",
     "rosbags_file_zstd",
+    "rosbags_file_zstd_sqlite3",
     "rosbags_message_zstd",
     "rosbags_split",
 ];

@@ -191,7 +191,7 @@ pub fn messages(dir: &Path, each: &mut Each<'_>) -> crate::Result<Vec<PathBuf>> 
             if storage == "mcap" {
                 mcap_file::messages_in(file, &bytes, &mut counted)?;
             } else {
-                let plain = tempfile_beside(file, &bytes)?;
+                let plain = decompressed_copy(file, &bytes)?;
                 let read = sqlite::messages_as(plain.path(), file, &mut counted);
                 drop(plain);
                 read?;
@@ -237,7 +237,7 @@ impl Drop for Scratch {
 
 /// Writes `bytes` (the decompressed `file`) to a scratch file of the system's temporary
 /// directory, for sqlite, which reads only files.
-fn tempfile_beside(file: &Path, bytes: &[u8]) -> crate::Result<Scratch> {
+fn decompressed_copy(file: &Path, bytes: &[u8]) -> crate::Result<Scratch> {
     use std::sync::atomic::{AtomicU64, Ordering};
     static COUNTER: AtomicU64 = AtomicU64::new(0);
     let name = format!(

@@ -17,8 +17,9 @@ Written into OUT_DIR:
 - ``rosbags_mcap_zstd/``: the same with storage compression (zstd chunks, what
   ``ros2 bag record`` writes by default on Jazzy and Kilted);
 - ``rosbags_sqlite3/``: sqlite3 storage (Humble's default);
-- ``rosbags_file_zstd/``: MCAP storage, the file compressed by the bag (``--compression-mode
-  file``); ``rosbags_message_zstd/``: sqlite3 storage, each message compressed (``message``);
+- ``rosbags_file_zstd/``, ``rosbags_file_zstd_sqlite3/``: MCAP and sqlite3 storage, the file
+  compressed by the bag (``--compression-mode file``); ``rosbags_message_zstd/``: sqlite3
+  storage, each message compressed (``message``);
 - ``rosbags_split/``: MCAP storage split in two files at the middle (each half written by
   ``rosbags``, the second file moved beside the first and the metadata listing both, as a
   split recording has it);
@@ -188,6 +189,9 @@ def main():
         "rosbags_sqlite3": lambda p: write_rosbags(p, rows, StoragePlugin.SQLITE3),
         "rosbags_file_zstd": lambda p: write_rosbags(
             p, rows, StoragePlugin.MCAP, compression=CompressionMode.FILE
+        ),
+        "rosbags_file_zstd_sqlite3": lambda p: write_rosbags(
+            p, rows, StoragePlugin.SQLITE3, compression=CompressionMode.FILE
         ),
         "rosbags_message_zstd": lambda p: write_rosbags(
             p, rows, StoragePlugin.SQLITE3, compression=CompressionMode.MESSAGE
