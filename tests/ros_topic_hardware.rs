@@ -224,7 +224,11 @@ fn the_contract_at_100_hz_and_1_khz() {
         "the speed servo does not drive the motor towards 2 rad/s: θ̇m {} after 1 s",
         last.velocity
     );
-    eprintln!("velocity: θ̇m {} rad/s after 1 s", last.velocity);
+    eprintln!(
+        "velocity: θ̇m {} rad/s after 1 s; commands refused in all: {} for their joints or \
+         stamps, {} non-finite",
+        last.velocity, d["rejected_joint_command"], d["rejected_non_finite"]
+    );
 }
 
 #[test]

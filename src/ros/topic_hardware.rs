@@ -453,6 +453,29 @@ mod tests {
     }
 
     #[test]
+    fn the_tip_joint_and_the_two_topics_must_be_distinct() {
+        let mut cfg = Config::default();
+        cfg.topic_hardware.enabled = true;
+        cfg.validate().unwrap();
+        cfg.topic_hardware.tip_joint = "hub_joint".into();
+        let e = cfg.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("topic_hardware.tip_joint") && e.contains("names.hub_joint (hub_joint)"),
+            "{e}"
+        );
+        cfg.topic_hardware.tip_joint = "tip_joint".into();
+        cfg.topic_hardware.state_topic = "robot_joint_commands".into();
+        let e = cfg.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("topic_hardware.state_topic") && e.contains("robot_joint_commands"),
+            "{e}"
+        );
+        // Disabled, the names are not used and not checked against each other.
+        cfg.topic_hardware.enabled = false;
+        cfg.validate().unwrap();
+    }
+
+    #[test]
     fn a_command_stamped_before_the_last_one_taken_is_dropped() {
         let j = joints();
         let at = |sec: i32, nanosec: u32, tau: f64| {
