@@ -5,7 +5,7 @@
 
 use super::{
     BLOCKS, C, CUBIC, ENDPOINT_CUBIC, Integrator, MAX_ITERATIONS, REFRESH_ITERATIONS, SQRT3,
-    Substep, blocks, max_finite, stage_solve_converged, velocity_iteration_matrix,
+    Substep, blocks, max_finite, relative_energy, stage_solve_converged, velocity_iteration_matrix,
 };
 use crate::model::linalg::{cholesky_in_place, cholesky_solve, invert_sized};
 use crate::model::reduced::{DampingForces, EvalWorkspace, ReducedModel};
@@ -23,6 +23,8 @@ pub(super) struct DynamicWork {
     res: Vec<f64>,
     dv: Vec<f64>,
     gap: Vec<f64>,
+    /// The correction of the stage momenta `ΔW = −N R`, `2d`.
+    dw: Vec<f64>,
     row_err: Vec<f64>,
     row_inc: Vec<f64>,
     /// Dissipated power at the last evaluated stages.
@@ -61,6 +63,7 @@ impl DynamicWork {
             res: vec![0.0; s],
             dv: vec![0.0; s],
             gap: vec![0.0; s],
+            dw: vec![0.0; s],
             row_err: vec![0.0; s],
             row_inc: vec![0.0; s],
             diss: [0.0; 2],
@@ -291,12 +294,15 @@ fn solve_stages_dynamic(
         stage_increments(step, w);
         evaluate_stages(model, forces, step, y, w, work, iterations)?;
         stage_residual(step, y, w)?;
-        stage_correction(step, newton, w);
+        let correction_work = stage_correction(step, newton, w);
         let err = stage_error(step, w)?;
-        for (x, dx) in w.v.iter_mut().zip(&w.dv) {
+        let mut kinetic = 0.0;
+        for ((x, dx), m) in w.v.iter_mut().zip(&w.dv).zip(&w.mom) {
+            kinetic += *x * m;
             *x += dx;
         }
-        if stage_solve_converged(err, last_err, iterations) {
+        let energy = relative_energy(correction_work, kinetic);
+        if stage_solve_converged(err, last_err, energy, step.energy_floor, iterations) {
             return Some(iterations);
         }
         last_err = err;
@@ -368,9 +374,10 @@ fn stage_residual(step: &Substep, y: &[f64], w: &mut DynamicWork) -> Option<()> 
     total.is_finite().then_some(())
 }
 
-/// The correction `w.dv` = −(I ⊗ M⁻¹) N R and the momentum gap `w.gap` = R + ΔW.
+/// The correction `w.dv` = −(I ⊗ M⁻¹) N R and the momentum gap `w.gap` = R + ΔW; returns
+/// `Σᵢ ΔWᵢ·ΔVᵢ`, twice the correction's kinetic energy.
 #[inline(always)]
-fn stage_correction(step: &Substep, newton: &[f64], w: &mut DynamicWork) {
+fn stage_correction(step: &Substep, newton: &[f64], w: &mut DynamicWork) -> f64 {
     let (d, s) = (w.qi.len(), w.dv.len());
     w.dv.iter_mut().for_each(|x| *x = 0.0);
     for (col, &rc) in newton.chunks_exact(s).zip(&w.res) {
@@ -381,9 +388,11 @@ fn stage_correction(step: &Substep, newton: &[f64], w: &mut DynamicWork) {
     for r in 0..s {
         w.gap[r] = w.res[r] + w.dv[r];
     }
+    w.dw.copy_from_slice(&w.dv);
     for (stage, fac) in w.dv.chunks_exact_mut(d).zip(&w.facs) {
         mass_solve(step.inv_jm, fac, d - 1, stage);
     }
+    w.dw.iter().zip(&w.dv).map(|(a, b)| a * b).sum()
 }
 
 /// The block-wise relative size of the stage error, as the fixed-size path measures it;

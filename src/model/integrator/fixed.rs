@@ -3,7 +3,7 @@
 
 use super::{
     BLOCKS, C, CUBIC, ENDPOINT_CUBIC, Integrator, MAX_ITERATIONS, REFRESH_ITERATIONS, SQRT3,
-    Substep, blocks, max_finite, stage_solve_converged, velocity_iteration_matrix,
+    Substep, blocks, max_finite, relative_energy, stage_solve_converged, velocity_iteration_matrix,
 };
 use crate::model::linalg::{LdltFixed, invert_fixed};
 use crate::model::reduced::{DampingForces, ReducedModel};
@@ -257,12 +257,15 @@ fn solve_stages_fixed<const D: usize, const S: usize, const N: usize, const N1: 
         let zq = stage_increments::<D, S>(step, &stages.v);
         let mom = evaluate_stages::<D, S, N, N1>(model, forces, step, q0, &zq, stages, iterations)?;
         let (res, zp) = stage_residual::<D, S>(step, p0, &mom, &stages.g)?;
-        let dv = stage_correction::<D, S, N1>(step, newton, &res, stages);
+        let (dv, work) = stage_correction::<D, S, N1>(step, newton, &res, stages);
         let err = stage_error::<D, S>(step, &dv, &zq, &zp, &res)?;
+        let mut kinetic = 0.0;
         for r in 0..S {
+            kinetic += stages.v[r] * mom[r];
             stages.v[r] += dv[r];
         }
-        if stage_solve_converged(err, last_err, iterations) {
+        let energy = relative_energy(work, kinetic);
+        if stage_solve_converged(err, last_err, energy, step.energy_floor, iterations) {
             return Some(iterations);
         }
         last_err = err;
@@ -342,20 +345,22 @@ fn stage_residual<const D: usize, const S: usize>(
 
 /// ΔV = −(I ⊗ M⁻¹) N R: N R as a sum of the columns of N scaled by R (vectorises), then
 /// each stage's block through the mass factor; the momentum gap R + ΔW into `stages` (for
-/// p₁).
+/// p₁). Also returns `Σᵢ ΔWᵢ·ΔVᵢ = Σᵢ ΔVᵢᵀ M ΔVᵢ`, twice the kinetic energy of the
+/// correction.
 #[inline(always)]
 fn stage_correction<const D: usize, const S: usize, const N1: usize>(
     step: &Substep,
     newton: &[[f64; S]],
     res: &[f64; S],
     stages: &mut Stages<S, N1>,
-) -> [f64; S] {
+) -> ([f64; S], f64) {
     let mut dv = [0.0f64; S];
     for (col, &rc) in newton.iter().zip(res) {
         for r in 0..S {
             dv[r] -= rc * col[r];
         }
     }
+    let dw = dv;
     for r in 0..S {
         stages.gap[r] = res[r] + dv[r];
     }
@@ -364,7 +369,11 @@ fn stage_correction<const D: usize, const S: usize, const N1: usize>(
         b[0] *= step.inv_jm;
         fac.solve(&mut b[1..]);
     }
-    dv
+    let mut work = 0.0;
+    for r in 0..S {
+        work += dw[r] * dv[r];
+    }
+    (dv, work)
 }
 
 /// Block-wise relative size of the stage error: for q the correction of Zᵢ that `dv` makes,

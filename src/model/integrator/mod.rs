@@ -144,6 +144,9 @@ const MAX_ITERATIONS: usize = 60;
 const REFRESH_ITERATIONS: usize = 8;
 /// Block-wise relative size of the stage error regarded as round-off.
 const ROUND_OFF: f64 = 1e-13;
+/// Margin of the energy-norm rounding floor over its estimate `ε·√cond(M₀)`
+/// ([`rounding_floor`]).
+const ROUNDING_MARGIN: f64 = 16.0;
 /// Largest `hω` on the highest retained mode the sub-step choice allows.
 pub const MAX_H_OMEGA: f64 = 0.6;
 
@@ -175,6 +178,8 @@ pub struct Integrator {
     scratch: Vec<f64>,
     inv: Vec<f64>,
     refreshed: usize,
+    /// The energy-norm rounding floor of the stage solve ([`rounding_floor`]).
+    energy_floor: f64,
     work: EvalWorkspace,
     y0: Vec<f64>,
     predictor_valid: bool,
@@ -231,6 +236,7 @@ impl Integrator {
             scratch: vec![0.0; 4 * d * d],
             inv: vec![0.0; 4 * d * d],
             refreshed: 0,
+            energy_floor: 0.0,
             work: model.workspace(),
             y0: vec![0.0; 2 * d],
             predictor_valid: false,
@@ -273,6 +279,7 @@ impl Integrator {
         let c = row_major(&(&dv * &minv));
         let g = row_major(&(-(&k0 * &minv)));
         let s = 2 * d;
+        self.energy_floor = rounding_floor(&m0);
         self.newton.clear();
         for level in 0..=RETRY_LEVELS {
             let h = self.substep(level);
@@ -537,16 +544,52 @@ fn max_finite(a: f64, b: f64) -> f64 {
 }
 
 /// The stopping rule of the stage solve (see the module docs): the correction `err` of
-/// iteration `iterations` is at round-off, or the error it leaves under linear convergence at
-/// the observed rate `θ = err/last_err < ½` (at most `err·θ/(1 − θ) = err²/(last_err − err)`,
-/// the standard simplified-Newton estimate, compared without a division) is, or it stopped
-/// decreasing at the rounding floor of a tiny block.
+/// iteration `iterations` (block-wise relative) is at round-off, or the error it leaves under
+/// linear convergence at the observed rate `θ = err/last_err < ½` (at most
+/// `err·θ/(1 − θ) = err²/(last_err − err)`, the standard simplified-Newton estimate, compared
+/// without a division) is, or it stopped decreasing at a rounding floor: below 1e-8 (a block
+/// that is tiny against the others), or with the correction's relative energy norm `energy`
+/// below `energy_floor`, the floor `ε·√cond(M)` an ill-conditioned mass matrix leaves there
+/// (see [`rounding_floor`]).
 #[inline(always)]
-fn stage_solve_converged(err: f64, last_err: f64, iterations: usize) -> bool {
+fn stage_solve_converged(
+    err: f64,
+    last_err: f64,
+    energy: f64,
+    energy_floor: f64,
+    iterations: usize,
+) -> bool {
     let linear = iterations >= 2 && 2.0 * err < last_err;
     err <= ROUND_OFF
         || (linear && err * err <= ROUND_OFF * (last_err - err))
-        || (iterations >= 3 && err >= 0.5 * last_err && err < 1e-8)
+        || (iterations >= 3 && err >= 0.5 * last_err && (err < 1e-8 || energy <= energy_floor))
+}
+
+/// The relative energy norm of a stage correction below which rounding, not the iteration,
+/// sets it, for a mass matrix at rest `m0`: `ROUNDING_MARGIN · ε · √cond(M₀)`. A residual
+/// of the stage momenta at its floor, `ε·‖p‖`, gives a velocity correction whose energy norm
+/// is up to `ε‖p‖/√λ_min` against the stages' `‖p‖/√λ_max`. The flexible basis (the beam
+/// parts of the free-motor modes) is nearly dependent at many modes (cond(M₀) 1.2e5 at 4
+/// modes, 1e9 at 8, 1.8e11 at 12, 6e13 at 20 on 40 elements), so that floor rises with the
+/// modes, and past about 9 modes it is far above the coordinates' 1e-13.
+fn rounding_floor(m0: &DMatrix<f64>) -> f64 {
+    let eig = m0.clone().symmetric_eigen().eigenvalues;
+    let (lo, hi) = (eig.min(), eig.max());
+    if lo > 0.0 && hi.is_finite() {
+        ROUNDING_MARGIN * f64::EPSILON * (hi / lo).sqrt()
+    } else {
+        0.0
+    }
+}
+
+/// The relative energy norm of a stage correction: `√(ΔVᵀMΔV / VᵀMV)` from twice the
+/// correction's kinetic energy `work` and twice the stages' `kinetic` (summed over the
+/// stages). Unlike the coordinates' block-wise measure it does not see the directions of the
+/// velocity space the mass matrix nearly annuls (what rounding leaves in them, `ε·cond(M)`
+/// relative, moves no mass). Zero for a zero correction.
+#[inline(always)]
+fn relative_energy(work: f64, kinetic: f64) -> f64 {
+    (max_finite(0.0, work) / max_finite(f64::MIN_POSITIVE, kinetic)).sqrt()
 }
 
 /// Blocks of the rows of `y` whose stage errors are measured relative to each other: the
@@ -581,6 +624,8 @@ struct Substep {
     start_v: bool,
     /// Scale of each block of `y₀`: the floor of the relative size of a stage error.
     y_scale: [f64; BLOCKS],
+    /// The energy-norm rounding floor of the stage solve.
+    energy_floor: f64,
 }
 
 impl Integrator {
@@ -610,6 +655,7 @@ impl Integrator {
             warm,
             start_v,
             y_scale,
+            energy_floor: self.energy_floor,
         }
     }
 }

@@ -127,7 +127,7 @@ impl StateForm {
             for r in 0..2 * s {
                 self.z[r] += self.dz[r];
             }
-            if stage_solve_converged(err, last_err, iterations) {
+            if stage_solve_converged(err, last_err, f64::INFINITY, 0.0, iterations) {
                 // y₁ = y₀ + h Σ bᵢ F(Yᵢ), F at the last evaluated stages.
                 for j in 0..s {
                     let inc = 0.5 * h * (self.f[j] + self.f[s + j]);
