@@ -54,11 +54,28 @@
 //! the error it leaves, estimated from the observed linear contraction rate
 //! `θ = ‖Δzₖ‖/‖Δzₖ₋₁‖ < ½` as `‖Δzₖ‖·θ/(1 − θ)`, is below 1e-13 (this saves the last
 //! iteration, whose correction would be at the rounding floor), or when it stops decreasing
-//! while below 1e-8 (the rounding floor of a block that is tiny against the others). When a
+//! while below 1e-8 (the rounding floor of a block that is tiny against the others) or while
+//! the correction's relative energy norm `√(ΔVᵀMΔV / VᵀMV)` is below `16·ε·√cond(M₀)`
+//! (the floor an ill-conditioned mass matrix sets, see below). When a
 //! sub-step needs more than 8 iterations the level-0 iteration matrix is re-formed from a
 //! finite-difference Jacobian at the current state. A step whose iteration fails (non-finite
 //! state, no convergence) is retried with 2, 4, 8 and 16 times as many sub-steps before it is
 //! reported as diverged.
+//!
+//! # At many modes
+//! The flexible coordinates are the amplitudes of the free-motor modes' beam shapes, and
+//! those shapes are nearly dependent once many are kept (the motor and hub take part in
+//! every mode, so the beam parts of the low modes nearly combine into those of the rest):
+//! `cond(M₀)` is 1.2e5 at 4 modes, 1e9 at 8, 1.9e10 at 10, 1.8e11 at 12, 5e12 at 16 and 6e13
+//! at 20 (40 elements). A stage-momentum residual at its rounding floor `ε‖p‖` then gives
+//! velocity corrections of up to `ε·cond(M)` of the coordinates in the directions the mass
+//! matrix nearly annuls (they move almost no mass: their energy norm is `ε·√cond(M)`). Past
+//! about 9 modes that floor is far above the coordinates' 1e-13, and the solve, which stopped
+//! only there, cycled near 1e-7 until every retry level failed (12 modes diverged at t = 0
+//! under 1 N·m). It now stops at the energy-norm floor: at 2–8 modes the coordinates' test is
+//! met first, as before (the default configuration's outputs are bit-identical); at 12 modes
+//! the step from rest takes 2–4 iterations per sub-step, the energy balance of a 10 s servo
+//! spin-up to 82 rad/s closes to 6e-12 of the work.
 //!
 //! # Cost
 //! For the compiled sizes the sub-step runs on stack arrays of fixed length, the Newton
