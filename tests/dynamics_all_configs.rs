@@ -223,7 +223,7 @@ fn every_admitted_configuration_runs_and_conserves_energy() {
                     o.iterations_per_substep,
                     start.elapsed().as_secs_f64()
                 );
-                if !(o.balance <= ENERGY_TOLERANCE) {
+                if o.balance.is_nan() || o.balance > ENERGY_TOLERANCE {
                     failures.push(format!("{c:?}: energy balance {:.3e}", o.balance));
                 }
             }
