@@ -105,8 +105,10 @@ sff_twin:
       mode: simulate                      # simulate | shadow
     shadow:
       sensors: motor_angle,hub_angle      # sensors used: motor_angle, hub_angle, root_moment, tip_acceleration
-      nis_window_s: 0.25                  # NIS summed over this much filter time [s], 0.01..10
-      mismatch_window_s: 0.3              # NIS over its bound this long: mismatch (ERROR) [s], 0..60
+      nis_window_s: 0.25                  # NIS summed over this much filter time (shown) [s], 0.01..10
+      mismatch_variance_ratio: 8.0        # the test detects innovations this many times too large [-], 1.5..1000
+      mismatch_evidence: 60.0             # evidence for a mismatch (ERROR), WARN from half [nats], 1..10000
+      mismatch_hold_s: 5.0                # a mismatch outlasts its evidence at most this long [s], 0..600
       measurement_timeout_s: 0.1          # no measurement this long: missing (WARN) [s], 0.001..60
     # The estimator's tuning (shadow mode and sff_twin estimate): white-noise densities of the
     # process noise and the initial uncertainty of a filter started with the arm at rest.

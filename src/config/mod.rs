@@ -19,7 +19,7 @@ pub use error::ConfigError;
 pub use param::{Live, ParamKind, ParamSpec, ParamValue, Rule, parse_sensor_list};
 pub use table::{PARAMS, markdown_table, spec};
 
-use crate::model::estimator::EstimatorSettings;
+use crate::model::estimator::{EstimatorSettings, MismatchTest};
 use crate::model::{ArmParams, Damping, Sensor, SensorSpec, ServoGains, TwinSettings};
 use param::format_f64;
 
@@ -71,12 +71,17 @@ pub struct ShadowSettings {
     /// The sensors the estimator uses (default `[motor_angle, hub_angle]`): the encoders from
     /// `measured/joint_states`, the root moment and the accelerometer from `measured/sensors`.
     pub sensors: Vec<Sensor>,
-    /// Filter time over which the innovations' NIS is summed and held to its χ² bound, in s
-    /// (default `0.25`).
+    /// Filter time over which the innovations' NIS is summed and shown against its χ² bound,
+    /// in s (default `0.25`).
     pub nis_window_s: f64,
-    /// How long the windowed NIS may stay over its bound before the arm is reported as no
-    /// longer behaving like the model, in s (default `0.3`).
-    pub mismatch_window_s: f64,
+    /// `λ`: the innovations' variance over the filter's own that the mismatch test detects
+    /// (default `8`; see [`MismatchTest`](crate::model::estimator::MismatchTest)).
+    pub mismatch_variance_ratio: f64,
+    /// `h`: the evidence of a mismatch, nats (default `60`).
+    pub mismatch_evidence: f64,
+    /// How long a mismatch may outlast its evidence on an arm that agrees again, in s
+    /// (default `5`).
+    pub mismatch_hold_s: f64,
     /// How long without a measurement before they are reported missing, in s (default `0.1`).
     pub measurement_timeout_s: f64,
 }
@@ -339,7 +344,9 @@ impl Default for Config {
             shadow: ShadowSettings {
                 sensors: vec![Sensor::MotorAngle, Sensor::HubAngle],
                 nis_window_s: 0.25,
-                mismatch_window_s: 0.3,
+                mismatch_variance_ratio: 8.0,
+                mismatch_evidence: 60.0,
+                mismatch_hold_s: 5.0,
                 measurement_timeout_s: 0.1,
             },
             estimator: EstimatorParams::default(),
@@ -397,6 +404,17 @@ impl Config {
     /// `self.sensors.seed`), and the measurement noise an estimator of the same rig assumes.
     pub fn sensor_specs(&self) -> [SensorSpec; 4] {
         self.sensors.specs()
+    }
+
+    /// Shadow mode's mismatch test (`shadow.nis_window_s`, `shadow.mismatch_*`).
+    pub fn mismatch_test(&self) -> MismatchTest {
+        let s = &self.shadow;
+        MismatchTest {
+            window_s: s.nis_window_s,
+            variance_ratio: s.mismatch_variance_ratio,
+            evidence: s.mismatch_evidence,
+            hold_s: s.mismatch_hold_s,
+        }
     }
 
     /// The estimator's settings: the `estimator.*` tuning, and the `sensors.*` noise as the

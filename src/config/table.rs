@@ -591,16 +591,32 @@ pub static PARAMS: &[ParamSpec] = &[
         "s",
         Rule::Within(0.01, 10.0),
         ReadOnly,
-        "shadow mode: filter time over which the NIS is summed and held to its 99.9 % chi-square bound",
+        "shadow mode: filter time over which the NIS is summed and shown against its 99.9 % chi-square bound (estimate's window_nis)",
         shadow.nis_window_s
     ),
     f64_param!(
-        "shadow.mismatch_window_s",
-        "s",
-        Rule::Within(0.0, 60.0),
+        "shadow.mismatch_variance_ratio",
+        "-",
+        Rule::Within(1.5, 1000.0),
         ReadOnly,
-        "shadow mode: the windowed NIS over its bound for longer than this reports a mismatch (ERROR); WARN before",
-        shadow.mismatch_window_s
+        "shadow mode: the mismatch test (a CUSUM of the innovations' log-likelihood ratio) detects innovations this many times the variance the filter expects; the right arm's own model error must stay well under it",
+        shadow.mismatch_variance_ratio
+    ),
+    f64_param!(
+        "shadow.mismatch_evidence",
+        "nats",
+        Rule::Within(1.0, 10000.0),
+        ReadOnly,
+        "shadow mode: evidence (log-likelihood ratio) at which the arm is a mismatch (ERROR); WARN from half of it",
+        shadow.mismatch_evidence
+    ),
+    f64_param!(
+        "shadow.mismatch_hold_s",
+        "s",
+        Rule::Within(0.0, 600.0),
+        ReadOnly,
+        "shadow mode: how long a mismatch may outlast its evidence once the arm agrees with the model again",
+        shadow.mismatch_hold_s
     ),
     f64_param!(
         "shadow.measurement_timeout_s",

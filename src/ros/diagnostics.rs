@@ -172,17 +172,20 @@ fn status(
     }
 }
 
-/// Shadow mode's finding, if any: the arm no longer behaving like the model (ERROR), its
-/// innovations over their bound for less than `shadow.mismatch_window_s` (WARN), no
-/// measurement yet or none for longer than `shadow.measurement_timeout_s` (WARN).
+/// Shadow mode's finding, if any: the arm no longer behaving like the model (ERROR), half the
+/// evidence of that gathered (WARN), no measurement yet or none for longer than
+/// `shadow.measurement_timeout_s` (WARN).
 fn shadow_status(s: &ShadowStats, cfg: &Config, now_ns: i64) -> Option<(u8, String)> {
     let (code, since) = s.agreement();
-    let (nis, bound, dof) = s.window();
+    let (nis, bound, _) = s.window();
     let window = cfg.shadow.nis_window_s;
     let over = || {
         format!(
-            "the NIS summed over the last {window} s is {:.1} times its 99.9 % bound \
-             ({nis:.0} > {bound:.0}, {dof} degrees of freedom) since t = {since:.3} s",
+            "the innovations' evidence against the model is {:.0} nats (shadow.mismatch_evidence \
+             = {} nats), gathered since t = {since:.3} s; the NIS summed over the last {window} s \
+             is {:.1} times its 99.9 % bound",
+            s.evidence(),
+            cfg.shadow.mismatch_evidence,
             nis / bound
         )
     };
@@ -194,11 +197,9 @@ fn shadow_status(s: &ShadowStats, cfg: &Config, now_ns: i64) -> Option<(u8, Stri
         (2, _) => Some((
             DiagnosticStatus::ERROR,
             format!(
-                "mismatch: the arm no longer behaves like the model: {} (longer than \
-                 shadow.mismatch_window_s = {} s); a payload changed without telling the \
-                 twin, a loosened joint or a slipped sensor?",
-                over(),
-                cfg.shadow.mismatch_window_s
+                "mismatch: the arm no longer behaves like the model: {}; a payload changed \
+                 without telling the twin, a loosened joint or a slipped sensor?",
+                over()
             ),
         )),
         (_, Some(silent)) if silent > cfg.shadow.measurement_timeout_s => Some((
@@ -243,6 +244,7 @@ fn shadow_values(s: &ShadowStats, cfg: &Config, now_ns: i64) -> Vec<KeyValue> {
             },
         ),
         kv("mismatches", load(&s.mismatches)),
+        kv("mismatch_evidence", format!("{:.3}", s.evidence())),
         kv("window_nis", format!("{nis:.3}")),
         kv("window_nis_bound", format!("{bound:.3}")),
         kv("window_nis_degrees_of_freedom", dof.to_string()),

@@ -39,8 +39,8 @@
 //! - `measurement`: [`Measurement`], `h` and `H`;
 //! - `ekf`: the filter ([`Estimator`]): time, update, history, refusals, outputs;
 //! - `consistency`: the NIS statistics and their χ² band ([`NisStats`]);
-//! - `monitor`: the sliding-window NIS test that says when the arm no longer behaves like the
-//!   model ([`NisMonitor`]).
+//! - `monitor`: the sequential test of the innovations that says when the arm no longer
+//!   behaves like the model ([`NisMonitor`]).
 
 mod consistency;
 mod ekf;
@@ -52,7 +52,7 @@ mod transition;
 pub use consistency::{NisStats, chi_square_quantile};
 pub use ekf::{Counts, Estimator, Innovation, Refusal};
 pub use measurement::Measurement;
-pub use monitor::{Agreement, NisMonitor};
+pub use monitor::{Agreement, MAX_EVIDENCE_PER_READING, MismatchTest, NisMonitor};
 pub use settings::{CHANNELS, Channel, EstimatorSettings};
 
 #[cfg(test)]

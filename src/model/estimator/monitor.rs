@@ -1,21 +1,70 @@
-//! Whether the arm still behaves like the model: the NIS summed over a sliding window of
-//! filter time, held to its χ² bound, and for how long it has been over it.
+//! Whether the arm still behaves like the model: a sequential test of the innovations
+//! (Page's CUSUM of their log-likelihood ratio), and the NIS summed over a sliding window of
+//! filter time beside it as a figure to show.
 //!
-//! For a right model the NIS of the updates in the window sum to `χ²(Σm)` (see
-//! [`consistency`](super::consistency)); the bound is that distribution's 99.9 % quantile, so a
-//! right model is over it in one window of 1000. Model errors the process noise does not cover
-//! (a payload changed without telling the twin, a loosened joint, a sensor that slipped) keep
-//! the innovations large update after update: the windowed sum stays over its bound. The
-//! monitor reports
+//! # What the innovations of a right model hold
+//! For the filter's own model the innovations are white, `ν ~ N(0, S)`, and the NIS of an
+//! update of `m` readings is `χ²(m)` (see [`consistency`](super::consistency)). A real arm is
+//! never the reduced model: on the full-FEM exact-kinematics arm of the default parameters
+//! (`tests/verdict_independent.rs`, two encoders of 2e-4 rad at 200 Hz, the filter at 4 modes
+//! told that noise, torque pulse pairs every 2.5 s) the motor encoder's normalised innovations
+//! have `E[u²]` 0.87–0.92, the hub encoder's 1.9–2.3, both without bias (|mean| ≤ 0.03) and
+//! with a lag-1 correlation of −0.1 and −0.3: the truncated modes and the other
+//! discretisation move the hub by what looks, sampled at 200 Hz, like a second white noise as
+//! large as the encoder's, which the filter, trusting the hub encoder too much, half follows
+//! (hence the negative correlation). The NIS per reading is 1.38–1.58, during pulses as between
+//! them. Held to the 99.9 % quantile of its `χ²`, a window of 0.25 s (1.49 times its mean) is
+//! over it 28–63 % of the time on the right arm. A payload 50 % heavier makes the NIS per
+//! reading 46–58 (the hub's `E[u²]` near 100, lag-1 +0.9), between the pulses as during them:
+//! the ringing of the wrong frequencies goes on. The wrong arm is thirty times further off than
+//! the right one; a window held to a bound of the right model's own statistics cannot see the
+//! gap, a test with a margin for the model's own error can.
 //!
-//! - [`Agreement::Consistent`] while the sum is under its bound;
-//! - [`Agreement::Suspect`] from the first update that puts it over;
-//! - [`Agreement::Mismatch`] once it has stayed over for `mismatch_window_s` of filter time,
+//! # The test
+//! The change to detect is innovations whose variance is `λ` times what the filter expects
+//! (`shadow.mismatch_variance_ratio`, default 8). Per update, the log-likelihood ratio of
+//! `N(0, λS)` against `N(0, S)` is `ℓ = ½(1 − 1/λ) NIS − ½ m ln λ`, and Page's CUSUM
+//! `g ← max(0, g + ℓ)` is the optimal sequential test between the two (the least delay for its
+//! false-alarm rate, Lorden 1971). `g` rises on average only while the NIS per reading is
+//! above `λ ln λ / (λ − 1)` (2.38 at `λ = 8`): the right arm's 1.4–1.6 makes it fall, the
+//! payload's 50 makes it rise 42 nats an update. The monitor reports
 //!
-//! and goes back to consistent as soon as the sum is under its bound again. A window of
-//! 0.25 s at 200 encoder readings a second holds 100 degrees of freedom, where the bound is
-//! 1.49 times the expected sum (χ²₀.₉₉₉(100) = 149.4): a single outlier cannot cross it, a mismatch worth reporting
-//! does within a few windows.
+//! - [`Agreement::Mismatch`] once `g` reaches `shadow.mismatch_evidence` (`h`, nats, default
+//!   40), and holds it while `g > 0`: it lets go only once the updates since have taken the
+//!   evidence back, so a wrong arm that moves less between pulses stays a mismatch;
+//! - [`Agreement::Suspect`] while `g ≥ h/2` short of a mismatch;
+//! - [`Agreement::Consistent`] otherwise,
+//!
+//! with `since` the update at which `g` last left zero, Page's estimate of when the change
+//! began. So that a mismatch does not outlast its evidence by hours after a long one, `g` is
+//! held under `h` plus what a right model takes back in `shadow.mismatch_hold_s` (default 5 s;
+//! `½(ln λ − 1 + 1/λ)` nats a reading, at the readings per second of the window): an arm that
+//! behaves like the model again is consistent at most that long after. A lasting
+//! mismatch is told, with the right arm, by telling the twin (a changed parameter rebuilds
+//! the filter and clears the monitor).
+//!
+//! # Why this test
+//! - **Process noise for the truncated modes** (or a larger encoder noise) would make the
+//!   right arm's NIS per reading 1: the hub's extra variance is a white reading error, not a
+//!   state the filter can carry, so it is `R`, and inflating `R` by 2 on the hub scales the
+//!   NIS exactly as the margin `λ` does, while the filter would then follow the hub less on
+//!   every arm. The estimator's tuning stays the user's (`estimator.*`, `sensors.*`); the
+//!   test carries the margin.
+//! - **A test of a parameter's drift** (the payload or the joint stiffness in the state)
+//!   names what changed but needs the motion to excite that parameter, a model of which
+//!   parameters may change, and `2d + 1` states; a loosened joint and a heavier payload would
+//!   each need their own.
+//! - **A sequential test** accumulates the evidence while it lasts and spends it while the
+//!   arm agrees: it neither trips on the right model's steady excess (its drift is negative
+//!   below the margin) nor lets go between pulses of a wrong one (a window forgets in
+//!   `nis_window_s`). Its false-alarm rate is that of a random walk of negative drift
+//!   reaching `h`: on the right model's own innovations `P(g reaches h) ≤ e^{−h}` per
+//!   excursion (Wald); with the right arm's excess the exponent is about `0.49 h` (the root
+//!   of `E[e^{θℓ}] = 1` for a NIS 1.5 times too large), and the measured figures are in the
+//!   README ("Shadow a real arm").
+//!
+//! The windowed NIS (`shadow.nis_window_s`, against its 99.9 % quantile) is kept beside it as
+//! the figure the `estimate` message shows: how large the innovations are now.
 
 use std::collections::VecDeque;
 
@@ -24,6 +73,11 @@ use super::consistency::chi_square_quantile;
 /// The standard normal's 99.9 % quantile.
 const Z_999: f64 = 3.090_232_306_167_813;
 
+/// The most evidence one update brings, nats a reading: `h = 60` then takes at least fifteen
+/// updates of two readings (75 ms at 200 Hz), so neither an outlier nor a glitch of a few
+/// updates makes a mismatch (module docs).
+pub const MAX_EVIDENCE_PER_READING: f64 = 2.0;
+
 /// The most updates a window holds (older ones are dropped first): 8 s of the fastest rig's
 /// three update streams at 1 kHz, far more than any sensible window needs.
 const MAX_UPDATES: usize = 24_000;
@@ -31,16 +85,16 @@ const MAX_UPDATES: usize = 24_000;
 /// Where the arm stands against the model.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Agreement {
-    /// The windowed NIS is under its bound.
+    /// The evidence against the model is under half the mismatch's.
     Consistent,
-    /// Over its bound since `since` (filter time, s), for less than the mismatch window.
+    /// At least half the evidence of a mismatch, gathered since `since` (filter time, s).
     Suspect {
-        /// When it went over.
+        /// When the evidence began to gather.
         since: f64,
     },
-    /// Over its bound since `since` for longer than the mismatch window.
+    /// The evidence reached `shadow.mismatch_evidence` and has not been taken back.
     Mismatch {
-        /// When it went over.
+        /// When the evidence began to gather.
         since: f64,
     },
 }
@@ -57,43 +111,82 @@ impl Agreement {
     }
 }
 
-/// The sliding-window NIS test (see the module docs).
+/// How the monitor judges (validated by the configuration, `shadow.*`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MismatchTest {
+    /// Filter time the figure `Σ NIS` is summed over, s (`shadow.nis_window_s`).
+    pub window_s: f64,
+    /// `λ`, the innovations' variance over the filter's own that the test detects
+    /// (`shadow.mismatch_variance_ratio`, > 1).
+    pub variance_ratio: f64,
+    /// `h`, the evidence of a mismatch, nats (`shadow.mismatch_evidence`, > 0).
+    pub evidence: f64,
+    /// How long a mismatch may outlast its evidence on an arm that agrees again, s
+    /// (`shadow.mismatch_hold_s`, >= 0).
+    pub hold_s: f64,
+}
+
+impl Default for MismatchTest {
+    fn default() -> Self {
+        Self {
+            window_s: 0.25,
+            variance_ratio: 8.0,
+            evidence: 60.0,
+            hold_s: 5.0,
+        }
+    }
+}
+
+/// The sequential test of the innovations with its window figure (see the module docs).
 #[derive(Debug, Clone)]
 pub struct NisMonitor {
-    window_s: f64,
-    mismatch_s: f64,
+    test: MismatchTest,
+    /// `½(1 − 1/λ)`: the NIS's weight in the log-likelihood ratio.
+    weight: f64,
+    /// `½ ln λ`: a reading's cost in it.
+    cost: f64,
     /// `(stamp, nis, readings)` of the updates in the window, in arrival order.
     updates: VecDeque<(f64, f64, usize)>,
     newest: f64,
     nis_sum: f64,
     dof: usize,
+    /// The CUSUM `g`, nats.
+    g: f64,
+    /// The stamp of the update at which `g` last left zero.
+    start: f64,
     agreement: Agreement,
     /// Times the agreement turned to mismatch.
     mismatches: u64,
 }
 
 impl NisMonitor {
-    /// A monitor over `window_s` of filter time that reports a mismatch after `mismatch_s`
-    /// over the bound (both in s, validated by the configuration).
-    pub fn new(window_s: f64, mismatch_s: f64) -> Self {
+    /// A monitor judging by `test` (its values validated by the configuration).
+    pub fn new(test: MismatchTest) -> Self {
+        let lambda = test.variance_ratio;
         Self {
-            window_s,
-            mismatch_s,
+            test,
+            weight: 0.5 * (1.0 - 1.0 / lambda),
+            cost: 0.5 * lambda.ln(),
             updates: VecDeque::with_capacity(MAX_UPDATES),
             newest: f64::NEG_INFINITY,
             nis_sum: 0.0,
             dof: 0,
+            g: 0.0,
+            start: f64::NAN,
             agreement: Agreement::Consistent,
             mismatches: 0,
         }
     }
 
-    /// Forgets every update (the filter restarted); the mismatch count stays.
+    /// Forgets every update and the evidence (the filter restarted, or its model changed);
+    /// the mismatch count stays.
     pub fn clear(&mut self) {
         self.updates.clear();
         self.newest = f64::NEG_INFINITY;
         self.nis_sum = 0.0;
         self.dof = 0;
+        self.g = 0.0;
+        self.start = f64::NAN;
         self.agreement = Agreement::Consistent;
     }
 
@@ -105,27 +198,53 @@ impl NisMonitor {
         }
         self.updates.push_back((stamp, nis, readings));
         self.newest = self.newest.max(stamp);
-        let start = self.newest - self.window_s;
+        let start = self.newest - self.test.window_s;
         self.updates.retain(|u| u.0 > start);
         // Summed afresh: a running sum would drift with the additions and removals.
         self.nis_sum = self.updates.iter().map(|u| u.1).sum();
         self.dof = self.updates.iter().map(|u| u.2).sum();
-        let over = self.nis_sum > self.bound();
-        self.agreement = match (over, self.agreement) {
-            (false, _) => Agreement::Consistent,
-            (true, Agreement::Consistent) => Agreement::Suspect { since: stamp },
-            (true, Agreement::Suspect { since }) if self.newest - since >= self.mismatch_s => {
+        if self.g <= 0.0 {
+            self.start = stamp;
+        }
+        let m = readings as f64;
+        let llr = (self.weight * nis - self.cost * m).min(MAX_EVIDENCE_PER_READING * m);
+        self.g = (self.g + llr).clamp(0.0, self.evidence_cap());
+        let h = self.test.evidence;
+        let held = matches!(self.agreement, Agreement::Mismatch { .. }) && self.g > 0.0;
+        self.agreement = if self.g >= h || held {
+            if !matches!(self.agreement, Agreement::Mismatch { .. }) {
                 self.mismatches += 1;
-                Agreement::Mismatch { since }
             }
-            (true, held) => held,
+            Agreement::Mismatch { since: self.start }
+        } else if self.g >= 0.5 * h {
+            Agreement::Suspect { since: self.start }
+        } else {
+            Agreement::Consistent
         };
         self.agreement
+    }
+
+    /// The most evidence kept: `h` plus what a right model takes back in `hold_s` at the
+    /// readings per second of the window (`½(ln λ − 1 + 1/λ)` nats a reading on average).
+    fn evidence_cap(&self) -> f64 {
+        let per_reading = self.cost - self.weight;
+        let readings_per_s = self.dof as f64 / self.test.window_s;
+        self.test.evidence + self.test.hold_s * per_reading * readings_per_s
     }
 
     /// The agreement after the last update.
     pub fn agreement(&self) -> Agreement {
         self.agreement
+    }
+
+    /// The evidence against the model, `g`, nats.
+    pub fn evidence(&self) -> f64 {
+        self.g
+    }
+
+    /// What it is judged by.
+    pub fn test(&self) -> &MismatchTest {
+        &self.test
     }
 
     /// `Σ NIS` over the window.
@@ -138,7 +257,8 @@ impl NisMonitor {
         self.dof
     }
 
-    /// The 99.9 % quantile of `χ²(Σm)` the windowed sum is held to (∞ for an empty window).
+    /// The 99.9 % quantile of `χ²(Σm)` the windowed sum is shown against (∞ for an empty
+    /// window).
     pub fn bound(&self) -> f64 {
         if self.dof == 0 {
             f64::INFINITY
@@ -159,53 +279,114 @@ mod tests {
     use rand::SeedableRng;
     use rand_distr::{ChiSquared, Distribution};
 
-    #[test]
-    fn a_right_model_stays_consistent_and_a_wrong_one_turns_to_mismatch_after_the_window() {
-        let mut m = NisMonitor::new(0.25, 0.5);
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    /// 200 Hz encoder pairs from `from` s for `seconds`, the NIS `χ²(2)` scaled by
+    /// `scale(t)`; the agreements.
+    fn feed(
+        m: &mut NisMonitor,
+        rng: &mut rand_chacha::ChaCha8Rng,
+        from: f64,
+        seconds: f64,
+        scale: impl Fn(f64) -> f64,
+    ) -> Vec<(f64, Agreement)> {
         let chi2 = ChiSquared::new(2.0).unwrap();
-        // 60 s of 200 Hz encoder pairs whose NIS is χ²(2): never a mismatch (one window
-        // in 1000 is over its bound, never for 0.5 s on end).
-        for k in 0..12_000 {
-            let a = m.push(k as f64 * 0.005, chi2.sample(&mut rng), 2);
-            assert!(!matches!(a, Agreement::Mismatch { .. }), "at step {k}");
-        }
+        (0..(seconds * 200.0).round() as usize)
+            .map(|k| {
+                let t = from + k as f64 * 0.005;
+                (t, m.push(t, scale(t) * chi2.sample(rng), 2))
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_right_model_and_its_own_excess_never_trip_a_wrong_one_does_at_once_and_holds() {
+        let mut m = NisMonitor::new(MismatchTest::default());
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        // 60 s of a right model, then 60 s of innovations 1.5 times too large in variance (the
+        // full-FEM arm's own excess, module docs): the CUSUM drifts down, never a mismatch.
+        let right = feed(&mut m, &mut rng, 0.0, 60.0, |_| 1.0);
+        assert!(right.iter().all(|(_, a)| *a == Agreement::Consistent));
+        let excess = feed(&mut m, &mut rng, 60.0, 60.0, |_| 1.5);
+        assert!(
+            excess
+                .iter()
+                .all(|(_, a)| !matches!(a, Agreement::Mismatch { .. }))
+        );
         assert_eq!(m.window_degrees_of_freedom(), 100);
         // χ²₀.₉₉₉(100) = 149.449 (Abramowitz & Stegun, Table 26.8).
-        let bound = m.bound();
-        assert!((bound / 149.449 - 1.0).abs() < 2e-3, "{bound}");
-        // Innovations four times too large from 60 s on: suspect at once, mismatch 0.5 s
-        // later, not before.
-        let t0 = 60.0;
-        let mut first_suspect = None;
-        let mut first_mismatch = None;
-        for k in 0..400 {
-            let t = t0 + k as f64 * 0.005;
-            match m.push(t, 16.0 * chi2.sample(&mut rng), 2) {
-                Agreement::Suspect { .. } if first_suspect.is_none() => first_suspect = Some(t),
-                Agreement::Mismatch { since } if first_mismatch.is_none() => {
-                    first_mismatch = Some((t, since));
-                }
-                _ => {}
-            }
-        }
-        let suspect = first_suspect.expect("suspect");
-        let (mismatch, since) = first_mismatch.expect("mismatch");
-        assert!(suspect - t0 < 0.1, "suspect after {} s", suspect - t0);
-        assert_eq!(since, suspect);
+        assert!((m.bound() / 149.449 - 1.0).abs() < 2e-3, "{}", m.bound());
+        // Innovations four times too large from 120 s on: ℓ = ½·⅞·NIS − ln 8 clipped to 4
+        // nats, 2.9 on average (NIS exponential of mean 32): h = 60 in about twenty updates;
+        // `since` is where the evidence began.
+        let t0 = 120.0;
+        let wrong = feed(&mut m, &mut rng, t0, 2.0, |_| 16.0);
+        let (first, since) = wrong
+            .iter()
+            .find_map(|(t, a)| match a {
+                Agreement::Mismatch { since } => Some((*t, *since)),
+                _ => None,
+            })
+            .expect("a mismatch");
         assert!(
-            (mismatch - suspect - 0.5).abs() < 0.006,
-            "{mismatch} {suspect}"
+            first - t0 < 0.25,
+            "mismatch {} s after the change",
+            first - t0
+        );
+        assert!((t0 - 0.05..=first).contains(&since), "since {since}");
+        assert!(
+            wrong
+                .iter()
+                .filter(|(t, _)| *t >= first)
+                .all(|(_, a)| matches!(a, Agreement::Mismatch { .. }))
         );
         assert_eq!(m.mismatches(), 1);
-        // Right again: consistent once the window holds only right updates.
-        for k in 0..100 {
-            m.push(t0 + 2.0 + k as f64 * 0.005, chi2.sample(&mut rng), 2);
-        }
+        // Right again: held while the evidence, capped at h plus 5 s of what a right model
+        // takes back (0.602 nats a reading at 400 readings a second: 1264 nats), is spent:
+        // 5.25 s.
+        let back = feed(&mut m, &mut rng, t0 + 2.0, 8.0, |_| 1.0);
+        let released = back
+            .iter()
+            .find(|(_, a)| !matches!(a, Agreement::Mismatch { .. }))
+            .map(|(t, _)| t - (t0 + 2.0))
+            .expect("released");
+        assert!(
+            (4.6..5.6).contains(&released),
+            "released after {released} s"
+        );
         assert_eq!(m.agreement(), Agreement::Consistent);
+        assert_eq!(m.mismatches(), 1);
         m.clear();
         assert_eq!(m.window_degrees_of_freedom(), 0);
         assert_eq!(m.bound(), f64::INFINITY);
+        assert_eq!(m.evidence(), 0.0);
+        assert_eq!(m.mismatches(), 1);
+    }
+
+    #[test]
+    fn a_model_wrong_only_while_the_arm_moves_hard_is_held_between_the_pulses() {
+        // Innovations 16 times too large in variance for 0.5 s every 2.5 s and twice between
+        // (under the margin: the evidence falls 66 nats a second there; the arms 50 % off
+        // give 4–11 times between their pulses): a window forgets in 0.25 s, the test holds
+        // the mismatch from the first pulse to the end.
+        let mut m = NisMonitor::new(MismatchTest::default());
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
+        let pulsed = |t: f64| {
+            if (t - 1.0).rem_euclid(2.5) < 0.5 {
+                16.0
+            } else {
+                2.0
+            }
+        };
+        let run = feed(&mut m, &mut rng, 0.0, 30.0, pulsed);
+        let first = run
+            .iter()
+            .position(|(_, a)| matches!(a, Agreement::Mismatch { .. }))
+            .expect("a mismatch");
+        assert!(run[first].0 < 1.25, "first at {}", run[first].0);
+        assert!(
+            run[first..]
+                .iter()
+                .all(|(_, a)| matches!(a, Agreement::Mismatch { .. }))
+        );
         assert_eq!(m.mismatches(), 1);
     }
 }

@@ -108,9 +108,12 @@ pub struct ShadowStats {
     pub window_bound_bits: AtomicU64,
     /// Its degrees of freedom.
     pub window_dof: AtomicU64,
+    /// The evidence against the model (the mismatch test's CUSUM) \[nats\], as `f64` bits.
+    pub evidence_bits: AtomicU64,
     /// [`Agreement::code`] of the arm with the model.
     pub agreement: AtomicU8,
-    /// Filter time the agreement last left consistent \[s\], as `f64` bits.
+    /// Filter time the evidence of the present suspicion or mismatch began to gather \[s\],
+    /// as `f64` bits.
     pub agreement_since_bits: AtomicU64,
     /// Times the agreement turned to mismatch.
     pub mismatches: AtomicU64,
@@ -143,7 +146,12 @@ impl ShadowStats {
         )
     }
 
-    /// The agreement code and the filter time it last left consistent.
+    /// The evidence against the model, nats.
+    pub fn evidence(&self) -> f64 {
+        load_f64(&self.evidence_bits)
+    }
+
+    /// The agreement code and the filter time its evidence began to gather.
     pub fn agreement(&self) -> (u8, f64) {
         (
             self.agreement.load(Ordering::Relaxed),
@@ -271,7 +279,7 @@ impl Shadow {
             ekf,
             servo: SpeedServo::new(cfg.servo)?,
             inbox,
-            monitor: NisMonitor::new(cfg.shadow.nis_window_s, cfg.shadow.mismatch_window_s),
+            monitor: NisMonitor::new(cfg.mismatch_test()),
             stats,
             started: false,
             newest: None,
@@ -527,6 +535,7 @@ impl Plant for Shadow {
         let s = &self.stats;
         store_f64(&s.window_nis_bits, self.estimate.window_nis);
         store_f64(&s.window_bound_bits, self.estimate.window_nis_bound);
+        store_f64(&s.evidence_bits, self.monitor.evidence());
         s.window_dof.store(
             self.monitor.window_degrees_of_freedom() as u64,
             Ordering::Relaxed,
@@ -559,6 +568,9 @@ impl Plant for Shadow {
     fn swap_model(&mut self, mut model: Estimator) -> Result<(), ModelError> {
         model.take_over(&self.ekf)?;
         self.ekf = model;
+        // The evidence was against the old model: the new one starts with none.
+        self.monitor.clear();
+        self.report_agreement();
         Ok(())
     }
 
@@ -714,6 +726,7 @@ mod tests {
         let mut sent = 0;
         let mut worst = 0.0f64;
         let mut caught_up_after = None;
+        let mut most_evidence = 0.0f64;
         for k in 0..2000 {
             let t = k as f64 * 1e-3;
             wall.store(k as i64 * 1_000_000 + 300_000, Ordering::Relaxed);
@@ -733,6 +746,7 @@ mod tests {
                 let before = shadow.time();
                 shadow.step(Command::Torque(tau)).unwrap();
                 worst = worst.max((shadow.time() - before) / 1e-3);
+                most_evidence = most_evidence.max(shadow.monitor.evidence());
                 if k >= 1050 && caught_up_after.is_none() && shadow.pending.is_empty() {
                     caught_up_after = Some(k - 1050);
                 }
@@ -744,6 +758,7 @@ mod tests {
         let ticks = caught_up_after.expect("caught up");
         assert!((22..=28).contains(&ticks), "caught up after {ticks} ticks");
         assert_eq!(shadow.ekf.counts().used, sent, "every measurement used");
+        eprintln!("the most evidence against the model: {most_evidence} nats");
         assert_eq!(shadow.monitor.mismatches(), 0);
     }
 
