@@ -25,7 +25,7 @@ use serde_json::Value;
 use sff_twin::model::ArmParams;
 
 /// The player's stamps: the wall clock.
-const EPOCH: &str = "100";
+const EPOCH: &str = "wall";
 
 /// Seconds of motion played.
 const RIGHT_SECONDS: f64 = 62.0;

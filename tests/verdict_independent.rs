@@ -245,8 +245,9 @@ fn the_right_arm_never_trips_the_test_and_a_changed_one_does_within_3_s_and_hold
 }
 
 /// The false-alarm rate on the stored right arm (`store_truths`), over `VERDICT_SEEDS` noise
-/// realisations of its motion: mismatches and suspicions per hour of motion after the first
-/// second of each.
+/// realisations of its first `VERDICT_UNTIL` s of motion (all by default; the pulse train's
+/// energy builds up, and past about 3 min the tip rings at 10–30 cm): mismatches and
+/// suspicions after the first second of each, with the times the mismatches began.
 #[test]
 #[ignore = "a measurement for the docs, on the stored truths"]
 fn false_alarms_per_hour_of_motion() {
@@ -254,9 +255,12 @@ fn false_alarms_per_hour_of_motion() {
     let path = stored("right");
     let mut hours = 0.0;
     let (mut mismatches, mut suspicions, mut most) = (0u64, 0u64, 0.0f64);
+    let until: f64 = std::env::var("VERDICT_UNTIL").map_or(f64::INFINITY, |s| s.parse().unwrap());
     for seed in 0..seeds {
-        let samples = independent_arm::load(&path, 100 + seed);
+        let mut samples = independent_arm::load(&path, 100 + seed);
+        samples.retain(|s| s.t < until);
         let mut f = Follower::new(NisMonitor::new(MismatchTest::default()));
+        let mut began = Vec::new();
         let mut suspect = false;
         for s in &samples {
             let a = f.take(s).1;
@@ -269,8 +273,14 @@ fn false_alarms_per_hour_of_motion() {
                 suspicions += 1;
             }
             suspect = now;
+            if let Agreement::Mismatch { since } = a {
+                if f.monitor.mismatches() > began.len() as u64 {
+                    began.push((seed, since, s.t));
+                }
+            }
         }
         mismatches += f.monitor.mismatches();
+        eprintln!("seed {seed}: mismatches (seed, since, at) {began:?}");
         hours += (samples.len() as f64 / 200.0 - 1.0) / 3600.0;
     }
     eprintln!(

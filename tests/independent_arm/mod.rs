@@ -64,8 +64,9 @@ impl Rng {
 /// A train of torque pulse pairs: from `first` s on, one pair every `period` s on average
 /// (each gap drawn in [0.8, 1.2] times it), each a pulse of an amplitude drawn in
 /// [0.05, 0.15] N·m and a sign drawn, for a duration drawn in [0.08, 0.16] s, then the
-/// opposite pulse for as long. The lightly damped link keeps ringing between the pairs, at a
-/// tip deflection of a few centimetres.
+/// opposite pulse for as long. The lightly damped link keeps ringing between the pairs: at a
+/// tip deflection of 3–5 cm RMS over the first 2 min, but the pairs' random phases build the
+/// energy up, to 10–30 cm past 3 min (and the hub turns by radians).
 #[derive(Debug, Clone)]
 pub(crate) struct Pulses {
     /// `(start, duration, amplitude)` of each pair.
