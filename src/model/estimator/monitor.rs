@@ -6,19 +6,20 @@
 //! For the filter's own model the innovations are white, `ν ~ N(0, S)`, and the NIS of an
 //! update of `m` readings is `χ²(m)` (see [`consistency`](super::consistency)). A real arm is
 //! never the reduced model: on the full-FEM exact-kinematics arm of the default parameters
-//! (`tests/verdict_independent.rs`, two encoders of 2e-4 rad at 200 Hz, the filter at 4 modes
-//! told that noise, torque pulse pairs every 2.5 s) the motor encoder's normalised innovations
-//! have `E[u²]` 0.87–0.92, the hub encoder's 1.9–2.3, both without bias (|mean| ≤ 0.03) and
-//! with a lag-1 correlation of −0.1 and −0.3: the truncated modes and the other
-//! discretisation move the hub by what looks, sampled at 200 Hz, like a second white noise as
-//! large as the encoder's, which the filter, trusting the hub encoder too much, half follows
-//! (hence the negative correlation). The NIS per reading is 1.38–1.58, during pulses as between
-//! them. Held to the 99.9 % quantile of its `χ²`, a window of 0.25 s (1.49 times its mean) is
-//! over it 28–63 % of the time on the right arm. A payload 50 % heavier makes the NIS per
-//! reading 46–58 (the hub's `E[u²]` near 100, lag-1 +0.9), between the pulses as during them:
-//! the ringing of the wrong frequencies goes on. The wrong arm is thirty times further off than
-//! the right one; a window held to a bound of the right model's own statistics cannot see the
-//! gap, a test with a margin for the model's own error can.
+//! (`tests/verdict_independent.rs`: 10 elements, 60 s of torque pulse pairs, two encoders of
+//! 2e-4 rad at 200 Hz, the filter at 4 modes told that noise) the normalised innovations
+//! `u = ν/√S` have no bias (|mean| ≤ 0.02), the motor's `E[u²]` is 0.86–0.92, the hub's
+//! 2.02–2.06, with a lag-1 correlation of −0.1 and −0.3: the modes the model drops and its
+//! other discretisation move the hub by what looks, sampled at 200 Hz, like a second white
+//! noise as large as the encoder's, which the filter, trusting the hub too much, half follows
+//! (hence the negative correlation). The NIS per reading is 1.46–1.50, during the pulses as
+//! between them (1.64–1.85 on a 6-element truth). Held to the 99.9 % quantile of its `χ²`, a
+//! window of 0.25 s (1.49 times its mean) is over it 43–45 % of the time on the right arm. A
+//! payload 50 % heavier makes the NIS per reading 3.9–4.1 (the hub's `E[u²]` 7, lag-1 +0.6),
+//! between the pulses as during them: the ringing at the wrong frequencies goes on; 50 %
+//! lighter 10–11, a joint of half the stiffness several hundred. The wrong arms are 2.6 times
+//! and more further off than the right one: a window held to a bound of the right model's own
+//! statistics cannot see the gap, a test with a margin for the model's own error can.
 //!
 //! # The test
 //! The change to detect is innovations whose variance is `λ` times what the filter expects
@@ -26,11 +27,14 @@
 //! `N(0, λS)` against `N(0, S)` is `ℓ = ½(1 − 1/λ) NIS − ½ m ln λ`, and Page's CUSUM
 //! `g ← max(0, g + ℓ)` is the optimal sequential test between the two (the least delay for its
 //! false-alarm rate, Lorden 1971). `g` rises on average only while the NIS per reading is
-//! above `λ ln λ / (λ − 1)` (2.38 at `λ = 8`): the right arm's 1.4–1.6 makes it fall, the
-//! payload's 50 makes it rise 42 nats an update. The monitor reports
+//! above `λ ln λ / (λ − 1)` (2.38 at `λ = 8`): the right arm's 1.5 makes it fall 0.8 nats
+//! an update, the heavier payload's 4 makes it rise 1.4. An update brings at most
+//! [`MAX_EVIDENCE_PER_READING`] a reading, so a glitch of a few updates (a 50 ms stall of
+//! the loop that lost the commands: five updates of NIS 12–170, 41 nats in all) stays under
+//! `h`. The monitor reports
 //!
 //! - [`Agreement::Mismatch`] once `g` reaches `shadow.mismatch_evidence` (`h`, nats, default
-//!   40), and holds it while `g > 0`: it lets go only once the updates since have taken the
+//!   60), and holds it while `g > 0`: it lets go only once the updates since have taken the
 //!   evidence back, so a wrong arm that moves less between pulses stays a mismatch;
 //! - [`Agreement::Suspect`] while `g ≥ h/2` short of a mismatch;
 //! - [`Agreement::Consistent`] otherwise,
@@ -44,11 +48,11 @@
 //! the filter and clears the monitor).
 //!
 //! # Why this test
-//! - **Process noise for the truncated modes** (or a larger encoder noise) would make the
-//!   right arm's NIS per reading 1: the hub's extra variance is a white reading error, not a
-//!   state the filter can carry, so it is `R`, and inflating `R` by 2 on the hub scales the
-//!   NIS exactly as the margin `λ` does, while the filter would then follow the hub less on
-//!   every arm. The estimator's tuning stays the user's (`estimator.*`, `sensors.*`); the
+//! - **Process noise for the truncated modes** (or a larger encoder noise) would bring the
+//!   right arm's NIS per reading towards 1: but the hub's extra variance is a white reading
+//!   error, not a state the filter can carry, so it belongs in `R`, and a larger `R` on the
+//!   hub is a margin of the same kind as `λ`, put in the filter, where it would make it follow
+//!   the hub less on every arm and depend on how hard the arm is driven. The estimator's tuning stays the user's (`estimator.*`, `sensors.*`); the
 //!   test carries the margin.
 //! - **A test of a parameter's drift** (the payload or the joint stiffness in the state)
 //!   names what changed but needs the motion to excite that parameter, a model of which
@@ -60,8 +64,8 @@
 //!   `nis_window_s`). Its false-alarm rate is that of a random walk of negative drift
 //!   reaching `h`: on the right model's own innovations `P(g reaches h) ≤ e^{−h}` per
 //!   excursion (Wald); with the right arm's excess the exponent is about `0.49 h` (the root
-//!   of `E[e^{θℓ}] = 1` for a NIS 1.5 times too large), and the measured figures are in the
-//!   README ("Shadow a real arm").
+//!   of `E[e^{θℓ}] = 1` for a NIS 1.5 times too large, before the clip), and the measured
+//!   figures are in the README ("Shadow a real arm").
 //!
 //! The windowed NIS (`shadow.nis_window_s`, against its 99.9 % quantile) is kept beside it as
 //! the figure the `estimate` message shows: how large the innovations are now.
