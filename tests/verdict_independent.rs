@@ -273,10 +273,10 @@ fn false_alarms_per_hour_of_motion() {
                 suspicions += 1;
             }
             suspect = now;
-            if let Agreement::Mismatch { since } = a {
-                if f.monitor.mismatches() > began.len() as u64 {
-                    began.push((seed, since, s.t));
-                }
+            if let Agreement::Mismatch { since } = a
+                && f.monitor.mismatches() > began.len() as u64
+            {
+                began.push((seed, since, s.t));
             }
         }
         mismatches += f.monitor.mismatches();
