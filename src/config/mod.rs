@@ -75,7 +75,7 @@ pub struct ShadowSettings {
     /// in s (default `0.25`).
     pub nis_window_s: f64,
     /// `λ`: the innovations' variance over the filter's own that the mismatch test detects
-    /// (default `8`; see [`MismatchTest`](crate::model::estimator::MismatchTest)).
+    /// (default `8`; see [`MismatchTest`]).
     pub mismatch_variance_ratio: f64,
     /// `h`: the evidence of a mismatch, nats (default `60`).
     pub mismatch_evidence: f64,
