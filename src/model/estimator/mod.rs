@@ -41,8 +41,8 @@
 //! - `time_base`: a driver's stamps (integer nanoseconds since 1970) as the filter's seconds
 //!   since an origin ([`TimeBase`]);
 //! - `consistency`: the NIS statistics and their χ² band ([`NisStats`]);
-//! - `monitor`: the sliding-window NIS test that says when the arm no longer behaves like the
-//!   model ([`NisMonitor`]).
+//! - `monitor`: the sequential test of the innovations that says when the arm no longer
+//!   behaves like the model ([`NisMonitor`]).
 
 mod consistency;
 mod ekf;
@@ -55,7 +55,7 @@ mod transition;
 pub use consistency::{NisStats, chi_square_quantile};
 pub use ekf::{Counts, Estimator, Innovation, Refusal};
 pub use measurement::Measurement;
-pub use monitor::{Agreement, NisMonitor};
+pub use monitor::{Agreement, MAX_EVIDENCE_PER_READING, MismatchTest, NisMonitor};
 pub use settings::{CHANNELS, Channel, EstimatorSettings};
 pub use time_base::TimeBase;
 
