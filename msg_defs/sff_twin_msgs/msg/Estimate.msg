@@ -23,6 +23,6 @@ float64[] modal_coordinates          # the reduced model's coordinates z
 float64[] modal_coordinates_std
 float64 nis                          # normalized innovation squared of the last update
 uint32 nis_degrees_of_freedom        # readings in that update
-float64 window_nis                   # NIS summed over shadow.nis_window_s
+float64 window_nis                   # NIS summed over shadow.nis_window_s (shown, no longer the verdict)
 float64 window_nis_bound             # its 99.9 % chi-square bound
-uint8 agreement                      # 0: consistent; 1: suspect (window_nis over its bound); 2: mismatch (over it for longer than shadow.mismatch_window_s)
+uint8 agreement                      # 0: consistent; 1: suspect (the mismatch evidence at half of shadow.mismatch_evidence); 2: mismatch (the evidence reached shadow.mismatch_evidence; held while it lasts, at most shadow.mismatch_hold_s after)
