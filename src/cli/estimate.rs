@@ -361,7 +361,13 @@ fn read_data(cfg: &Config, args: &EstimateArgs) -> Result<Data> {
         let text = crate::recording::csv::read_text(&args.data)?;
         let columns = read_sensor_columns(&text, &source)?;
         let base = RecordTimes::new(recording.record.start_time(), &csv_times(&text));
-        (recording.record, columns, format!("{source}, row 1"), "", base)
+        (
+            recording.record,
+            columns,
+            format!("{source}, row 1"),
+            "",
+            base,
+        )
     };
     let channels = channel_series(&record, &columns, sensors.as_deref(), &at, hint)?;
     Ok((record, channels, base))
