@@ -79,6 +79,31 @@ fn record() -> Record {
     )
 }
 
+/// Asserts that `estimate`'s output from a bag is the CSV's: every estimate to the bit (both
+/// run on the stamps' nanoseconds less the first's), and the `t_s` column, the record's time
+/// as each source gives it in `f64` seconds, to its last bit or two (the CSV's decimal
+/// parsed, the bag's `sec + nanosec·1e-9`).
+fn same_estimate(name: &str, rows: &str, csv_rows: &str) {
+    assert_eq!(rows.lines().count(), csv_rows.lines().count(), "{name}");
+    for (k, (a, b)) in rows.lines().zip(csv_rows.lines()).enumerate() {
+        let (ta, rest_a) = a.split_once(',').unwrap_or((a, ""));
+        let (tb, rest_b) = b.split_once(',').unwrap_or((b, ""));
+        assert_eq!(
+            rest_a, rest_b,
+            "{name}: row {k}: the estimate differs from the CSV's"
+        );
+        if k > 0 {
+            let (ta, tb): (f64, f64) = (ta.parse().unwrap(), tb.parse().unwrap());
+            assert!(
+                (ta - tb).abs() <= 4.0 * f64::EPSILON * tb.abs(),
+                "{name}: row {k}: t_s {ta} against the CSV's {tb}"
+            );
+        } else {
+            assert_eq!(ta, tb, "{name}: header");
+        }
+    }
+}
+
 /// The record's stamps in ns, and as a bag's header stamps read back in s.
 fn stamps(rec: &Record) -> Vec<(i64, f64)> {
     rec.torque
@@ -100,10 +125,17 @@ fn write_inputs(rec: &Record, csv: &Path, json: &Path) {
     let mut text = String::from(
         "t_s,torque_Nm,motor_angle_rad,hub_angle_rad,motor_speed_rad_s,hub_speed_rad_s\n",
     );
-    for (k, (_, t)) in times.iter().enumerate() {
+    // The stamps as a tool that exports a bag writes them: seconds to the nanosecond.
+    for (k, (ns, _)) in times.iter().enumerate() {
         text.push_str(&format!(
-            "{t},{},{},{},{},{}\n",
-            rec.torque.value[k], m[k], h[k], mv[k], hv[k]
+            "{}.{:09},{},{},{},{},{}\n",
+            ns / 1_000_000_000,
+            ns % 1_000_000_000,
+            rec.torque.value[k],
+            m[k],
+            h[k],
+            mv[k],
+            hv[k]
         ));
     }
     std::fs::write(csv, text).unwrap();
@@ -275,10 +307,7 @@ fn bags_from_independent_writers_give_the_csvs_fit_and_estimate_and_bad_ones_are
             "{name}: {worst}\nbag: {report}\ncsv: {from_csv}"
         );
         let rows = estimate(&bag, &dir.join(format!("{name}_est.csv")), &[]);
-        assert!(
-            rows == csv_rows,
-            "{name}: the estimate differs from the CSV's"
-        );
+        same_estimate(name, &rows, &csv_rows);
     }
     // The torque as the controller sent it, on its own topic, at the same instants.
     for name in ["rosbags_sqlite3", "mcap_default.mcap"] {

@@ -19,8 +19,9 @@
 //! gives the estimates the same readings stamped from 0 give. A CSV's `t_s` is taken as
 //! written: decimals to the nanosecond (a driver's stamps) as integer nanoseconds less the
 //! first's; longer ones (an `f64`'s shortest digits) as their whole seconds less the first's
-//! in integers, then the remainder as the number its text says. A record from 0 gives its
-//! times to the bit. The `t_s` column written is the record's time.
+//! in integers, then the remainder as the number its text says. A bag's times are its stamps'
+//! integer nanoseconds less the first's, so a bag and a CSV of the same stamps agree to the
+//! bit. A record from 0 gives its times to the bit. The `t_s` column written is the record's time.
 //!
 //! Exit status: 0 when the filter ran, 2 for unusable data or arguments (nothing written), 1
 //! for a prediction that diverged.
@@ -38,7 +39,7 @@ use crate::identify::{Output, Record, Series};
 use crate::model::estimator::{CHANNELS, Channel, Estimator, Measurement, NisStats, TimeBase};
 use crate::model::{Sensor, Twin};
 use crate::plot::HistoryPlot;
-use crate::recording::read_record;
+use crate::recording::{Stamps, read_record};
 use crate::{Error, Result};
 
 /// Arguments of `sff_twin estimate`.
@@ -286,6 +287,22 @@ impl RecordTimes {
         }
     }
 
+    /// For a record read from a bag whose first time is `first` (s): its times as the
+    /// nanoseconds of their stamps less the first's, as for a CSV of the same stamps.
+    fn from_stamps(first: f64, stamps: &Stamps) -> Self {
+        let Some(&origin) = stamps.values().min() else {
+            return Self::new(first, &[]);
+        };
+        let base = TimeBase::at(origin);
+        Self {
+            exact: stamps
+                .iter()
+                .map(|(&bits, &ns)| (bits, base.seconds(ns)))
+                .collect(),
+            origin_s: first,
+        }
+    }
+
     /// The record's time `t` (s) on the time base.
     fn seconds(&self, t: f64) -> f64 {
         self.exact
@@ -355,7 +372,7 @@ fn read_data(cfg: &Config, args: &EstimateArgs) -> Result<Data> {
     let source = args.data.display().to_string();
     let (record, columns, at, hint, base) = if recording.format.is_bag() {
         let hint = " (a recording gives only the encoders, from joint_states)";
-        let base = RecordTimes::new(recording.record.start_time(), &[]);
+        let base = RecordTimes::from_stamps(recording.record.start_time(), &recording.stamps);
         (recording.record, vec![None; CHANNELS], source, hint, base)
     } else {
         let text = crate::recording::csv::read_text(&args.data)?;

@@ -126,6 +126,9 @@ struct Collected {
     joint_index: Option<(usize, usize)>,
     /// Every topic seen, with its declared type and message count.
     topics: BTreeMap<String, (String, u64)>,
+    /// Every time of the record (the bits of its `f64` seconds) with the integer
+    /// nanoseconds it was read from.
+    stamps: Stamps,
 }
 
 impl Collected {
@@ -148,6 +151,7 @@ impl Collected {
         at: &dyn Fn(f64) -> String,
     ) -> Result<(), IdentifyError> {
         let t = js.header.stamp.as_secs_f64();
+        self.stamps.insert(t.to_bits(), js.header.stamp.as_nanos());
         let (m, h) = match self.joint_index {
             Some(ix) => ix,
             None => {
@@ -199,8 +203,14 @@ impl Collected {
     }
 }
 
+/// The times of a record read from a bag: the bits of each time's `f64` seconds, with the
+/// integer nanoseconds of the stamp (or log time) it was read from. At a driver's clock
+/// (≈ 1.8e9 s) an `f64` of seconds resolves only 0.24 µs; the nanoseconds are exact.
+pub type Stamps = BTreeMap<u64, i64>;
+
 /// Reads the arm's record from the bag at `path` (a storage file of `format`, or a rosbag2
-/// directory; see the module docs) and validates it. Returns it with the storage files read.
+/// directory; see the module docs) and validates it. Returns it with the storage files read
+/// and the stamps its times were read from.
 ///
 /// # Errors
 /// [`crate::Error::Io`] if a file cannot be read; [`crate::Error::Usage`] naming the file, the
@@ -211,7 +221,7 @@ pub fn read_arm(
     path: &Path,
     format: Format,
     options: &ArmTopics,
-) -> crate::Result<(Record, Vec<std::path::PathBuf>)> {
+) -> crate::Result<(Record, Vec<std::path::PathBuf>, Stamps)> {
     let source = path.display().to_string();
     let js_topic = absolute(&options.namespace, "joint_states");
     let tip_topic = absolute(&options.namespace, "tip_deflection");
@@ -229,6 +239,7 @@ pub fn read_arm(
             .or_insert_with(|| (topic.type_name.clone(), 0));
         entry.1 += 1;
         let log_t = secs(m.log_time_ns);
+        let log_ns = i64::try_from(m.log_time_ns).unwrap_or(i64::MAX);
         let at_log = || at(log_t);
         if tau_topic.as_deref() == Some(topic.name.as_str()) {
             let value = match declared(path, topic, &[FLOAT64, FLOAT64_ARRAY])? {
@@ -251,6 +262,7 @@ pub fn read_arm(
                     }
                 }
             };
+            c.stamps.insert(log_t.to_bits(), log_ns);
             c.torque.time.push(log_t);
             c.torque.value.push(value);
         } else if topic.name == js_topic {
@@ -261,11 +273,14 @@ pub fn read_arm(
             match declared(path, topic, &[TIP_DEFLECTION, FLOAT64])? {
                 TIP_DEFLECTION => {
                     let td: TipDeflection = decode(m.data, topic, &at_log)?;
-                    c.tip.time.push(td.header.stamp.as_secs_f64());
+                    let t = td.header.stamp.as_secs_f64();
+                    c.stamps.insert(t.to_bits(), td.header.stamp.as_nanos());
+                    c.tip.time.push(t);
                     c.tip.value.push(td.deflection);
                 }
                 _ => {
                     let f: Float64 = decode(m.data, topic, &at_log)?;
+                    c.stamps.insert(log_t.to_bits(), log_ns);
                     c.tip.time.push(log_t);
                     c.tip.value.push(f.data);
                 }
@@ -330,7 +345,7 @@ pub fn read_arm(
         },
         other => other,
     })?;
-    Ok((record, files))
+    Ok((record, files, c.stamps))
 }
 
 #[cfg(test)]

@@ -19,6 +19,6 @@ pub mod rosbag2;
 pub mod sqlite;
 pub mod storage;
 
-pub use arm::ArmTopics;
+pub use arm::{ArmTopics, Stamps};
 pub use error::RecordingError;
 pub use reader::{Format, Recording, read_record};

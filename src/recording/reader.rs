@@ -6,7 +6,7 @@ use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use super::RecordingError;
-use super::arm::{ArmTopics, read_arm};
+use super::arm::{ArmTopics, Stamps, read_arm};
 use super::csv::read_csv;
 use super::rosbag2::{METADATA, is_bag};
 use super::sqlite::MAGIC as SQLITE_MAGIC;
@@ -97,6 +97,9 @@ pub struct Recording {
     pub format: Format,
     /// The files read, in order (the CSV, the MCAP or sqlite3 file, or a bag's storage files).
     pub files: Vec<PathBuf>,
+    /// For a bag, the integer nanoseconds each of the record's times was read from (empty for
+    /// a CSV, whose times are its `t_s` text).
+    pub stamps: Stamps,
 }
 
 /// Reads the arm's record from the recording at `path` (see the module docs); `topics` says
@@ -106,14 +109,15 @@ pub struct Recording {
 /// As [`Format::detect`], [`read_csv`] and [`read_arm`].
 pub fn read_record(path: &Path, topics: &ArmTopics) -> crate::Result<Recording> {
     let (path, format) = Format::detect(path)?;
-    let (record, files) = match format {
-        Format::Csv => (read_csv(&path)?, vec![path.clone()]),
+    let (record, files, stamps) = match format {
+        Format::Csv => (read_csv(&path)?, vec![path.clone()], Stamps::new()),
         bag => read_arm(&path, bag, topics)?,
     };
     Ok(Recording {
         record,
         format,
         files,
+        stamps,
     })
 }
 
