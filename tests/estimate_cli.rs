@@ -417,15 +417,19 @@ fn an_mcap_recording_gives_the_estimate_of_the_same_csv() {
     // (joint_states: the readings as positions, the torque as effort[0]); estimate reads them
     // there and writes, row for row, what it writes for the CSV with the encoders alone.
     let (text, _) = record();
-    // The CSV's times as the recording's nanosecond stamps read back (`0.015` is
-    // 15 000 000 ns, read back as 0.015000000000000001 s).
+    // The CSV's times as the recording's nanosecond stamps, written to the nanosecond as a
+    // tool that exports a bag writes them: estimate takes both on the stamps' integer
+    // nanoseconds.
     let mut lines = text.lines();
     let mut text = format!("{}\n", lines.next().unwrap());
     for line in lines {
         let (t, rest) = line.split_once(',').unwrap();
-        let t: f64 = t.parse().unwrap();
-        let back = Time::from_nanos((t * 1e9).round() as i64).as_secs_f64();
-        text.push_str(&format!("{back},{rest}\n"));
+        let ns = (t.parse::<f64>().unwrap() * 1e9).round() as i64;
+        text.push_str(&format!(
+            "{}.{:09},{rest}\n",
+            ns / 1_000_000_000,
+            ns % 1_000_000_000
+        ));
     }
     let csv = scratch("enc.csv");
     std::fs::write(&csv, &text).unwrap();
@@ -474,9 +478,25 @@ fn an_mcap_recording_gives_the_estimate_of_the_same_csv() {
         serde_json::json!(["motor_angle", "hub_angle"])
     );
     assert_eq!(from_mcap["samples_used"], from_csv["samples_used"]);
-    // The same readings at the same times: the same numbers, to the bit.
+    // The same readings at the same times: the same numbers, to the bit; the `t_s` column
+    // (each source's f64 of the stamp: the CSV's decimal parsed, the recording's
+    // `sec + nanosec·1e-9`) to its last bits.
     assert_eq!(from_mcap["nis_mean"], from_csv["nis_mean"]);
-    assert_eq!(mcap_rows, csv_rows);
+    assert_eq!(mcap_rows.lines().count(), csv_rows.lines().count());
+    for (k, (a, b)) in mcap_rows.lines().zip(csv_rows.lines()).enumerate() {
+        let (ta, rest_a) = a.split_once(',').unwrap();
+        let (tb, rest_b) = b.split_once(',').unwrap();
+        assert_eq!(rest_a, rest_b, "row {k}");
+        if k == 0 {
+            assert_eq!(ta, tb);
+        } else {
+            let (ta, tb): (f64, f64) = (ta.parse().unwrap(), tb.parse().unwrap());
+            assert!(
+                (ta - tb).abs() <= 4.0 * f64::EPSILON * tb.abs().max(1e-3),
+                "row {k}: {ta} {tb}"
+            );
+        }
+    }
 }
 
 /// `text` with each `t_s` cell (the first column) rewritten by `f` from its row's index and
