@@ -30,6 +30,7 @@ import time
 RUNNING = re.compile(r"^\s*Running (?:unittests )?(\S+)")
 DOCTESTS = re.compile(r"^\s*Doc-tests (\S+)")
 RESULT = re.compile(r"^test (\S+) \.\.\. (ok|FAILED|ignored)")
+SUMMARY = re.compile(r"^test result: (ok|FAILED)\.")
 
 
 def main() -> int:
@@ -38,7 +39,7 @@ def main() -> int:
         return 2
     report_path, command = sys.argv[1], sys.argv[3:]
     start = time.monotonic()
-    binaries = []  # [name, start, end, result]
+    binaries = []  # [name, start, end, result, summarised]
     tests = []  # [binary, name, seconds, result]
     last_mark = start
     proc = subprocess.Popen(
@@ -57,8 +58,14 @@ def main() -> int:
             name = started.group(1)
             if DOCTESTS.match(line):
                 name = f"doc-tests {name}"
-            binaries.append([name, now, None, "ok"])
+            binaries.append([name, now, None, "ok", False])
             last_mark = now
+            continue
+        summary = SUMMARY.match(line)
+        if summary and binaries:
+            binaries[-1][4] = True
+            if summary.group(1) == "FAILED":
+                binaries[-1][3] = "FAILED"
             continue
         result = RESULT.match(line)
         if result and binaries:
@@ -70,7 +77,8 @@ def main() -> int:
     end = time.monotonic()
     if binaries and binaries[-1][2] is None:
         binaries[-1][2] = end
-        if code != 0 and binaries[-1][3] == "ok":
+        # A binary that ended without its summary line (it crashed, or cargo stopped there).
+        if code != 0 and not binaries[-1][4]:
             binaries[-1][3] = "FAILED"
 
     rows = [("binary", b[0], b[2] - b[1], b[3]) for b in binaries]
@@ -83,7 +91,7 @@ def main() -> int:
     total = end - start
     print(f"\n=== test times (whole command {total:.1f} s; {report_path})")
     print("binaries, slowest first:")
-    for name, b_start, b_end, res in sorted(binaries, key=lambda b: b[1] - b[2]):
+    for name, b_start, b_end, res, _ in sorted(binaries, key=lambda b: b[1] - b[2]):
         print(f"  {b_end - b_start:8.1f} s  {res:6}  {name}")
     slow = sorted((t for t in tests if t[3] != "ignored"), key=lambda t: -t[2])[:15]
     print("slowest tests (time since the binary's previous result):")
