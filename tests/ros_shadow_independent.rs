@@ -12,6 +12,7 @@
 //!   first torque pulse, and held in at least 90 % of the estimates from then to the end.
 
 mod common;
+mod identify_common;
 mod independent_arm;
 mod node_support;
 

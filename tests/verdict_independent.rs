@@ -1,5 +1,6 @@
 //! The mismatch verdict on an arm the twin did not simulate (see `independent_arm`).
 
+mod identify_common;
 mod independent_arm;
 
 use independent_arm::{Follower, Pulses, Sample, Truth};

@@ -13,6 +13,8 @@ use sff_twin::model::estimator::{
 };
 use sff_twin::model::{ArmParams, Damping, DampingForces, Integrator, ReducedModel};
 
+use crate::identify_common::Gauss;
+
 /// FEM elements of the truth (20 link coordinates), as in `tests/estimate_independent.rs`.
 pub(crate) const ELEMENTS: usize = 10;
 /// FEM elements of the quicker truth of the tests that run in CI (12 link coordinates: its
@@ -26,40 +28,6 @@ pub(crate) const RATE: f64 = 200.0;
 pub(crate) const ENCODER_NOISE: f64 = 2e-4;
 /// The initial tip deflection, m.
 pub(crate) const TIP_START: f64 = 0.03;
-
-/// Seeded uniform numbers in (0, 1) and standard normal ones (xorshift64*, Box–Muller).
-pub(crate) struct Rng {
-    state: u64,
-    spare: Option<f64>,
-}
-
-impl Rng {
-    pub(crate) fn new(seed: u64) -> Self {
-        Self {
-            state: seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1,
-            spare: None,
-        }
-    }
-
-    pub(crate) fn uniform(&mut self) -> f64 {
-        self.state ^= self.state >> 12;
-        self.state ^= self.state << 25;
-        self.state ^= self.state >> 27;
-        let v = self.state.wrapping_mul(0x2545_F491_4F6C_DD1D);
-        ((v >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-    }
-
-    pub(crate) fn normal(&mut self) -> f64 {
-        if let Some(s) = self.spare.take() {
-            return s;
-        }
-        let (u, v) = (self.uniform(), self.uniform());
-        let r = (-2.0 * u.ln()).sqrt();
-        let a = std::f64::consts::TAU * v;
-        self.spare = Some(r * a.sin());
-        r * a.cos()
-    }
-}
 
 /// A train of torque pulse pairs: from `first` s on, one pair every `period` s on average
 /// (each gap drawn in [0.8, 1.2] times it), each a pulse of an amplitude drawn in
@@ -75,7 +43,7 @@ pub(crate) struct Pulses {
 
 impl Pulses {
     pub(crate) fn new(first: f64, period: f64, duration: f64, seed: u64) -> Self {
-        let mut rng = Rng::new(seed);
+        let mut rng = Gauss::new(seed);
         let mut pairs = Vec::new();
         let mut t = first;
         while t < duration {
@@ -137,7 +105,7 @@ pub(crate) struct Truth {
     y: Vec<f64>,
     rest: Vec<f64>,
     k: usize,
-    noise: Rng,
+    noise: Gauss,
 }
 
 impl Truth {
@@ -163,7 +131,7 @@ impl Truth {
             y,
             rest: vec![0.0; d],
             k: 0,
-            noise: Rng::new(noise_seed),
+            noise: Gauss::new(noise_seed),
         }
     }
 
@@ -261,7 +229,7 @@ pub(crate) fn store(
 /// The samples stored at `path` (whole rows only), with encoder noise of seed `seed` added.
 pub(crate) fn load(path: &std::path::Path, seed: u64) -> Vec<Sample> {
     let bytes = std::fs::read(path).unwrap();
-    let mut noise = Rng::new(seed);
+    let mut noise = Gauss::new(seed);
     bytes
         .chunks_exact(8 * STORED)
         .map(|row| {
