@@ -32,14 +32,7 @@ fn scratch(name: &str) -> PathBuf {
 }
 
 fn truth() -> TwinSettings {
-    let mut s = TwinSettings {
-        elements: 6,
-        ..TwinSettings::default()
-    };
-    s.arm.joint_stiffness = 42.0;
-    s.arm.flexural_rigidity = 7.1;
-    s.arm.payload_mass = 0.42;
-    s
+    identify_common::fitted_arm()
 }
 
 fn record(outputs: &[(Output, f64)]) -> Record {

@@ -24,7 +24,7 @@ use std::process::{Command, Output as ProcOutput, Stdio};
 use identify_common::{pulses, sample};
 use serde_json::Value;
 use sff_twin::identify::{Output, Record};
-use sff_twin::model::{Twin, TwinSettings};
+use sff_twin::model::Twin;
 use sff_twin::ros::msgs::Time;
 
 const TWIN: &str = env!("CARGO_BIN_EXE_sff_twin");
@@ -57,15 +57,8 @@ fn scratch_dir() -> PathBuf {
 /// A twin of other parameter values than the defaults, under the identification pulses,
 /// with encoder-like noise on the angles and the speeds.
 fn record() -> Record {
-    let mut s = TwinSettings {
-        elements: 6,
-        ..TwinSettings::default()
-    };
-    s.arm.joint_stiffness = 42.0;
-    s.arm.flexural_rigidity = 7.1;
-    s.arm.payload_mass = 0.42;
     sample(
-        Twin::new(&s).unwrap(),
+        Twin::new(&identify_common::fitted_arm()).unwrap(),
         4.0,
         200.0,
         pulses,

@@ -4,7 +4,7 @@
 #![allow(dead_code)]
 
 use sff_twin::identify::{Output, Record, Series};
-use sff_twin::model::{Command, Twin};
+use sff_twin::model::{Command, Twin, TwinSettings};
 
 /// Seeded standard normal numbers (xorshift64* and Box–Muller), so a test repeats exactly.
 pub(crate) struct Gauss {
@@ -91,4 +91,17 @@ pub(crate) fn sample(
         }
     }
     record
+}
+
+/// The arm the CLI fits must find: 6 elements, and joint stiffness, flexural rigidity and
+/// payload other than the defaults (42 N·m/rad, 7.1 N·m², 0.42 kg).
+pub(crate) fn fitted_arm() -> TwinSettings {
+    let mut s = TwinSettings {
+        elements: 6,
+        ..TwinSettings::default()
+    };
+    s.arm.joint_stiffness = 42.0;
+    s.arm.flexural_rigidity = 7.1;
+    s.arm.payload_mass = 0.42;
+    s
 }
