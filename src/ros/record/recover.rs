@@ -661,6 +661,32 @@ mod tests {
 
     use super::*;
 
+    /// Writes 30 messages of a one-field type on channel `/b`, 0.1 s apart from 0, closing
+    /// the chunk after each message `k` for which `flush_after(k)` holds.
+    fn write_thirty<W: std::io::Write + std::io::Seek>(
+        w: &mut mcap::Writer<W>,
+        flush_after: impl Fn(u32) -> bool,
+    ) {
+        let schema = w.add_schema("a/msg/B", "ros2msg", b"int32 x\n").unwrap();
+        let channel = w
+            .add_channel(schema, "/b", "cdr", &BTreeMap::new())
+            .unwrap();
+        for k in 0..30_u32 {
+            let t = u64::from(k) * 100_000_000;
+            let header = MessageHeader {
+                channel_id: channel,
+                sequence: k,
+                log_time: t,
+                publish_time: t,
+            };
+            w.write_to_known_channel(&header, &[0, 1, 0, 0, 7, 0, 0, 0])
+                .unwrap();
+            if flush_after(k) {
+                w.flush().unwrap();
+            }
+        }
+    }
+
     /// A record's data, for records built by hand.
     fn owned(data: &[u8]) -> Cow<'static, [u8]> {
         Cow::Owned(data.to_vec())
@@ -758,24 +784,7 @@ mod tests {
             .chunk_size(None)
             .create(file)
             .unwrap();
-        let schema = w.add_schema("a/msg/B", "ros2msg", b"int32 x\n").unwrap();
-        let channel = w
-            .add_channel(schema, "/b", "cdr", &BTreeMap::new())
-            .unwrap();
-        for k in 0..30_u32 {
-            let t = u64::from(k) * 100_000_000;
-            let header = MessageHeader {
-                channel_id: channel,
-                sequence: k,
-                log_time: t,
-                publish_time: t,
-            };
-            w.write_to_known_channel(&header, &[0, 1, 0, 0, 7, 0, 0, 0])
-                .unwrap();
-            if k == 9 || k == 19 {
-                w.flush().unwrap();
-            }
-        }
+        write_thirty(&mut w, |k| k == 9 || k == 19);
         // Dropping the buffered file writes what it holds; the writer never finishes.
         drop(w.into_inner());
         let output = dir.join("seeking.recovered.mcap");
@@ -831,24 +840,7 @@ mod tests {
                 .chunk_size(None)
                 .create(BufWriter::new(File::create(&whole).unwrap()))
                 .unwrap();
-            let schema = w.add_schema("a/msg/B", "ros2msg", b"int32 x\n").unwrap();
-            let channel = w
-                .add_channel(schema, "/b", "cdr", &BTreeMap::new())
-                .unwrap();
-            for k in 0..30_u32 {
-                let t = u64::from(k) * 100_000_000;
-                let header = MessageHeader {
-                    channel_id: channel,
-                    sequence: k,
-                    log_time: t,
-                    publish_time: t,
-                };
-                w.write_to_known_channel(&header, &[0, 1, 0, 0, 7, 0, 0, 0])
-                    .unwrap();
-                if k % 10 == 9 {
-                    w.flush().unwrap();
-                }
-            }
+            write_thirty(&mut w, |k| k % 10 == 9);
             w.finish().unwrap();
             drop(w);
             // Cut inside the third chunk: the first two are kept.
